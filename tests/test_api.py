@@ -1,0 +1,90 @@
+"""The public names of DESIGN §4 exist, and imports run only downwards (DESIGN §3)."""
+
+from __future__ import annotations
+
+import ast
+import pathlib
+import subprocess
+import sys
+
+import pytest
+
+import torch_mapirl as mi
+
+PACKAGE = pathlib.Path(mi.__file__).parent
+
+PUBLIC = [
+    "TabularMDP", "value_iteration", "policy_iteration", "policy_evaluation", "soft_value_iteration",
+    "greedy_policy", "q_from_values", "state_occupancy", "state_action_occupancy", "Demonstrations",
+    "SolveResult", "factorize", "factorize_policy", "MapIRLError", "MDPValidationError",
+    "DemonstrationError", "SolverError",
+]
+
+
+@pytest.mark.parametrize("name", PUBLIC)
+def test_public_name_exists_and_is_documented(name):
+    assert name in mi.__all__
+    assert getattr(mi, name).__doc__
+
+
+def test_metrics_and_envs_names():
+    from torch_mapirl import envs
+
+    for name in ("reward_error", "value_loss", "policy_disagreement"):
+        assert getattr(mi.metrics, name).__doc__
+    for name in ("gridworld_mdp", "chain_mdp", "to_tabular_mdp"):
+        assert getattr(envs, name).__doc__
+
+
+def test_error_hierarchy():
+    assert issubclass(mi.MDPValidationError, ValueError) and issubclass(mi.MDPValidationError, mi.MapIRLError)
+    assert issubclass(mi.DemonstrationError, ValueError) and issubclass(mi.SolverError, RuntimeError)
+    assert issubclass(mi.MDPTypeError, TypeError)
+
+
+def test_importing_the_core_does_not_import_gymnasium_or_tensorboard():
+    code = "import sys, torch_mapirl; print(any(m.split('.')[0] in ('gymnasium', 'tensorboard') for m in sys.modules))"
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == "False"
+
+
+# layer of each module (DESIGN §3); a module may import only its own layer or lower ones
+LAYERS = {
+    "errors": 0, "mdp": 0, "_truncated": 0,
+    "demonstrations": 1, "rewards": 1, "solve": 1,
+    "priors": 2, "likelihoods": 2,
+    "posterior": 3,
+    "map": 4, "metrics": 4, "logger": 4,
+    "baselines": 5, "envs": 5,
+    "experiments": 6,
+}
+CONFINED = {"gymnasium": ("envs",), "tensorboard": ("logger",), "scipy": ("mdp/linalg.py",)}
+
+
+def _imports(path: pathlib.Path):
+    tree = ast.parse(path.read_text())
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Import):
+            yield from (alias.name for alias in node.names)
+        elif isinstance(node, ast.ImportFrom) and node.module:
+            yield node.module
+
+
+def test_import_direction_and_third_party_confinement():
+    problems = []
+    for path in PACKAGE.rglob("*.py"):
+        relative = path.relative_to(PACKAGE).as_posix()
+        top = relative.split("/")[0].removesuffix(".py")
+        if top == "__init__":
+            continue
+        layer = LAYERS[top]
+        for module in _imports(path):
+            parts = module.split(".")
+            if parts[0] == "torch_mapirl" and len(parts) > 1:
+                target = LAYERS[parts[1]]
+                if target > layer:
+                    problems.append(f"{relative} (layer {layer}) imports {module} (layer {target})")
+            for package, allowed in CONFINED.items():
+                if parts[0] == package and not any(relative.startswith(a) for a in allowed):
+                    problems.append(f"{relative} imports {package}")
+    assert not problems, "\n".join(problems)

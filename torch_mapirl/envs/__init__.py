@@ -1,0 +1,34 @@
+"""The paper's domains as tabular MDPs and gymnasium envs (the only place that imports gymnasium).
+
+Importing this package registers ``torch_mapirl/Chain-v0`` and ``torch_mapirl/GridWorld-v0``.
+"""
+
+from gymnasium.envs.registration import register, registry
+
+from torch_mapirl.envs.base import TabularEnv
+from torch_mapirl.envs.chain import CHAIN_TRUE_REWARD, ChainEnv, chain_mdp
+from torch_mapirl.envs.export import TabularModel, to_tabular_mdp
+from torch_mapirl.envs.gridworld import GridWorldEnv, gridworld_mdp, sample_gridworld_weights
+
+__all__ = [
+    "chain_mdp",
+    "gridworld_mdp",
+    "sample_gridworld_weights",
+    "to_tabular_mdp",
+    "TabularModel",
+    "TabularEnv",
+    "ChainEnv",
+    "GridWorldEnv",
+    "CHAIN_TRUE_REWARD",
+    "ENV_IDS",
+]
+
+#: Env ids registered with gymnasium, with the paper's 50-step trajectories as the time limit.
+ENV_IDS = {
+    "torch_mapirl/Chain-v0": "torch_mapirl.envs.chain:ChainEnv",
+    "torch_mapirl/GridWorld-v0": "torch_mapirl.envs.gridworld:GridWorldEnv",
+}
+
+for _env_id, _entry_point in ENV_IDS.items():
+    if _env_id not in registry:
+        register(id=_env_id, entry_point=_entry_point, max_episode_steps=50)

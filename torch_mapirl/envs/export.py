@@ -1,0 +1,136 @@
+"""Convert a gymnasium env with a FrozenLake-style model ``P`` into a :class:`TabularMDP`.
+
+Works for every env registered here and for gymnasium's toy-text envs (``FrozenLake-v1``,
+``CliffWalking-v1``, ``Taxi-v4``). Terminal transitions end an episode in gymnasium, but an
+MDP has no episodes, so every state entered by a ``terminated=True`` transition becomes
+absorbing with zero reward: the value of reaching it is exactly what the episode would have
+collected. The expected reward ``R(s, a) = Σ p·r`` is returned beside the MDP.
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import gymnasium as gym
+import numpy as np
+import torch
+from gymnasium import spaces
+
+from torch_mapirl.errors import ArgumentError
+from torch_mapirl.mdp import _sparse
+from torch_mapirl.mdp.tabular import TabularMDP
+
+__all__ = ["to_tabular_mdp", "TabularModel"]
+
+# Above this many S·A·S entries the model is stored sparse when ``sparse=None``.
+_DENSE_LIMIT = 1_000_000
+
+
+class TabularModel(NamedTuple):
+    """What :func:`to_tabular_mdp` returns.
+
+    Attributes:
+        mdp: The transition model.
+        reward: ``(S, A)`` expected one-step reward (float64, CPU unless moved).
+        terminal: ``(S,)`` bool mask of the states made absorbing.
+    """
+
+    mdp: TabularMDP
+    reward: torch.Tensor
+    terminal: torch.Tensor
+
+
+def to_tabular_mdp(
+    env: gym.Env,
+    *,
+    discount: float | None = None,
+    initial=None,
+    features=None,
+    sparse: bool | None = None,
+    dtype: torch.dtype = torch.float64,
+) -> TabularModel:
+    """Read an env's ``P`` model into a :class:`TabularMDP` and an expected reward.
+
+    Args:
+        env: A gymnasium env (wrappers are looked through) with Discrete observation and
+            action spaces and a ``P[s][a] = [(prob, next_state, reward, terminated), ...]`` model.
+        discount: γ; the env's own model discount when it has one, else 0.99.
+        initial: Start distribution; defaults to the env's ``initial_state_distrib``.
+        features: Reward features; defaults to those of the env's own model, if any.
+        sparse: Store transitions sparse; chosen by size when ``None``.
+        dtype: float32 or float64.
+
+    Returns:
+        A :class:`TabularModel` ``(mdp, reward, terminal)``.
+
+    Raises:
+        ArgumentError: The env has no ``P`` or its spaces are not Discrete.
+        MDPValidationError: The model's probabilities are invalid (from :class:`TabularMDP`).
+    """
+    base = env.unwrapped
+    model = getattr(base, "P", None)
+    if not isinstance(model, dict):
+        raise ArgumentError(
+            f"env {type(base).__name__} has no FrozenLake-style transition model P; "
+            "only envs with P[s][a] = [(prob, next_state, reward, terminated), ...] convert"
+        )
+    if not isinstance(base.observation_space, spaces.Discrete) or not isinstance(base.action_space, spaces.Discrete):
+        raise ArgumentError(
+            "env must have Discrete observation and action spaces; got "
+            f"{base.observation_space} and {base.action_space}"
+        )
+    S, A = int(base.observation_space.n), int(base.action_space.n)
+    own = getattr(base, "mdp", None)
+    if discount is None:
+        discount = own.discount if isinstance(own, TabularMDP) else 0.99
+    if features is None and isinstance(own, TabularMDP):
+        features = own.features if own.feature_kind == "state" or own.features is None else None
+    if initial is None:
+        initial = getattr(base, "initial_state_distrib", None)
+        if initial is None:
+            raise ArgumentError("env has no initial_state_distrib; pass initial= explicitly")
+    rows, cols, probs, reward, terminal = _read_model(model, S, A)
+    # Terminal states become absorbing with zero reward.
+    absorbing = np.flatnonzero(terminal)
+    keep = ~terminal[rows % S]
+    rows = np.concatenate([rows[keep], (np.arange(A)[:, None] * S + absorbing).ravel()])
+    cols = np.concatenate([cols[keep], np.tile(absorbing, A)])
+    probs = np.concatenate([probs[keep], np.ones(A * absorbing.size)])
+    reward[absorbing] = 0.0
+    matrix = _sparse.csr_from_coo(
+        torch.from_numpy(rows), torch.from_numpy(cols), torch.from_numpy(probs), (A * S, S)
+    )
+    if sparse is None:
+        sparse = S * A * S > _DENSE_LIMIT
+    transitions = matrix if sparse else matrix.to_dense().view(A, S, S).transpose(0, 1)
+    mdp = TabularMDP(transitions, discount, torch.as_tensor(np.asarray(initial, dtype=np.float64)), features)
+    return TabularModel(
+        mdp.to(dtype=dtype), torch.from_numpy(reward).to(dtype), torch.from_numpy(terminal)
+    )
+
+
+def _read_model(model: dict, S: int, A: int):
+    """Flatten ``P`` into action-major COO triplets, expected rewards and the terminal mask."""
+    rows, cols, probs = [], [], []
+    reward = np.zeros((S, A))
+    terminal = np.zeros(S, dtype=bool)
+    for s in range(S):
+        if s not in model:
+            raise ArgumentError(f"env.P has no entry for state {s}")
+        for a in range(A):
+            if a not in model[s]:
+                raise ArgumentError(f"env.P[{s}] has no entry for action {a}")
+            for prob, next_state, r, done in model[s][a]:
+                rows.append(a * S + s)
+                cols.append(int(next_state))
+                probs.append(float(prob))
+                reward[s, a] += float(prob) * float(r)
+                if done:
+                    terminal[int(next_state)] = True
+    return (
+        np.asarray(rows, dtype=np.int64),
+        np.asarray(cols, dtype=np.int64),
+        np.asarray(probs, dtype=np.float64),
+        reward,
+        terminal,
+    )

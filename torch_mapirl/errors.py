@@ -1,0 +1,50 @@
+"""Exceptions and warnings raised by torch_mapirl.
+
+Every validation error names the argument, its shape where it matters, the rule that was
+broken and the first offending index or value (DESIGN §5), for example::
+
+    transitions[3, 1, :] sums to 1.1, expected 1 (tolerance 1e-10)
+
+The classes subclass the built-in exception a caller would expect (``ValueError``,
+``TypeError``, ``RuntimeError``) so that generic ``except ValueError`` handlers keep working.
+"""
+
+from __future__ import annotations
+
+__all__ = [
+    "MapIRLError",
+    "MDPValidationError",
+    "MDPTypeError",
+    "ArgumentError",
+    "DemonstrationError",
+    "SolverError",
+    "ConvergenceWarning",
+]
+
+
+class MapIRLError(Exception):
+    """Root of every exception raised on purpose by torch_mapirl."""
+
+
+class MDPValidationError(MapIRLError, ValueError):
+    """An MDP component (transitions, discount, initial distribution, features) is invalid."""
+
+
+class MDPTypeError(MapIRLError, TypeError):
+    """An MDP component or solver argument has the wrong type or dtype."""
+
+
+class ArgumentError(MapIRLError, ValueError):
+    """A function argument (reward, policy, values, right-hand side) has the wrong shape or value."""
+
+
+class DemonstrationError(MapIRLError, ValueError):
+    """Demonstrations are empty, ragged in the wrong way, or out of the MDP's range."""
+
+
+class SolverError(MapIRLError, RuntimeError):
+    """A linear solve or an MDP solve failed (singular system, non-finite result)."""
+
+
+class ConvergenceWarning(UserWarning):
+    """An iterative method stopped at its iteration cap before reaching its tolerance."""

@@ -1,0 +1,85 @@
+"""Shape checks shared by the solvers, occupancy measures and metrics."""
+
+from __future__ import annotations
+
+import torch
+from torch import Tensor
+
+from torch_mapirl.errors import ArgumentError, MDPTypeError
+
+# Relative tolerance for ties between actions and for the optimality-region test (SPEC §2):
+# differences below rel·max(1, |values|) are rounding, not preference.
+_TIE_RTOL = {torch.float64: 1e-9, torch.float32: 1e-4}
+
+
+def tie_tolerance(dtype: torch.dtype) -> float:
+    """Relative tolerance under which two action values count as tied."""
+    return _TIE_RTOL[dtype]
+
+
+def check_reward(mdp, reward: Tensor, name: str = "reward") -> tuple[Tensor, bool]:
+    """Validate a reward ``(..., S)`` or ``(..., S, A)`` and cast it to the MDP's dtype.
+
+    A trailing ``(S, A)`` is always read as a state-action reward, so with ``S == A`` a batch
+    of state rewards must have a leading batch dim of size != S or be passed one at a time.
+
+    Returns:
+        The reward on the MDP's device and dtype, and whether it is state-only.
+    """
+    if not isinstance(reward, Tensor):
+        raise MDPTypeError(f"{name} must be a torch.Tensor; got {type(reward).__name__}")
+    if not reward.is_floating_point():
+        raise MDPTypeError(f"{name} must be a floating tensor; got {reward.dtype}")
+    S, A = mdp.num_states, mdp.num_actions
+    shape = tuple(reward.shape)
+    reward = reward.to(device=mdp.device, dtype=mdp.dtype)
+    if len(shape) >= 2 and shape[-2:] == (S, A):
+        return reward, False
+    if len(shape) >= 1 and shape[-1] == S:
+        return reward, True
+    raise ArgumentError(
+        f"{name} must have shape (..., {S}) or (..., {S}, {A}) for this MDP; got {shape}"
+    )
+
+
+def check_policy(mdp, policy: Tensor, name: str = "policy") -> tuple[Tensor, bool]:
+    """Validate a deterministic ``(..., S)`` or stochastic ``(..., S, A)`` policy.
+
+    Returns:
+        The policy (int64 actions, or probabilities in the MDP's dtype) and whether it is
+        deterministic.
+    """
+    if not isinstance(policy, Tensor):
+        raise MDPTypeError(f"{name} must be a torch.Tensor; got {type(policy).__name__}")
+    S, A = mdp.num_states, mdp.num_actions
+    shape = tuple(policy.shape)
+    if policy.dtype in (torch.int32, torch.int64, torch.int16, torch.int8, torch.uint8):
+        if len(shape) < 1 or shape[-1] != S:
+            raise ArgumentError(f"deterministic {name} must have shape (..., {S}); got {shape}")
+        policy = policy.to(device=mdp.device, dtype=torch.int64)
+        bad = ((policy < 0) | (policy >= A)).nonzero()
+        if bad.shape[0]:
+            index = tuple(int(i) for i in bad[0])
+            raise ArgumentError(
+                f"{name}{list(index)} = {int(policy[index])} is not an action in [0, {A})"
+            )
+        return policy, True
+    if not policy.is_floating_point():
+        raise MDPTypeError(f"{name} must hold integer actions or float probabilities; got {policy.dtype}")
+    if len(shape) < 2 or shape[-2:] != (S, A):
+        raise ArgumentError(f"stochastic {name} must have shape (..., {S}, {A}); got {shape}")
+    policy = policy.to(device=mdp.device, dtype=mdp.dtype)
+    bad = (~torch.isfinite(policy) | (policy < 0)).nonzero()
+    if bad.shape[0]:
+        index = tuple(int(i) for i in bad[0])
+        raise ArgumentError(f"{name}{list(index)} = {policy[index].item()} is not a probability")
+    tolerance = 1e-8 if mdp.dtype == torch.float64 else 1e-4
+    bad = ((policy.sum(-1) - 1).abs() > tolerance).nonzero()
+    if bad.shape[0]:
+        index = tuple(int(i) for i in bad[0])
+        where = ", ".join(str(i) for i in index)
+        raise ArgumentError(
+            f"{name}[{where}, :] sums to {policy.sum(-1)[index].item():.10g}, "
+            f"expected 1 (tolerance {tolerance:g})"
+        )
+    return policy, False

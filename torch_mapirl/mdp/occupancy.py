@@ -1,0 +1,117 @@
+r"""Discounted occupancy (visitation) measures of a policy (SPEC §1).
+
+``d^π = (I − γ(T^π)ᵀ)^{-1} α`` over states and ``ρ^π(s, a) = d^π(s) π(a|s)`` over state-action
+pairs, so that ``V^π(α) = Σ ρ^π R`` and ``Σ ρ^π = 1/(1−γ)``. The infinite-horizon measure is one
+transposed solve with the factorization of ``I − γT^π`` (which callers may pass in to reuse);
+the finite-horizon measure ``Σ_{t<H} γ^t D_t`` runs the forward pass, also for time-varying
+policies (MaxEnt, SPEC §3.5).
+"""
+
+from __future__ import annotations
+
+import torch
+from torch import Tensor
+
+from torch_mapirl.errors import ArgumentError
+from torch_mapirl.mdp._checks import check_policy
+from torch_mapirl.mdp.linalg import Factorization
+from torch_mapirl.mdp.systems import _factorize_policy
+from torch_mapirl.mdp.tabular import TabularMDP
+from torch_mapirl.mdp.validation import check_initial
+
+__all__ = ["state_occupancy", "state_action_occupancy"]
+
+
+def state_occupancy(
+    mdp: TabularMDP,
+    policy: Tensor,
+    *,
+    initial: Tensor | None = None,
+    horizon: int | None = None,
+    factorization: Factorization | None = None,
+    backend: str = "auto",
+) -> Tensor:
+    r"""Discounted state occupancy ``d^π(s) = Σ_t γ^t P(s_t = s)`` with ``s_0 ∼ α``.
+
+    Args:
+        mdp: The MDP.
+        policy: Deterministic ``(S,)`` or stochastic ``(S, A)``; with a finite horizon also a
+            time-varying ``(H, S)`` or ``(H, S, A)``.
+        initial: Start distribution; the MDP's ``initial`` by default.
+        horizon: ``None`` for the infinite horizon, else the number of steps ``H``.
+        factorization: A factorization of ``I − γT^π`` to reuse (infinite horizon only).
+        backend: Linear-solve backend when no factorization is given.
+
+    Returns:
+        ``(S,)`` occupancy summing to ``1/(1−γ)`` (or ``(1−γ^H)/(1−γ)`` for horizon H).
+    """
+    start = _start(mdp, initial)
+    if horizon is None:
+        policy, _ = check_policy(mdp, policy)
+        if factorization is None:
+            factorization = _factorize_policy(mdp, policy, backend)
+        return factorization.solve(start, transpose=True)
+    return _finite_occupancy(mdp, policy, start, horizon).sum(-1)
+
+
+def state_action_occupancy(
+    mdp: TabularMDP,
+    policy: Tensor,
+    *,
+    initial: Tensor | None = None,
+    horizon: int | None = None,
+    factorization: Factorization | None = None,
+    backend: str = "auto",
+) -> Tensor:
+    r"""Discounted state-action occupancy ``ρ^π(s, a) = Σ_t γ^t P(s_t = s, a_t = a)``.
+
+    Arguments as :func:`state_occupancy`.
+
+    Returns:
+        ``(S, A)`` occupancy; for a deterministic stationary π it is ``d^π(s)·1[a = π(s)]``.
+    """
+    start = _start(mdp, initial)
+    if horizon is None:
+        policy, deterministic = check_policy(mdp, policy)
+        if factorization is None:
+            factorization = _factorize_policy(mdp, policy, backend)
+        d = factorization.solve(start, transpose=True)
+        return d[:, None] * _as_probabilities(mdp, policy, deterministic)
+    return _finite_occupancy(mdp, policy, start, horizon)
+
+
+def _start(mdp: TabularMDP, initial: Tensor | None) -> Tensor:
+    return mdp.initial if initial is None else check_initial(initial, mdp.num_states, mdp.dtype, mdp.device)
+
+
+def _as_probabilities(mdp: TabularMDP, policy: Tensor, deterministic: bool) -> Tensor:
+    if not deterministic:
+        return policy
+    return torch.nn.functional.one_hot(policy, mdp.num_actions).to(mdp.dtype)
+
+
+def _finite_occupancy(mdp: TabularMDP, policy: Tensor, start: Tensor, horizon: int) -> Tensor:
+    """``Σ_{t<H} γ^t D_{sa,t}`` with ``D_{sa,t} = π_t ⊙ D_t`` and ``D_{t+1} = Tᵀ D_{sa,t}``."""
+    if isinstance(horizon, bool) or not isinstance(horizon, int) or horizon < 1:
+        raise ArgumentError(f"horizon must be a positive int or None; got {horizon!r}")
+    S, A = mdp.num_states, mdp.num_actions
+    time_varying = (policy.dim() == 2 and policy.dtype in (torch.int32, torch.int64)) or policy.dim() == 3
+    if time_varying:
+        if policy.shape[0] != horizon:
+            raise ArgumentError(
+                f"a time-varying policy must have {horizon} steps to match horizon; "
+                f"got shape {tuple(policy.shape)}"
+            )
+        steps = [_as_probabilities(mdp, *check_policy(mdp, p)) for p in policy]
+    else:
+        steps = [_as_probabilities(mdp, *check_policy(mdp, policy))] * horizon
+    distribution = start
+    total = torch.zeros(S, A, dtype=mdp.dtype, device=mdp.device)
+    weight = 1.0
+    for t, probabilities in enumerate(steps):
+        joint = distribution[:, None] * probabilities
+        total.add_(joint, alpha=weight)
+        if t + 1 < horizon:
+            distribution = mdp.expected_previous(joint)
+            weight *= mdp.discount
+    return total

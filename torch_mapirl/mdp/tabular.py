@@ -1,0 +1,406 @@
+r"""The tabular MDP ``<S, A, T, γ, α>`` with optional reward features (SPEC §1).
+
+Transitions are stored once, as the action-major matrix ``T`` of shape ``(S·A, S)`` with
+``T[a·S + s, s'] = P(s' | s, a)`` (SPEC §1's index convention), either dense or as an int32
+CSR matrix. Every product the solvers need (``T V``, ``Tᵀ d``, ``T^π``) goes through that one
+matrix, so dense and sparse MDPs share all the code above this file.
+"""
+
+from __future__ import annotations
+
+import torch
+from torch import Tensor
+
+from torch_mapirl.errors import MDPTypeError, MDPValidationError
+from torch_mapirl.mdp import _sparse
+from torch_mapirl.mdp.validation import (
+    as_tensor,
+    check_discount,
+    check_finite_nonnegative,
+    check_float_dtype,
+    check_initial,
+    check_row_sums,
+    first_true,
+    format_index,
+)
+
+__all__ = ["TabularMDP"]
+
+
+class TabularMDP:
+    r"""A finite MDP with an exact transition model, validated on construction.
+
+    Args:
+        transitions: Either a dense tensor ``(S, A, S)`` with
+            ``transitions[s, a, s'] = P(s' | s, a)``; a sparse COO tensor of the same shape; or
+            a sparse CSR matrix ``(S·A, S)`` whose row ``a·S + s`` is ``P(· | s, a)``
+            (action-major, SPEC §1). float32 or float64; the MDP takes this dtype and device.
+        discount: γ in [0, 1).
+        initial: Initial-state distribution α, shape ``(S,)``. ``None`` means uniform.
+        features: Optional reward features: ``(S, K)`` state features or ``(S, A, K)``
+            state-action features, dense or sparse (COO or CSR for ``(S, K)``, COO for
+            ``(S, A, K)``). Integer or boolean indicators are cast to the MDP's dtype.
+            Partition features such as grid blocks should stay sparse.
+
+    Raises:
+        MDPTypeError: A component has an unsupported type or dtype.
+        MDPValidationError: A component breaks a rule; the message names the argument, the rule
+            and the first offending index, e.g. ``transitions[3, 1, :] sums to 1.1, expected 1``.
+
+    Example:
+        >>> T = torch.tensor([[[1.0, 0.0], [0.0, 1.0]], [[0.5, 0.5], [0.0, 1.0]]])
+        >>> mdp = TabularMDP(T.double(), discount=0.9, initial=None)
+        >>> mdp.num_states, mdp.num_actions
+        (2, 2)
+    """
+
+    #: ``cache`` holds data derived from the model by higher layers (e.g. the sparse-LU
+    #: ordering of :mod:`torch_mapirl.mdp.systems`); it is dropped by :meth:`to`.
+    cache: dict
+
+    def __init__(self, transitions, discount, initial=None, features=None) -> None:
+        matrix, num_states, num_actions = _validated_transition_matrix(transitions)
+        self._matrix = matrix
+        self._matrix_t: Tensor | None = None
+        self._system_rows: Tensor | None = None
+        self.cache: dict = {}
+        self.num_states = num_states
+        self.num_actions = num_actions
+        self.discount = check_discount(discount)
+        self.initial = check_initial(initial, num_states, matrix.dtype, matrix.device)
+        self._features, self._feature_kind = _validated_features(
+            features, num_states, num_actions, matrix.dtype, matrix.device
+        )
+
+    # ------------------------------------------------------------------ construction helpers
+    @classmethod
+    def _from_parts(cls, matrix, num_states, num_actions, discount, initial, features, kind):
+        """Assemble an MDP from components that are already valid (used by :meth:`to`)."""
+        mdp = cls.__new__(cls)
+        mdp._matrix, mdp._matrix_t, mdp._system_rows, mdp.cache = matrix, None, None, {}
+        mdp.num_states, mdp.num_actions, mdp.discount = num_states, num_actions, discount
+        mdp.initial, mdp._features, mdp._feature_kind = initial, features, kind
+        return mdp
+
+    def to(self, device: torch.device | str | None = None, dtype: torch.dtype | None = None) -> TabularMDP:
+        """Return a copy on ``device`` and/or in ``dtype`` (float32 or float64)."""
+        if dtype is not None and dtype not in (torch.float32, torch.float64):
+            raise MDPTypeError(f"dtype must be torch.float32 or torch.float64; got {dtype}")
+        return TabularMDP._from_parts(
+            _move(self._matrix, device, dtype),
+            self.num_states,
+            self.num_actions,
+            self.discount,
+            self.initial.to(device=device, dtype=dtype),
+            None if self._features is None else _move(self._features, device, dtype),
+            self._feature_kind,
+        )
+
+    # ------------------------------------------------------------------ properties
+    @property
+    def dtype(self) -> torch.dtype:
+        """Floating dtype of every tensor of the MDP."""
+        return self._matrix.dtype
+
+    @property
+    def device(self) -> torch.device:
+        """Device of every tensor of the MDP."""
+        return self._matrix.device
+
+    @property
+    def is_sparse(self) -> bool:
+        """Whether transitions are stored as a CSR matrix."""
+        return self._matrix.layout == torch.sparse_csr
+
+    @property
+    def transitions(self) -> Tensor:
+        """``(S, A, S)`` dense tensor (a view) for dense MDPs; the ``(S·A, S)`` CSR matrix for sparse."""
+        if self.is_sparse:
+            return self._matrix
+        return self._matrix.view(self.num_actions, self.num_states, self.num_states).transpose(0, 1)
+
+    def dense_transitions(self) -> Tensor:
+        """``(S, A, S)`` dense transitions, materialized for sparse MDPs (mind the memory)."""
+        S, A = self.num_states, self.num_actions
+        matrix = self._matrix.to_dense() if self.is_sparse else self._matrix
+        return matrix.view(A, S, S).transpose(0, 1)
+
+    @property
+    def transition_matrix(self) -> Tensor:
+        """The action-major ``(S·A, S)`` matrix ``T`` of SPEC §1, dense or CSR."""
+        return self._matrix
+
+    @property
+    def transition_matrix_t(self) -> Tensor:
+        """``Tᵀ`` of shape ``(S, S·A)``, computed once and kept (used by forward passes)."""
+        if self._matrix_t is None:
+            self._matrix_t = _sparse.transpose(self._matrix) if self.is_sparse else self._matrix.t()
+        return self._matrix_t
+
+    @property
+    def system_rows(self) -> Tensor:
+        r"""CSR ``(S·A, S)`` whose row ``a·S + s`` is ``e_sᵀ − γ T[(s, a), :]`` (sparse MDPs).
+
+        ``I − γT^π`` for a deterministic π is exactly the rows ``π(s)·S + s`` of this matrix, so
+        policy iteration assembles each system by a row gather, with no sort or merge.
+        """
+        if self._system_rows is None:
+            if not self.is_sparse:
+                raise MDPValidationError("system_rows is kept for sparse MDPs only")
+            S, A = self.num_states, self.num_actions
+            rows = _sparse.row_indices(self._matrix)
+            every_row = torch.arange(A * S, device=self.device)
+            self._system_rows = _sparse.csr_from_coo(
+                torch.cat([rows, every_row]),
+                torch.cat([self._matrix.col_indices().to(torch.int64), every_row % S]),
+                torch.cat([self._matrix.values() * -self.discount, torch.ones_like(every_row, dtype=self.dtype)]),
+                (A * S, S),
+            )
+        return self._system_rows
+
+    @property
+    def features(self) -> Tensor | None:
+        """Reward features: ``(S, K)``; ``(S, A, K)`` dense; or ``(S·A, K)`` action-major CSR
+        for sparse state-action features. ``None`` when the MDP has none."""
+        return self._features
+
+    @property
+    def feature_kind(self) -> str | None:
+        """``"state"``, ``"state_action"`` or ``None``."""
+        return self._feature_kind
+
+    @property
+    def num_features(self) -> int:
+        """K, the number of reward features (0 when the MDP has none)."""
+        return 0 if self._features is None else int(self._features.shape[-1])
+
+    def __repr__(self) -> str:
+        layout = "sparse" if self.is_sparse else "dense"
+        return (
+            f"TabularMDP(num_states={self.num_states}, num_actions={self.num_actions}, "
+            f"discount={self.discount}, num_features={self.num_features}, {layout}, "
+            f"dtype={self.dtype}, device={self.device})"
+        )
+
+    # ------------------------------------------------------------------ products
+    def expected_next(self, values: Tensor) -> Tensor:
+        r"""``(T V)(s, a) = Σ_{s'} P(s'|s,a) V(s')`` for values ``(..., S)``; returns ``(..., S, A)``."""
+        S, A = self.num_states, self.num_actions
+        if values.dim() == 1:  # contiguous (S, A): later reductions over actions are much faster
+            return (self._matrix @ values).view(A, S).t().contiguous()
+        batch = values.shape[:-1]
+        flat = self._matrix @ values.reshape(-1, S).t()
+        return flat.view(A, S, -1).permute(2, 1, 0).reshape(*batch, S, A)
+
+    def expected_previous(self, weights: Tensor) -> Tensor:
+        r"""``(Tᵀ d)(s') = Σ_{s,a} P(s'|s,a) d(s,a)`` for ``d`` of shape ``(..., S, A)``; returns ``(..., S)``."""
+        S, A = self.num_states, self.num_actions
+        matrix_t = self.transition_matrix_t
+        if weights.dim() == 2:
+            return matrix_t @ weights.t().reshape(A * S)
+        batch = weights.shape[:-2]
+        flat = weights.reshape(-1, S, A).permute(2, 1, 0).reshape(A * S, -1)
+        return (matrix_t @ flat).t().reshape(*batch, S)
+
+    def policy_matrix(self, policy: Tensor) -> Tensor:
+        r"""``T^π`` of shape ``(S, S)``: dense, or CSR for a sparse MDP.
+
+        Args:
+            policy: Deterministic ``(S,)`` action indices, or stochastic ``(S, A)`` probabilities.
+        """
+        S, A = self.num_states, self.num_actions
+        if self.is_sparse:
+            return _sparse.csr_from_coo(*self.policy_entries(policy), (S, S))
+        if policy.dtype in (torch.int32, torch.int64):
+            return self._matrix[policy.to(torch.int64) * S + torch.arange(S, device=self.device)]
+        weight = policy.to(self.dtype).t().reshape(A * S)
+        return (weight[:, None] * self._matrix).view(A, S, S).sum(0)
+
+    def policy_entries(self, policy: Tensor) -> tuple[Tensor, Tensor, Tensor]:
+        """COO triplets ``(rows, cols, values)`` of ``T^π``; duplicates are possible and sum.
+
+        Args:
+            policy: Deterministic ``(S,)`` action indices, or stochastic ``(S, A)`` probabilities.
+        """
+        if not self.is_sparse:
+            dense = self.policy_matrix(policy)
+            nonzero = dense.nonzero(as_tuple=True)
+            return nonzero[0], nonzero[1], dense[nonzero]
+        S, A = self.num_states, self.num_actions
+        if policy.dtype in (torch.int32, torch.int64):
+            picked = policy.to(torch.int64) * S + torch.arange(S, device=self.device)
+            return _sparse.gather_rows(self._matrix, picked)
+        weight = policy.to(self.dtype).t().reshape(A * S)  # action-major, like the matrix rows
+        row_of_entry = _sparse.row_indices(self._matrix)
+        return (
+            row_of_entry % S,
+            self._matrix.col_indices().to(torch.int64),
+            self._matrix.values() * weight[row_of_entry],
+        )
+
+    def linear_reward(self, weight: Tensor) -> Tensor:
+        r"""``R = Φ w`` for weights ``(..., K)``: ``(..., S)`` for state features, ``(..., S, A)`` otherwise."""
+        if self._features is None:
+            raise MDPValidationError("linear_reward needs features, but this MDP has none")
+        K = self.num_features
+        if weight.shape[-1:] != (K,):
+            raise MDPValidationError(
+                f"weight must have shape (..., {K}) to match features; got {tuple(weight.shape)}"
+            )
+        S, A = self.num_states, self.num_actions
+        batch = weight.shape[:-1]
+        columns = weight.reshape(-1, K).t().to(self.dtype)
+        if self._feature_kind == "state":
+            return (self._features @ columns).t().reshape(*batch, S)
+        if self._features.layout == torch.sparse_csr:  # (A·S, K) action-major
+            return (self._features @ columns).view(A, S, -1).permute(2, 1, 0).reshape(*batch, S, A)
+        return (self._features.reshape(S * A, K) @ columns).t().reshape(*batch, S, A)
+
+    def feature_expectations(self, occupancy: Tensor) -> Tensor:
+        r"""``Φᵀ ρ``: features weighted by an occupancy ``(..., S, A)`` (or a state measure ``(..., S)``
+        for state features); returns ``(..., K)``. This is ``V_i^π = ρ^{πT} Φ e_i`` (SPEC §1)."""
+        if self._features is None:
+            raise MDPValidationError("feature_expectations needs features, but this MDP has none")
+        S, A, K = self.num_states, self.num_actions, self.num_features
+        occupancy = occupancy.to(self.dtype)
+        if self._feature_kind == "state":
+            if occupancy.shape[-2:] == (S, A):
+                occupancy = occupancy.sum(-1)
+            if occupancy.shape[-1:] != (S,):
+                raise MDPValidationError(
+                    f"occupancy must have shape (..., {S}) or (..., {S}, {A}); got {tuple(occupancy.shape)}"
+                )
+            batch = occupancy.shape[:-1]
+            return (self._features.t() @ occupancy.reshape(-1, S).t()).t().reshape(*batch, K)
+        if occupancy.shape[-2:] != (S, A):
+            raise MDPValidationError(
+                f"occupancy must have shape (..., {S}, {A}) for state-action features; "
+                f"got {tuple(occupancy.shape)}"
+            )
+        batch = occupancy.shape[:-2]
+        if self._features.layout == torch.sparse_csr:  # (A·S, K) action-major
+            flat = occupancy.reshape(-1, S, A).transpose(1, 2).reshape(-1, A * S)
+            return (self._features.t() @ flat.t()).t().reshape(*batch, K)
+        flat = occupancy.reshape(-1, S * A)
+        return (flat @ self._features.reshape(S * A, K)).reshape(*batch, K)
+
+
+# ---------------------------------------------------------------------- validation helpers
+def _move(tensor: Tensor, device, dtype) -> Tensor:
+    if tensor.layout == torch.sparse_csr:
+        return _sparse.to_device(tensor, device, dtype)
+    return tensor.to(device=device, dtype=dtype)
+
+
+def _validated_transition_matrix(transitions) -> tuple[Tensor, int, int]:
+    """Check the transitions and return the action-major ``(S·A, S)`` matrix, S and A."""
+    transitions = as_tensor(transitions, "transitions")
+    check_float_dtype(transitions, "transitions")
+    if transitions.layout == torch.sparse_csr:
+        return _validated_csr(transitions)
+    if transitions.dim() != 3:
+        raise MDPValidationError(
+            "transitions must be 3-D (S, A, S), or a CSR matrix (S*A, S); "
+            f"got shape {tuple(transitions.shape)}"
+        )
+    S, A, S2 = transitions.shape
+    if S == 0 or A == 0 or S2 == 0:
+        raise MDPValidationError(f"transitions must be non-empty; got shape {tuple(transitions.shape)}")
+    if S != S2:
+        raise MDPValidationError(
+            "transitions must have shape (S, A, S) with equal first and last dims; "
+            f"got {tuple(transitions.shape)}"
+        )
+    if transitions.layout == torch.sparse_coo:
+        coo = transitions.coalesce()
+        s, a, s_next = coo.indices()
+        values = coo.values()
+        check_finite_nonnegative(values, "transitions", lambda i: (s[i[0]], a[i[0]], s_next[i[0]]))
+        matrix = _sparse.csr_from_coo(a * S + s, s_next, values, (A * S, S))
+        _check_sparse_row_sums(matrix, S, A)
+        return matrix, S, A
+    check_finite_nonnegative(transitions, "transitions", lambda index: index)
+    check_row_sums(transitions.sum(-1), "transitions", ", :")
+    return transitions.transpose(0, 1).reshape(A * S, S).contiguous(), S, A
+
+
+def _validated_csr(matrix: Tensor) -> tuple[Tensor, int, int]:
+    rows, S = matrix.shape
+    if rows == 0 or S == 0 or rows % S != 0:
+        raise MDPValidationError(
+            "a CSR transitions matrix must have shape (S*A, S) with S*A a positive multiple of S; "
+            f"got {tuple(matrix.shape)}"
+        )
+    A = rows // S
+    crow = matrix.crow_indices().to(torch.int64)
+    col = matrix.col_indices().to(torch.int64)
+    if crow.numel() != rows + 1 or int(crow[0]) != 0 or int(crow[-1]) != col.numel():
+        raise MDPValidationError("transitions CSR crow_indices are malformed")
+    bad = first_true(crow[1:] < crow[:-1])
+    if bad is not None:
+        raise MDPValidationError(f"transitions CSR crow_indices decrease at row {bad[0]}")
+    bad = first_true((col < 0) | (col >= S))
+    row_of = _sparse.row_indices(matrix)
+    if bad is not None:
+        r = int(row_of[bad[0]])
+        raise MDPValidationError(
+            f"transitions[{r % S}, {r // S}, :] has next-state index {int(col[bad[0]])} "
+            f"outside [0, {S})"
+        )
+    check_finite_nonnegative(
+        matrix.values(),
+        "transitions",
+        lambda i: (int(row_of[i[0]]) % S, int(row_of[i[0]]) // S, int(col[i[0]])),
+    )
+    dtype = _sparse.index_dtype(rows, S, col.numel())
+    clean = _sparse.csr(crow.to(dtype), col.to(dtype), matrix.values(), (rows, S))
+    _check_sparse_row_sums(clean, S, A)
+    return clean, S, A
+
+
+def _check_sparse_row_sums(matrix: Tensor, S: int, A: int) -> None:
+    sums = torch.zeros(A * S, dtype=matrix.dtype, device=matrix.device)
+    sums.index_add_(0, _sparse.row_indices(matrix), matrix.values())
+    check_row_sums(sums.view(A, S).t(), "transitions", ", :")
+
+
+def _validated_features(features, S: int, A: int, dtype, device) -> tuple[Tensor | None, str | None]:
+    if features is None:
+        return None, None
+    features = as_tensor(features, "features").to(device=device)
+    if features.is_complex() or not (features.is_floating_point() or features.dtype in (
+        torch.bool, torch.uint8, torch.int8, torch.int16, torch.int32, torch.int64
+    )):
+        raise MDPTypeError(f"features must be a real tensor; got {features.dtype}")
+    shape = tuple(features.shape)
+    expected = f"(S, K) = ({S}, K) or (S, A, K) = ({S}, {A}, K)"
+    if len(shape) not in (2, 3) or shape[0] != S or (len(shape) == 3 and shape[1] != A):
+        raise MDPValidationError(f"features must have shape {expected}; got {shape}")
+    if shape[-1] == 0:
+        raise MDPValidationError(f"features must have at least one column (K >= 1); got {shape}")
+    kind = "state" if len(shape) == 2 else "state_action"
+    if features.layout == torch.strided:
+        features = features.to(dtype)
+        bad = first_true(~torch.isfinite(features))
+        if bad is not None:
+            raise MDPValidationError(
+                f"features{format_index(bad)} = {features[bad].item()} is not finite"
+            )
+        return features, kind
+    if features.layout == torch.sparse_csr:
+        if kind != "state":
+            raise MDPValidationError("CSR features must be 2-D (S, K); use COO for (S, A, K)")
+        features = features.to_sparse_coo()
+    if features.layout != torch.sparse_coo:
+        raise MDPTypeError(f"features layout {features.layout} is not supported; use dense, COO or CSR")
+    coo = features.coalesce()
+    values, index = coo.values().to(dtype), coo.indices()
+    bad = first_true(~torch.isfinite(values))
+    if bad is not None:
+        raise MDPValidationError(
+            f"features{format_index(index[:, bad[0]])} = {values[bad].item()} is not finite"
+        )
+    if kind == "state":
+        return _sparse.csr_from_coo(index[0], index[1], values, (S, shape[1])), kind
+    rows = index[1] * S + index[0]
+    return _sparse.csr_from_coo(rows, index[2], values, (A * S, shape[2])), kind
