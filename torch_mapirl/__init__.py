@@ -19,8 +19,18 @@ from torch_mapirl.errors import (
     MapIRLError,
     MDPTypeError,
     MDPValidationError,
+    NonFiniteError,
     SolverError,
 )
+from torch_mapirl.likelihoods import (
+    BoltzmannLikelihood,
+    GameLikelihood,
+    Likelihood,
+    MaxEntLikelihood,
+    PolicyMatchingLikelihood,
+    ValueLikelihood,
+)
+from torch_mapirl.map import MAPResult, MAPStatus, StepInfo, default_optimizer, fit_map
 from torch_mapirl.mdp import (
     DenseLU,
     Factorization,
@@ -42,8 +52,21 @@ from torch_mapirl.mdp import (
     state_occupancy,
     value_iteration,
 )
+from torch_mapirl.posterior import LogPosterior
+from torch_mapirl.priors import GaussianPrior, LaplacePrior, Prior, UniformPrior
+from torch_mapirl.rewards import LinearReward, TabularReward
+from torch_mapirl.solve import CacheInfo, OptimalQ, optimal_q
 
 __version__ = "0.1.0"
+
+
+def __getattr__(name: str):
+    # TensorBoardLogger is imported lazily so that `import torch_mapirl` does not load tensorboard.
+    if name == "TensorBoardLogger":
+        from torch_mapirl.logger import TensorBoardLogger
+
+        return TensorBoardLogger
+    raise AttributeError(f"module 'torch_mapirl' has no attribute {name!r}")
 
 __all__ = [
     "__version__",
@@ -67,6 +90,28 @@ __all__ = [
     "PermutedFactorization",
     "factorize",
     "Demonstrations",
+    "OptimalQ",
+    "optimal_q",
+    "CacheInfo",
+    "LinearReward",
+    "TabularReward",
+    "Prior",
+    "UniformPrior",
+    "GaussianPrior",
+    "LaplacePrior",
+    "Likelihood",
+    "BoltzmannLikelihood",
+    "MaxEntLikelihood",
+    "PolicyMatchingLikelihood",
+    "ValueLikelihood",
+    "GameLikelihood",
+    "LogPosterior",
+    "fit_map",
+    "MAPResult",
+    "MAPStatus",
+    "StepInfo",
+    "default_optimizer",
+    "TensorBoardLogger",
     "metrics",
     "MapIRLError",
     "MDPValidationError",
@@ -74,5 +119,6 @@ __all__ = [
     "ArgumentError",
     "DemonstrationError",
     "SolverError",
+    "NonFiniteError",
     "ConvergenceWarning",
 ]

@@ -18,6 +18,7 @@ __all__ = [
     "ArgumentError",
     "DemonstrationError",
     "SolverError",
+    "NonFiniteError",
     "ConvergenceWarning",
 ]
 
@@ -44,6 +45,10 @@ class DemonstrationError(MapIRLError, ValueError):
 
 class SolverError(MapIRLError, RuntimeError):
     """A linear solve or an MDP solve failed (singular system, non-finite result)."""
+
+
+class NonFiniteError(MapIRLError, FloatingPointError):
+    """An objective or gradient became NaN or infinite during a fit; the message names the step."""
 
 
 class ConvergenceWarning(UserWarning):

@@ -96,20 +96,17 @@ def _finite_occupancy(mdp: TabularMDP, policy: Tensor, start: Tensor, horizon: i
         raise ArgumentError(f"horizon must be a positive int or None; got {horizon!r}")
     S, A = mdp.num_states, mdp.num_actions
     time_varying = (policy.dim() == 2 and policy.dtype in (torch.int32, torch.int64)) or policy.dim() == 3
-    if time_varying:
-        if policy.shape[0] != horizon:
-            raise ArgumentError(
-                f"a time-varying policy must have {horizon} steps to match horizon; "
-                f"got shape {tuple(policy.shape)}"
-            )
-        steps = [_as_probabilities(mdp, *check_policy(mdp, p)) for p in policy]
-    else:
-        steps = [_as_probabilities(mdp, *check_policy(mdp, policy))] * horizon
+    if time_varying and policy.shape[0] != horizon:
+        raise ArgumentError(
+            f"a time-varying policy must have {horizon} steps to match horizon; got shape {tuple(policy.shape)}"
+        )
+    probabilities = _as_probabilities(mdp, *check_policy(mdp, policy))  # validated once, all steps
+    steps = list(probabilities) if time_varying else [probabilities] * horizon
     distribution = start
     total = torch.zeros(S, A, dtype=mdp.dtype, device=mdp.device)
     weight = 1.0
-    for t, probabilities in enumerate(steps):
-        joint = distribution[:, None] * probabilities
+    for t, step in enumerate(steps):
+        joint = distribution[:, None] * step
         total.add_(joint, alpha=weight)
         if t + 1 < horizon:
             distribution = mdp.expected_previous(joint)

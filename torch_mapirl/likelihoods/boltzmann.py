@@ -1,0 +1,36 @@
+r"""The BIRL likelihood (Ramachandran & Amir 2007; Eq. 4, SPEC §3.1).
+
+``log P(X | R) = Σ_{s,a} n(s, a) [β Q*(s, a) − log Σ_b exp(β Q*(s, b))]``
+
+computed with a max-shifted log-softmax (stable for large ``β·Q``); the gradient flows through
+the adjoint of :class:`~torch_mapirl.OptimalQ`, i.e. ``c(s, a) = β[n(s, a) − p_β(a|s) Σ_b n(s, b)]``.
+"""
+
+from __future__ import annotations
+
+import torch
+from torch import Tensor
+
+from torch_mapirl.likelihoods.base import Likelihood
+
+__all__ = ["BoltzmannLikelihood"]
+
+
+class BoltzmannLikelihood(Likelihood):
+    """BIRL's Boltzmann likelihood of the demonstrated state-action counts.
+
+    Args:
+        mdp: The MDP.
+        demonstrations: Expert data; every step counts (SPEC §9.7).
+        beta: Boltzmann inverse temperature β (the authors' ``eta``).
+        **kwargs: ``optimal_q``, ``cache_size``, ``cache_mode`` (see :class:`Likelihood`).
+    """
+
+    def __init__(self, mdp, demonstrations, *, beta: float = 1.0, **kwargs) -> None:
+        super().__init__(mdp, demonstrations, beta=beta, **kwargs)
+        self.register_buffer("counts", demonstrations.counts(mdp))
+
+    def forward(self, reward: Tensor) -> Tensor:
+        q = self.optimal_q(reward)
+        log_policy = torch.log_softmax(self.beta * q, dim=-1)
+        return (self.counts * log_policy).sum(dim=(-2, -1))

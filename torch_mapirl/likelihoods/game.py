@@ -1,0 +1,57 @@
+r"""f_G: the MWAL game value (Syed & Schapire 2008; SPEC §3.3).
+
+``f_G(R) = min_i [V_i^{π*(R)} − V̂_i^E]`` with ``V_i^π = (Φᵀρ^π)_i``. It depends on ``R`` only
+through ``π*(R)``, so it is **piecewise constant and its gradient is zero almost everywhere**:
+it can be evaluated and compared inside the MAP framework, but gradient ascent cannot optimize
+it (use :mod:`torch_mapirl.baselines` MWAL for that). The returned tensor is connected to the
+reward with an exactly zero gradient so that it composes with other terms.
+"""
+
+from __future__ import annotations
+
+import torch
+from torch import Tensor
+
+from torch_mapirl.errors import ArgumentError
+from torch_mapirl.likelihoods.base import Likelihood
+from torch_mapirl.mdp.occupancy import state_action_occupancy
+from torch_mapirl.mdp._checks import check_reward
+
+__all__ = ["GameLikelihood"]
+
+
+class GameLikelihood(Likelihood):
+    """The MWAL game value as a likelihood ``exp(β f_G)``; zero gradient almost everywhere.
+
+    Args:
+        mdp: The MDP; must have features.
+        demonstrations: Expert data.
+        beta: β.
+        **kwargs: ``optimal_q``, ``cache_size``, ``cache_mode``.
+    """
+
+    def __init__(self, mdp, demonstrations, *, beta: float = 1.0, **kwargs) -> None:
+        if mdp.features is None:
+            raise ArgumentError("GameLikelihood needs an MDP with features")
+        super().__init__(mdp, demonstrations, beta=beta, **kwargs)
+        self.register_buffer("feature_expectations", demonstrations.feature_expectations(mdp))
+
+    def game_value(self, reward: Tensor) -> Tensor:
+        """``f_G(R)`` for one reward or a batch, without gradient."""
+        reward, state_only = check_reward(self.mdp, reward.detach())
+        batch = reward.shape[:-1] if state_only else reward.shape[:-2]
+        flat = reward.reshape(-1, *reward.shape[len(batch):])
+        values = []
+        with torch.no_grad():
+            for r in flat:
+                policy = self.optimal_q.policy(r)
+                occupancy = state_action_occupancy(self.mdp, policy)
+                gap = self.mdp.feature_expectations(occupancy) - self.feature_expectations
+                values.append(gap.min())
+        return torch.stack(values).reshape(batch)
+
+    def forward(self, reward: Tensor) -> Tensor:
+        value = self.beta * self.game_value(reward)
+        _, state_only = check_reward(self.mdp, reward)
+        anchor = reward.sum(dim=-1) if state_only else reward.sum(dim=(-2, -1))
+        return value.to(reward.dtype) + 0.0 * anchor

@@ -1,0 +1,113 @@
+r"""f_E: maximum (causal) entropy IRL (Ziebart et al. 2008; SPEC §3.5).
+
+Implemented as the MaxEnt dual ``f_E(R) = Σ ρ̂_E R − αᵀV_soft(R)``, whose gradient is the classic
+"empirical minus expected" visitation ``ρ̂_E − D_sa``, and ``log P(X | R) = β f_E``:
+
+* ``horizon="match_data"`` (default, SPEC variant (a)): ``H`` = the longest demonstration;
+  ``H`` soft backups from ``V_H = 0`` and the discounted forward pass ``Σ_{t<H} γ^t D_{sa,t}``, so
+  that ``D_sa`` and ``ρ̂_E`` carry the same discounting and horizon.
+* ``horizon="infinite"`` (variant (b), the authors' ``calLogLLH_MaxEnt.m``): the discounted soft
+  fixed point and ``D = (I − γT_πᵀ)^{-1}α``, compared with the finite-horizon ``ρ̂_E``. With 50-step
+  data at γ = 0.99 the totals differ (39.5 vs 100), which drives partition-feature weights to the
+  lower bound; it is offered to reproduce that behaviour, not as a default.
+* an int ``H``: a fixed finite horizon.
+
+Backups are log-space (``logsumexp`` with max shift). The value is the true dual, not the
+authors' ``log(a/b)`` expression, which is only meaningful through its gradient.
+"""
+
+from __future__ import annotations
+
+import torch
+from torch import Tensor
+from torch.autograd.function import once_differentiable
+
+from torch_mapirl.errors import ArgumentError
+from torch_mapirl.likelihoods.base import Likelihood, state_action
+from torch_mapirl.mdp._checks import check_reward
+from torch_mapirl.mdp.occupancy import state_action_occupancy
+from torch_mapirl.mdp.solvers import soft_value_iteration
+
+__all__ = ["MaxEntLikelihood"]
+
+
+class MaxEntLikelihood(Likelihood):
+    """The maximum-entropy likelihood ``exp(β f_E)``.
+
+    Args:
+        mdp: The MDP (its ``initial`` is α).
+        demonstrations: Expert data.
+        beta: β.
+        horizon: ``"match_data"``, ``"infinite"`` or a positive int.
+    """
+
+    uses_optimal_q = False
+
+    def __init__(self, mdp, demonstrations, *, beta: float = 1.0, horizon="match_data", **kwargs) -> None:
+        super().__init__(mdp, demonstrations, beta=beta, **kwargs)
+        if horizon == "match_data":
+            self.horizon = int(demonstrations.lengths.max())
+        elif horizon == "infinite":
+            self.horizon = None
+        elif isinstance(horizon, int) and not isinstance(horizon, bool) and horizon >= 1:
+            self.horizon = horizon
+        else:
+            raise ArgumentError(f"horizon must be 'match_data', 'infinite' or a positive int; got {horizon!r}")
+        self.register_buffer("occupancy", demonstrations.occupancy(mdp))
+
+    def soft_value(self, reward: Tensor) -> Tensor:
+        """``αᵀV_soft(R)``, differentiable with gradient ``D_sa``."""
+        return _SoftValue.apply(reward, self)
+
+    def expected_occupancy(self, reward: Tensor) -> Tensor:
+        """``D_sa``: the soft-optimal policy's discounted state-action occupancy ``(S, A)``."""
+        return _expected_occupancy(self, *_soft_policy(self, reward.detach()))
+
+    def forward(self, reward: Tensor) -> Tensor:
+        _, state_only = check_reward(self.mdp, reward)
+        sa_reward = state_action(reward, self.mdp.num_actions, state_only)
+        empirical = (self.occupancy * sa_reward).sum(dim=(-2, -1))
+        return self.beta * (empirical - self.soft_value(reward))
+
+    def extra_repr(self) -> str:
+        horizon = "infinite" if self.horizon is None else self.horizon
+        return super().extra_repr() + f", horizon={horizon}"
+
+
+def _soft_policy(likelihood: MaxEntLikelihood, reward: Tensor):
+    """Soft values and the (time-varying) log policy for every batch element."""
+    result = soft_value_iteration(likelihood.mdp, reward, horizon=likelihood.horizon)
+    start = result.values if likelihood.horizon is None else result.values[..., 0, :]
+    return start, result.log_policy
+
+
+def _expected_occupancy(likelihood: MaxEntLikelihood, start_values: Tensor, log_policy: Tensor) -> Tensor:
+    mdp, horizon = likelihood.mdp, likelihood.horizon
+    policy = log_policy.exp()
+    tail = 2 if horizon is None else 3
+    batch = policy.shape[: policy.dim() - tail]
+    flat = policy.reshape(-1, *policy.shape[policy.dim() - tail:])
+    occupancies = [state_action_occupancy(mdp, p, horizon=horizon) for p in flat]
+    return torch.stack(occupancies).reshape(*batch, mdp.num_states, mdp.num_actions)
+
+
+class _SoftValue(torch.autograd.Function):
+    """``R ↦ αᵀV_soft(R)`` with backward ``∂/∂R = D_sa`` (the expected visitation)."""
+
+    @staticmethod
+    def forward(ctx, reward: Tensor, likelihood: MaxEntLikelihood):
+        reward_, state_only = check_reward(likelihood.mdp, reward.detach())
+        start_values, log_policy = _soft_policy(likelihood, reward_)
+        ctx.likelihood, ctx.state_only, ctx.dtype = likelihood, state_only, reward.dtype
+        ctx.save_for_backward(start_values, log_policy)
+        return (start_values @ likelihood.mdp.initial).to(reward.dtype)
+
+    @staticmethod
+    @once_differentiable
+    def backward(ctx, grad_output: Tensor):
+        start_values, log_policy = ctx.saved_tensors
+        occupancy = _expected_occupancy(ctx.likelihood, start_values, log_policy)
+        grad = grad_output.to(occupancy.dtype)[..., None, None] * occupancy
+        if ctx.state_only:
+            grad = grad.sum(-1)
+        return grad.to(ctx.dtype), None

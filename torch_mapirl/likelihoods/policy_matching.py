@@ -1,0 +1,43 @@
+r"""Policy matching f_J (Neu & Szepesvári 2007; SPEC §3.4).
+
+``f_J(R) = −Σ_{s,a} μ̂_E(s) (J(s, a; R) − π̂_E(s, a))²`` with ``J = softmax_a(β_J Q*)``, and
+``log P(X | R) = β f_J``. PlainPM is this likelihood under the uniform prior.
+"""
+
+from __future__ import annotations
+
+import torch
+from torch import Tensor
+
+from torch_mapirl.likelihoods.base import Likelihood, check_positive
+
+__all__ = ["PolicyMatchingLikelihood"]
+
+
+class PolicyMatchingLikelihood(Likelihood):
+    """Squared distance between the Boltzmann policy of ``Q*`` and the empirical policy.
+
+    Args:
+        mdp: The MDP.
+        demonstrations: Expert data.
+        beta: β multiplying f_J in ``exp(β f_J)``.
+        policy_beta: β_J inside the softmax ``J = softmax(β_J Q*)`` (the authors' ``eta = 1``).
+        **kwargs: ``optimal_q``, ``cache_size``, ``cache_mode``.
+    """
+
+    def __init__(self, mdp, demonstrations, *, beta: float = 1.0, policy_beta: float = 1.0, **kwargs) -> None:
+        super().__init__(mdp, demonstrations, beta=beta, **kwargs)
+        self.policy_beta = check_positive(policy_beta, "policy_beta")
+        self.register_buffer("visitation", demonstrations.visitation(mdp))
+        self.register_buffer("empirical_policy", demonstrations.empirical_policy(mdp))
+
+    def boltzmann_policy(self, reward: Tensor) -> Tensor:
+        """``J(s, a; R) = softmax_a(β_J Q*(s, a))``."""
+        return torch.softmax(self.policy_beta * self.optimal_q(reward), dim=-1)
+
+    def forward(self, reward: Tensor) -> Tensor:
+        gap = self.boltzmann_policy(reward) - self.empirical_policy
+        return -self.beta * (self.visitation[:, None] * gap * gap).sum(dim=(-2, -1))
+
+    def extra_repr(self) -> str:
+        return super().extra_repr() + f", policy_beta={self.policy_beta}"

@@ -1,0 +1,53 @@
+r"""f_V: Ng & Russell's value gap from trajectories, and MMP (SPEC §3.2).
+
+``f_V(R) = V̂^E(R) − V*(α; R) = Σ ρ̂_E R − αᵀV*(R)`` is concave and normally ≤ 0 (the
+empirical value is a truncated, hence low, estimate). The likelihood term is
+``β·(−ξ^q)`` with the MMP slack ``ξ = max(0, −f_V)``, q ∈ {1, 2}: MMP without the loss function
+is MAP with this likelihood and a Gaussian prior with σ² = 1/λ. Unlike the authors'
+``calLogLLH_MMP.m`` it holds no prior term (that belongs to the prior) and q = 2 keeps its
+factor 2 in the gradient.
+"""
+
+from __future__ import annotations
+
+import torch
+from torch import Tensor
+
+from torch_mapirl.errors import ArgumentError
+from torch_mapirl.likelihoods.base import Likelihood, state_action
+from torch_mapirl.mdp._checks import check_reward
+
+__all__ = ["ValueLikelihood"]
+
+
+class ValueLikelihood(Likelihood):
+    """The (MMP) value-gap likelihood ``exp(−β ξ^q)``.
+
+    Args:
+        mdp: The MDP (its ``initial`` is α).
+        demonstrations: Expert data (discounted with the MDP's γ).
+        beta: β.
+        power: Slack power q ∈ {1, 2}.
+        **kwargs: ``optimal_q``, ``cache_size``, ``cache_mode``.
+    """
+
+    def __init__(self, mdp, demonstrations, *, beta: float = 1.0, power: int = 1, **kwargs) -> None:
+        super().__init__(mdp, demonstrations, beta=beta, **kwargs)
+        if power not in (1, 2) or isinstance(power, bool):
+            raise ArgumentError(f"power must be 1 or 2; got {power!r}")
+        self.power = power
+        self.register_buffer("occupancy", demonstrations.occupancy(mdp))
+
+    def value_gap(self, reward: Tensor) -> Tensor:
+        """``f_V(R) = Σ ρ̂_E R − αᵀV*(R)``."""
+        _, state_only = check_reward(self.mdp, reward)
+        _, values = self.optimal_q(reward, return_values=True)
+        empirical = (self.occupancy * state_action(reward, self.mdp.num_actions, state_only)).sum(dim=(-2, -1))
+        return empirical - values @ self.mdp.initial
+
+    def forward(self, reward: Tensor) -> Tensor:
+        slack = torch.clamp(-self.value_gap(reward), min=0.0)
+        return -self.beta * slack**self.power
+
+    def extra_repr(self) -> str:
+        return super().extra_repr() + f", power={self.power}"

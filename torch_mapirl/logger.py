@@ -1,0 +1,125 @@
+r"""TensorBoard logging of MAP fits (the only module that imports tensorboard).
+
+:class:`TensorBoardLogger` is a :func:`~torch_mapirl.fit_map` callback writing the tags of
+DESIGN §5: ``train/log_posterior``, ``train/log_likelihood``, ``train/log_prior``,
+``train/grad_norm``, ``solver/cache_hit_rate``, ``solver/solves`` and, when the true weight is
+known, ``eval/reward_error`` (‖w* − w^L‖₂), ``eval/value_loss`` (V* − V^L) and
+``eval/policy_disagreement``; hyperparameters and final metrics go to the HParams tab at the end.
+"""
+
+from __future__ import annotations
+
+import os
+
+import torch
+from torch import Tensor
+
+from torch_mapirl import metrics
+from torch_mapirl.errors import ArgumentError
+from torch_mapirl.map import MAPResult, StepInfo
+from torch_mapirl.mdp.solvers import policy_iteration
+
+__all__ = ["TensorBoardLogger"]
+
+
+class TensorBoardLogger:
+    """Write a fit's progress to TensorBoard event files under ``log_dir``.
+
+    Args:
+        log_dir: Directory of the event files (created).
+        true_weight: The true θ (``w*``); enables the ``eval/`` tags.
+        true_reward: The true reward; derived from ``true_weight`` through the reward model's
+            features when omitted (works for :class:`~torch_mapirl.LinearReward`).
+        every: Log every this many steps (the first and last step are always logged).
+        eval_every: Compute the ``eval/`` metrics (each costs an MDP solve) every this many steps.
+        hparams: Hyperparameters to record at the end.
+    """
+
+    def __init__(
+        self,
+        log_dir: str | os.PathLike,
+        *,
+        true_weight: Tensor | None = None,
+        true_reward: Tensor | None = None,
+        every: int = 1,
+        eval_every: int = 10,
+        hparams: dict | None = None,
+    ) -> None:
+        from torch.utils.tensorboard import SummaryWriter
+
+        for name, value in (("every", every), ("eval_every", eval_every)):
+            if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+                raise ArgumentError(f"{name} must be an int >= 1; got {value!r}")
+        self.log_dir = os.fspath(log_dir)
+        self.writer = SummaryWriter(self.log_dir)
+        self.true_weight = None if true_weight is None else torch.as_tensor(true_weight).detach()
+        self.true_reward = None if true_reward is None else torch.as_tensor(true_reward).detach()
+        self.every, self.eval_every = every, eval_every
+        self.hparams = dict(hparams or {})
+        self._true_value: float | None = None
+        self._last: StepInfo | None = None
+        self._written: set[tuple[str, int]] = set()
+        self.last_eval: dict[str, float] = {}
+
+    def evaluate(self, info: StepInfo) -> dict[str, float]:
+        """The ``eval/`` metrics at the current θ (empty without a true weight or reward)."""
+        posterior = info.posterior
+        mdp = posterior.likelihood.mdp
+        out: dict[str, float] = {}
+        weight = posterior.theta().detach()
+        if self.true_weight is not None:
+            out["reward_error"] = metrics.reward_error(self.true_weight, weight)
+        truth = self.true_reward
+        if truth is None and self.true_weight is not None and hasattr(posterior.reward_model, "reward_at"):
+            with torch.no_grad():
+                truth = posterior.reward_model.reward_at(self.true_weight)
+        if truth is not None:
+            with torch.no_grad():
+                learned = posterior.reward_model().detach()
+            if self._true_value is None:
+                self._true_value = float(mdp.initial @ policy_iteration(mdp, truth.to(mdp.dtype)).values)
+            out["value_loss"] = metrics.value_loss(mdp, truth, learned, true_value=self._true_value)
+            out["policy_disagreement"] = metrics.policy_disagreement(mdp, truth, learned)
+        return out
+
+    def __call__(self, info: StepInfo) -> bool:
+        self._last = info
+        if info.step % self.every == 0:
+            self._write_training(info)
+        if info.step % self.eval_every == 0:
+            self._write_eval(info)
+        return False
+
+    def _write_training(self, info: StepInfo) -> None:
+        if ("train", info.step) in self._written:
+            return
+        self._written.add(("train", info.step))
+        w = self.writer
+        w.add_scalar("train/log_posterior", info.log_posterior, info.step)
+        w.add_scalar("train/log_likelihood", info.log_likelihood, info.step)
+        w.add_scalar("train/log_prior", info.log_prior, info.step)
+        w.add_scalar("train/grad_norm", info.grad_norm, info.step)
+        cache = info.cache_info
+        if cache is not None:
+            w.add_scalar("solver/cache_hit_rate", cache.hit_rate, info.step)
+            w.add_scalar("solver/solves", cache.solves, info.step)
+
+    def _write_eval(self, info: StepInfo) -> None:
+        if ("eval", info.step) in self._written:
+            return
+        self._written.add(("eval", info.step))
+        self.last_eval = self.evaluate(info)
+        for name, value in self.last_eval.items():
+            self.writer.add_scalar(f"eval/{name}", value, info.step)
+
+    def on_end(self, result: MAPResult) -> None:
+        """Log the final step and the hyperparameters with the final metrics; close the writer."""
+        if self._last is not None:
+            self._write_training(self._last)
+            self._write_eval(self._last)
+        final = {"hparam/log_posterior": result.log_posterior, "hparam/steps": result.steps}
+        final.update({f"hparam/{k}": v for k, v in self.last_eval.items()})
+        hparams = {k: v if isinstance(v, (int, float, str, bool)) else str(v) for k, v in self.hparams.items()}
+        self.writer.add_hparams(hparams, final, run_name=".")
+        self.writer.flush()
+        self.writer.close()

@@ -1,0 +1,300 @@
+r"""Differentiable optimal action values ``Q*(R)`` with the reward-optimality-region cache.
+
+This is Algorithm 1 of the paper (SPEC §2, §3, §5) as a ``torch.autograd.Function``:
+
+* **Region test (Corollary 1).** ``π`` is optimal for ``R`` iff ``Q^π(s, a) ≤ V^π(s)`` for all
+  ``(s, a)``. With a cached factorization of ``I − γT^π`` the test costs one solve and one
+  sparse mat-vec; ``H^π`` is never formed. Ties within ``1e-9·max(1, max|Q|)`` count as inside.
+* **Hit.** The reward lies in a cached region: ``Q* = Q^π(R)`` comes from that solve, and no
+  MDP is solved. The cache is scanned most-recently-used first, at most ``scan_limit`` regions.
+* **Miss.** Policy iteration, warm-started from the greedy improvement of the least-violated
+  region just tested (one improvement step already paid for), and its ⟨π, factorization⟩ is
+  stored in a bounded LRU.
+* **Backward (Theorem 3, adjoint form).** For ``c = ∂L/∂Q``: ``y = (I − γT^π)^{-T}(γ Tᵀ c)``
+  and ``∂L/∂R = c + (E^π)ᵀ y``: one transposed solve with the region's own factorization.
+
+The three modes of :class:`OptimalQ` give bit-identical values and gradients (away from region
+boundaries, where ``Q*`` is differentiable): ``"cached"`` (the region cache), ``"warm"``
+(policy iteration warm-started from the previous policy, no cache) and ``"cold"`` (policy
+iteration from scratch at every call: the paper's baseline).
+"""
+
+from __future__ import annotations
+
+from collections import OrderedDict
+from dataclasses import dataclass
+
+import torch
+from torch import Tensor, nn
+from torch.autograd.function import once_differentiable
+
+from torch_mapirl.errors import ArgumentError
+from torch_mapirl.mdp._checks import check_reward, tie_tolerance
+from torch_mapirl.mdp.linalg import Factorization
+from torch_mapirl.mdp.solvers import _policy_reward, _q, greedy_policy, policy_iteration
+from torch_mapirl.mdp.tabular import TabularMDP
+
+__all__ = ["OptimalQ", "optimal_q", "RegionCache", "Region", "CacheInfo", "CACHE_MODES"]
+
+CACHE_MODES = ("cached", "warm", "cold")
+
+
+@dataclass
+class Region:
+    """One reward-optimality region: a policy and the factorization of its ``I − γT^π``."""
+
+    policy: Tensor
+    factorization: Factorization
+    key: bytes
+
+
+@dataclass(frozen=True)
+class CacheInfo:
+    """Counters of an :class:`OptimalQ`.
+
+    Attributes:
+        hits: Evaluations answered from a cached region (no MDP solve).
+        misses: Evaluations that ran policy iteration.
+        solves: Policy-iteration runs (equal to ``misses``).
+        factorizations: Factorizations of ``I − γT^π`` made by those runs.
+        tests: Region tests performed (each one solve with a cached factorization).
+        regions: Regions currently held.
+        capacity: Maximum regions held (0 when the cache is off).
+    """
+
+    hits: int
+    misses: int
+    solves: int
+    factorizations: int
+    tests: int
+    regions: int
+    capacity: int
+
+    @property
+    def hit_rate(self) -> float:
+        """``hits / (hits + misses)``, 0 before the first evaluation."""
+        total = self.hits + self.misses
+        return self.hits / total if total else 0.0
+
+
+class RegionCache:
+    """A bounded LRU of :class:`Region` entries keyed by the policy's bytes.
+
+    Args:
+        capacity: Most regions kept; the least recently used is dropped beyond it.
+    """
+
+    def __init__(self, capacity: int) -> None:
+        self.capacity = capacity
+        self._entries: OrderedDict[bytes, Region] = OrderedDict()
+
+    def __len__(self) -> int:
+        return len(self._entries)
+
+    def most_recent(self, limit: int) -> list[Region]:
+        """Up to ``limit`` regions, most recently used first."""
+        out = []
+        for key in reversed(self._entries):
+            if len(out) == limit:
+                break
+            out.append(self._entries[key])
+        return out
+
+    def touch(self, region: Region) -> None:
+        """Mark a region as most recently used."""
+        self._entries.move_to_end(region.key)
+
+    def insert(self, region: Region) -> Region:
+        """Add a region (or refresh an equal one already held); returns the held entry."""
+        held = self._entries.get(region.key)
+        if held is not None:
+            self._entries.move_to_end(region.key)
+            return held
+        self._entries[region.key] = region
+        while len(self._entries) > self.capacity:
+            self._entries.popitem(last=False)
+        return region
+
+    def clear(self) -> None:
+        self._entries.clear()
+
+
+def _key(policy: Tensor) -> bytes:
+    return policy.to(torch.int16 if policy.max() < 2**15 else torch.int64).cpu().numpy().tobytes()
+
+
+class OptimalQ(nn.Module):
+    r"""Differentiable ``Q*`` (and ``V*``) of an MDP as a module with a region cache.
+
+    Args:
+        mdp: The MDP.
+        cache_size: Regions kept in the LRU (``mode="cached"`` only).
+        mode: ``"cached"``, ``"warm"`` or ``"cold"`` (see the module docstring).
+        scan_limit: Regions tested per evaluation before giving up and solving.
+        backend: Linear-solve backend of policy iteration.
+
+    Example:
+        >>> q_star = OptimalQ(mdp)
+        >>> reward = mdp.linear_reward(weight)        # weight requires grad
+        >>> q = q_star(reward)                         # (S, A); backward runs one adjoint solve
+        >>> q, v = q_star(reward, return_values=True)
+        >>> q_star.cache_info().hit_rate
+    """
+
+    def __init__(
+        self,
+        mdp: TabularMDP,
+        cache_size: int = 64,
+        *,
+        mode: str = "cached",
+        scan_limit: int = 4,
+        backend: str = "auto",
+    ) -> None:
+        super().__init__()
+        if mode not in CACHE_MODES:
+            raise ArgumentError(f"mode must be one of {CACHE_MODES}; got {mode!r}")
+        for name, value, minimum in (("cache_size", cache_size, 1), ("scan_limit", scan_limit, 1)):
+            if isinstance(value, bool) or not isinstance(value, int) or value < minimum:
+                raise ArgumentError(f"{name} must be an int >= {minimum}; got {value!r}")
+        self.mdp = mdp
+        self.mode = mode
+        self.scan_limit = scan_limit
+        self.backend = backend
+        self.cache = RegionCache(cache_size if mode == "cached" else 0)
+        self._previous: Tensor | None = None
+        self._counts = dict.fromkeys(("hits", "misses", "solves", "factorizations", "tests"), 0)
+
+    def forward(self, reward: Tensor, *, return_values: bool = False):
+        """``Q*(R)`` of shape ``(..., S, A)`` for a reward ``(..., S)`` or ``(..., S, A)``.
+
+        Args:
+            reward: The reward; gradients flow back to it through the adjoint solve.
+            return_values: Also return ``V*`` of shape ``(..., S)``.
+
+        Returns:
+            ``q`` or ``(q, values)``, in the MDP's dtype.
+        """
+        q, values = _OptimalQ.apply(reward, self)
+        return (q, values) if return_values else q
+
+    def policy(self, reward: Tensor) -> Tensor:
+        """The optimal policy ``(..., S)`` that the last solve or hit for ``reward`` used."""
+        with torch.no_grad():
+            return self._solve_all(reward)[2]
+
+    def cache_info(self) -> CacheInfo:
+        """Hits, misses, solves, factorizations, region tests and regions held."""
+        return CacheInfo(**self._counts, regions=len(self.cache), capacity=self.cache.capacity)
+
+    def cache_clear(self) -> None:
+        """Drop every region and reset the counters."""
+        self.cache.clear()
+        self._previous = None
+        self._counts = dict.fromkeys(self._counts, 0)
+
+    def extra_repr(self) -> str:
+        return f"mode={self.mode!r}, cache_size={self.cache.capacity}, scan_limit={self.scan_limit}"
+
+    # ------------------------------------------------------------------ the solve
+    def _solve_all(self, reward: Tensor):
+        """Solve every batch element; returns (q, values, policies, regions, state_only)."""
+        reward, state_only = check_reward(self.mdp, reward.detach())
+        batch = reward.shape[:-1] if state_only else reward.shape[:-2]
+        flat = reward.reshape(-1, *reward.shape[len(batch):])
+        outputs = [self._solve_one(r, state_only) for r in flat]
+        S, A = self.mdp.num_states, self.mdp.num_actions
+        q = torch.stack([o[0] for o in outputs]).reshape(*batch, S, A)
+        values = torch.stack([o[1] for o in outputs]).reshape(*batch, S)
+        policies = torch.stack([o[2].policy for o in outputs]).reshape(*batch, S)
+        return q, values, policies, [o[2] for o in outputs], state_only
+
+    def _solve_one(self, reward: Tensor, state_only: bool) -> tuple[Tensor, Tensor, Region]:
+        rtol = tie_tolerance(self.mdp.dtype)
+        start = None
+        if self.mode == "cached":
+            best_violation = None
+            for region in self.cache.most_recent(self.scan_limit):
+                self._counts["tests"] += 1
+                q, values = _evaluate(self.mdp, region, reward, state_only)
+                scale = max(1.0, float(q.abs().max()))
+                violation = float((q - values[:, None]).max())
+                if violation <= rtol * scale:
+                    self._counts["hits"] += 1
+                    self.cache.touch(region)
+                    return q, values, region
+                if best_violation is None or violation < best_violation:
+                    # the greedy step from this region is the first policy-iteration step
+                    best_violation, start = violation, greedy_policy(q, current=region.policy)
+        elif self.mode == "warm":
+            start = self._previous
+        self._counts["misses"] += 1
+        self._counts["solves"] += 1
+        result = policy_iteration(self.mdp, reward, initial_policy=start, backend=self.backend)
+        self._counts["factorizations"] += result.iterations
+        region = Region(result.policy, result.factorization, _key(result.policy))
+        if self.mode == "cached":
+            held = self.cache.insert(region)
+            if held is not region:  # an equal region was held but not scanned: reuse its factors
+                return (*_evaluate(self.mdp, held, reward, state_only), held)
+        self._previous = result.policy
+        return result.q, result.values, region
+
+
+def _evaluate(mdp: TabularMDP, region: Region, reward: Tensor, state_only: bool) -> tuple[Tensor, Tensor]:
+    """``(Q^π(R), V^π(R))`` with the region's factorization (exactly as policy iteration does)."""
+    values = region.factorization.solve(_policy_reward(reward, state_only, region.policy, True))
+    return _q(mdp, reward, state_only, values), values
+
+
+class _OptimalQ(torch.autograd.Function):
+    """``reward ↦ (Q*, V*)`` with the adjoint backward of SPEC §3."""
+
+    @staticmethod
+    def forward(ctx, reward: Tensor, solver: OptimalQ):
+        q, values, _, regions, state_only = solver._solve_all(reward)
+        ctx.solver, ctx.regions, ctx.state_only = solver, regions, state_only
+        ctx.reward_dtype = reward.dtype
+        return q, values
+
+    @staticmethod
+    @once_differentiable
+    def backward(ctx, grad_q: Tensor | None, grad_values: Tensor | None):
+        mdp: TabularMDP = ctx.solver.mdp
+        S, A = mdp.num_states, mdp.num_actions
+        reference = grad_q if grad_q is not None else grad_values
+        batch = reference.shape[:-2] if grad_q is not None else reference.shape[:-1]
+        count = len(ctx.regions)
+        c_all = (
+            torch.zeros(count, S, A, dtype=mdp.dtype, device=mdp.device)
+            if grad_q is None
+            else grad_q.reshape(count, S, A).to(mdp.dtype).clone()
+        )
+        v_all = None if grad_values is None else grad_values.reshape(count, S).to(mdp.dtype)
+        states = torch.arange(S, device=mdp.device)
+        grads = []
+        for index, region in enumerate(ctx.regions):
+            c = c_all[index]
+            if v_all is not None:  # V(s) = Q(s, π(s)), so its cotangent joins c there
+                c[states, region.policy] += v_all[index]
+            y = region.factorization.solve(mdp.expected_previous(c).mul_(mdp.discount), transpose=True)
+            c[states, region.policy] += y
+            grads.append(c.sum(-1) if ctx.state_only else c)
+        tail = (S,) if ctx.state_only else (S, A)
+        grad_reward = torch.stack(grads).reshape(*batch, *tail).to(ctx.reward_dtype)
+        return grad_reward, None
+
+
+def optimal_q(mdp: TabularMDP, reward: Tensor, *, return_values: bool = False, mode: str = "cold"):
+    """Functional form of :class:`OptimalQ` without a persistent cache (one-off calls).
+
+    Args:
+        mdp: The MDP.
+        reward: ``(..., S)`` or ``(..., S, A)``.
+        return_values: Also return ``V*``.
+        mode: ``"cold"`` (default) or ``"cached"``; a fresh module is made for every call,
+            so a cache only helps within a batch.
+
+    Returns:
+        ``q`` or ``(q, values)``, differentiable with respect to ``reward``.
+    """
+    return OptimalQ(mdp, mode=mode)(reward, return_values=return_values)
