@@ -47,8 +47,8 @@ class SolverError(MapIRLError, RuntimeError):
     """A linear solve or an MDP solve failed (singular system, non-finite result)."""
 
 
-class NonFiniteError(MapIRLError, FloatingPointError):
-    """An objective or gradient became NaN or infinite during a fit; the message names the step."""
+class NonFiniteError(MapIRLError, ValueError, FloatingPointError):
+    """A reward, objective or gradient is NaN or infinite; during a fit the message names the step."""
 
 
 class ConvergenceWarning(UserWarning):

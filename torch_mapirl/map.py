@@ -23,7 +23,7 @@ from dataclasses import dataclass, field
 import torch
 from torch import Tensor
 
-from torch_mapirl.errors import ArgumentError, NonFiniteError
+from torch_mapirl.errors import ArgumentError, MapIRLError, NonFiniteError
 from torch_mapirl.posterior import LogPosterior, flat_parameters
 from torch_mapirl.solve import CacheInfo
 
@@ -162,8 +162,10 @@ def fit_map(
         callback: Called with a :class:`StepInfo` at step 0 and after every step; returning
             ``True`` stops the fit. An object with an ``on_end(result)`` method also gets the
             result (as :class:`~torch_mapirl.TensorBoardLogger` does).
-        checkpoint: Path of a checkpoint file. If it exists, the fit resumes from it; it is
-            rewritten atomically every ``checkpoint_every`` steps and at the end.
+        checkpoint: Path of a checkpoint file. If it exists, the fit resumes from it (a fit
+            that had converged is only reloaded; one stopped by ``max_steps`` continues when
+            ``max_steps`` is now larger); it is rewritten atomically every ``checkpoint_every``
+            steps and at the end.
         checkpoint_every: Steps between checkpoints.
         project: Clamp θ into the prior's box after every step.
 
@@ -188,6 +190,8 @@ def fit_map(
     step, history, elapsed, status = 0, [], 0.0, None
     if checkpoint is not None and os.path.exists(checkpoint):
         step, history, elapsed, status = _load_checkpoint(checkpoint, posterior, optimizer, parameters)
+        if status == MAPStatus.MAX_STEPS.value and step < max_steps:
+            status = None  # a step-limited fit asked to go further: continue it
     if status is not None:  # the checkpointed fit had finished
         _project(parameters, bounds)
         info = _evaluate(objective, posterior, parameters, bounds, step, elapsed)
@@ -285,7 +289,12 @@ def _project(parameters, bounds) -> None:
 
 
 def _evaluate(objective, posterior, parameters, bounds, step, elapsed) -> StepInfo:
-    loss = objective()
+    try:
+        loss = objective()
+    except NonFiniteError as error:
+        raise NonFiniteError(f"the log posterior is not finite at step {step}: {error}") from error
+    except MapIRLError as error:
+        raise type(error)(f"evaluating the log posterior failed at step {step}: {error}") from error
     grads = [torch.zeros_like(p) if p.grad is None else p.grad for p in parameters]
     if not torch.isfinite(loss) or not all(bool(torch.isfinite(g).all()) for g in grads):
         bad = "objective" if not torch.isfinite(loss) else "gradient"

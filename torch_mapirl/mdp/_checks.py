@@ -5,7 +5,7 @@ from __future__ import annotations
 import torch
 from torch import Tensor
 
-from torch_mapirl.errors import ArgumentError, MDPTypeError
+from torch_mapirl.errors import ArgumentError, MDPTypeError, NonFiniteError
 
 # Relative tolerance for ties between actions and for the optimality-region test (SPEC §2):
 # differences below rel·max(1, |values|) are rounding, not preference.
@@ -34,12 +34,15 @@ def check_reward(mdp, reward: Tensor, name: str = "reward") -> tuple[Tensor, boo
     shape = tuple(reward.shape)
     reward = reward.to(device=mdp.device, dtype=mdp.dtype)
     if len(shape) >= 2 and shape[-2:] == (S, A):
-        return reward, False
-    if len(shape) >= 1 and shape[-1] == S:
-        return reward, True
-    raise ArgumentError(
-        f"{name} must have shape (..., {S}) or (..., {S}, {A}) for this MDP; got {shape}"
-    )
+        state_only = False
+    elif len(shape) >= 1 and shape[-1] == S:
+        state_only = True
+    else:
+        raise ArgumentError(f"{name} must have shape (..., {S}) or (..., {S}, {A}) for this MDP; got {shape}")
+    if not bool(torch.isfinite(reward).all()):
+        bad = tuple(int(i) for i in (~torch.isfinite(reward)).nonzero()[0])
+        raise NonFiniteError(f"{name}{list(bad)} = {reward[bad].item()} is not finite")
+    return reward, state_only
 
 
 def check_policy(mdp, policy: Tensor, name: str = "policy") -> tuple[Tensor, bool]:
