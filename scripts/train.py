@@ -1,49 +1,89 @@
-"""The main job (interim): solve the default gridworld and report its optimal value.
+"""The main job: one MAP fit with TensorBoard logs and the paper's metrics.
 
-Draws the true block weights w* ~ N(0, 0.1²) truncated to |w| ≤ 1 from ``--seed`` (SPEC §7.2),
-solves the MDP exactly with policy iteration, samples the expert's demonstrations and prints
-what a MAP fit will start from. It becomes the MAP-B-G fit once the MAP core lands.
+Default: MAP-B-G on the 24×24 gridworld with 36 block features (SPEC §7.2): a fresh true
+weight and 10×50 expert demonstrations from ``--seed``, the true truncated Gaussian prior, the
+BIRL likelihood, L-BFGS with projection onto the box, and the region cache. Writes
+``runs/<experiment>/<env>/<algorithm>/seed<k>/`` (TensorBoard events, config.json, metrics.csv,
+summary.json) and prints ‖w*−w^L‖₂, V*−V^L, policy disagreement, cache hit rate and time.
+
+    python scripts/train.py                         # MAP-B-G, 24×24, d = 36
+    python scripts/train.py --likelihood maxent --prior uniform --size 32 --block 2
+    python scripts/train.py --env chain --beta 1.1 --json
+    tensorboard --logdir runs
 """
 
 from __future__ import annotations
 
 import argparse
 import json
-import time
 
-import torch
+from torch_mapirl.experiments.problems import ALGORITHM_LETTERS
+from torch_mapirl.experiments.train import DEFAULTS, OPTIMIZERS, train
+from torch_mapirl.solve import CACHE_MODES
 
-import torch_mapirl as mi
-from torch_mapirl import envs
+PAPER_MAP_B_G = {"24x24-d36": (0.83, 0.16), "24x24-d144": (1.30, 0.45), "24x24-d576": (2.40, 0.40),
+                 "32x32-d64": (0.94, 0.41), "32x32-d256": (1.62, 0.77), "32x32-d1024": (3.17, 0.87)}
 
 
-def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--size", type=int, default=24, help="grid side N")
-    parser.add_argument("--block", type=int, default=4, help="feature block side M")
-    parser.add_argument("--seed", type=int, default=0, help="seed of the true weights and the data")
-    parser.add_argument("--trajectories", type=int, default=10)
-    parser.add_argument("--horizon", type=int, default=50)
-    parser.add_argument("--json", action="store_true", help="print a JSON summary as the last line")
-    args = parser.parse_args()
+def parse(argv=None) -> argparse.Namespace:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0],
+                                formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+    p.add_argument("--env", choices=["gridworld", "chain"], default=DEFAULTS["env"])
+    p.add_argument("--size", type=int, default=DEFAULTS["size"], help="gridworld side N")
+    p.add_argument("--block", type=int, default=DEFAULTS["block"], help="feature block side M (d = (N/M)²)")
+    p.add_argument("--likelihood", choices=sorted(ALGORITHM_LETTERS["likelihood"]), default=DEFAULTS["likelihood"])
+    p.add_argument("--prior", choices=sorted(ALGORITHM_LETTERS["prior"]), default=DEFAULTS["prior"])
+    p.add_argument("--beta", type=float, default=DEFAULTS["beta"], help="likelihood confidence β")
+    p.add_argument("--optimizer", choices=sorted(OPTIMIZERS), default=DEFAULTS["optimizer"])
+    p.add_argument("--lr", type=float, default=None, help="learning rate (optimizer default when omitted)")
+    p.add_argument("--steps", type=int, default=DEFAULTS["steps"], help="step limit")
+    p.add_argument("--seed", type=int, default=DEFAULTS["seed"], help="seed of w* and the demonstrations")
+    p.add_argument("--seeds", type=int, default=1,
+                   help="run this many training sets (seeds seed..seed+n-1) and report their means")
+    p.add_argument("--log-dir", default=DEFAULTS["log_dir"], help="runs root")
+    p.add_argument("--experiment", default=DEFAULTS["experiment"], help="experiment name in the runs path")
+    p.add_argument("--cache", choices=CACHE_MODES, default=DEFAULTS["cache"],
+                   help="Q* solve mode: region cache, warm-started or cold policy iteration")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar even on a terminal")
+    p.add_argument("--json", action="store_true", help="print the summary as one JSON object on the last line")
+    return p.parse_args(argv)
 
-    generator = torch.Generator().manual_seed(args.seed)
-    mdp = envs.gridworld_mdp(args.size, args.block)
-    weight = envs.sample_gridworld_weights(mdp.num_features, generator)
-    start = time.perf_counter()
-    solution = mi.policy_iteration(mdp, mdp.linear_reward(weight))
-    seconds = time.perf_counter() - start
-    demos = mi.Demonstrations.sample(mdp, solution.policy, args.trajectories, args.horizon, generator)
-    optimal_value = float(mdp.initial @ solution.values)
-    visited = int((demos.counts(mdp).sum(1) > 0).sum())
-    print(f"gridworld {args.size}x{args.size}, {mdp.num_features} block features, seed {args.seed}")
-    print(f"V*(alpha) of the true reward: {optimal_value:.4f} "
-          f"(policy iteration: {solution.iterations} steps, {seconds * 1e3:.1f} ms)")
-    print(f"expert data: {len(demos)} x {args.horizon} steps, {visited} of {mdp.num_states} states visited")
-    print(f"empirical discounted value of the data: {float(demos.occupancy(mdp).sum(1) @ mdp.linear_reward(weight)):.4f}")
+
+def main(argv=None) -> dict:
+    args = parse(argv)
+    options = {k: v for k, v in vars(args).items() if k not in ("json", "no_progress", "seeds")}
+    options["progress"] = False if args.no_progress else None
+    runs = [train(**{**options, "seed": args.seed + k}) for k in range(max(1, args.seeds))]
+    summary = runs[0] if len(runs) == 1 else _mean_summary(runs)
+    seeds = f"seed {summary['seed']}" if len(runs) == 1 else f"mean of {len(runs)} seeds from {args.seed}"
+    print(f"{summary['algorithm']} on {summary['env']} ({seeds}): "
+          f"{summary['steps']} steps, {summary['status']}, {summary['seconds']:.2f} s")
+    key = summary["env"].removeprefix("gridworld")
+    paper = PAPER_MAP_B_G.get(key) if summary["algorithm"] == "MAP-B-G" else None
+    beside = lambda i: f"   (paper, mean of 10 sets: {paper[i]})" if paper else ""
+    print(f"  reward error ||w*-w^L||_2 : {summary['reward_error']:.4f}{beside(0)}")
+    print(f"  value loss   V*-V^L       : {summary['value_loss']:.4f}{beside(1)}")
+    print(f"  policy disagreement       : {summary['policy_disagreement']:.4f}")
+    print(f"  cache hit rate            : {summary['cache_hit_rate']:.3f} "
+          f"({summary['cache_hits']} hits, {summary['cache_misses']} misses = MDP solves)")
+    print(f"  logs                      : {summary['log_dir']}  (tensorboard --logdir {args.log_dir})")
     if args.json:
-        print(json.dumps({"optimal_value": optimal_value, "iterations": solution.iterations,
-                          "seconds": seconds, "visited_states": visited}))
+        print(json.dumps({k: v for k, v in summary.items() if k != "weight"}))
+    return summary
+
+
+def _mean_summary(runs: list[dict]) -> dict:
+    """Means over several training sets (and the per-seed values under ``runs``)."""
+    out = dict(runs[0])
+    for key in ("reward_error", "value_loss", "policy_disagreement", "log_posterior", "steps", "cache_hits",
+                "cache_misses", "cache_hit_rate", "solves", "seconds"):
+        out[key] = sum(r[key] for r in runs) / len(runs)
+    out["seconds"] = sum(r["seconds"] for r in runs)
+    out["status"] = ",".join(sorted({r["status"] for r in runs}))
+    out["seed"] = [r["seed"] for r in runs]
+    out["log_dir"] = runs[0]["log_dir"].rsplit("/seed", 1)[0]
+    out["runs"] = [{k: r[k] for k in ("seed", "reward_error", "value_loss", "steps", "seconds")} for r in runs]
+    return out
 
 
 if __name__ == "__main__":

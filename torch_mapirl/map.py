@@ -144,7 +144,7 @@ def fit_map(
     max_steps: int = 500,
     rtol: float | None = 1e-9,
     gtol: float | None = 1e-6,
-    callback: Callable[[StepInfo], bool | None] | None = None,
+    callback: Callable[[StepInfo], bool | None] | list | tuple | None = None,
     checkpoint: str | os.PathLike | None = None,
     checkpoint_every: int = 25,
     project: bool = True,
@@ -161,7 +161,8 @@ def fit_map(
         gtol: Stop when the projected-gradient norm ≤ gtol; ``None`` disables.
         callback: Called with a :class:`StepInfo` at step 0 and after every step; returning
             ``True`` stops the fit. An object with an ``on_end(result)`` method also gets the
-            result (as :class:`~torch_mapirl.TensorBoardLogger` does).
+            result (as :class:`~torch_mapirl.TensorBoardLogger` does). A list or tuple of
+            callbacks is called in order.
         checkpoint: Path of a checkpoint file. If it exists, the fit resumes from it (a fit
             that had converged is only reloaded; one stopped by ``max_steps`` continues when
             ``max_steps`` is now larger); it is rewritten atomically every ``checkpoint_every``
@@ -182,6 +183,8 @@ def fit_map(
         raise ArgumentError(f"max_steps must be an int >= 0; got {max_steps!r}")
     if isinstance(checkpoint_every, bool) or not isinstance(checkpoint_every, int) or checkpoint_every < 1:
         raise ArgumentError(f"checkpoint_every must be an int >= 1; got {checkpoint_every!r}")
+    if isinstance(callback, (list, tuple)):
+        callback = _Callbacks(callback)
     parameters = [p for p in posterior.reward_model.parameters() if p.requires_grad]
     optimizer = _make_optimizer(optimizer, parameters)
     bounds = _parameter_bounds(posterior, parameters) if project else None
@@ -247,6 +250,22 @@ def _finish(info, step, status, elapsed, history, callback) -> MAPResult:
     if callable(on_end):
         on_end(result)
     return result
+
+
+class _Callbacks:
+    """Several callbacks as one: all are called; any of them may stop the fit."""
+
+    def __init__(self, callbacks) -> None:
+        self.callbacks = list(callbacks)
+
+    def __call__(self, info: StepInfo) -> bool:
+        return any([bool(callback(info)) for callback in self.callbacks])
+
+    def on_end(self, result: MAPResult) -> None:
+        for callback in self.callbacks:
+            on_end = getattr(callback, "on_end", None)
+            if callable(on_end):
+                on_end(result)
 
 
 def _make_optimizer(optimizer, parameters) -> torch.optim.Optimizer:

@@ -14,8 +14,8 @@ from torch import Tensor
 
 from torch_mapirl.errors import ArgumentError
 from torch_mapirl.likelihoods.base import Likelihood
-from torch_mapirl.mdp.occupancy import state_action_occupancy
 from torch_mapirl.mdp._checks import check_reward
+from torch_mapirl.mdp.occupancy import state_action_occupancy
 
 __all__ = ["GameLikelihood"]
 

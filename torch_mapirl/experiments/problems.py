@@ -1,0 +1,138 @@
+r"""The paper's problems and MAP configurations (SPEC §7.1, §7.2), built the same way everywhere.
+
+A *problem* is a domain, a true reward and the expert's demonstrations drawn from one seed: for
+the gridworld a fresh ``w* ∼ N(0, 0.1²)`` truncated to ``|w| ≤ 1`` and 10 trajectories of 50
+steps from the expert's optimal policy with ``s₁ ∼ α`` (SPEC §7.2, one generator per seed as in
+the authors' harness); for the chain the true ``(r1, r5) = (0.1, 1)`` and one optimal action per
+state (SPEC §7.1). A *configuration* is ``MAP-<likelihood>-<prior>``, e.g. ``MAP-B-G``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import torch
+
+from torch_mapirl.demonstrations import Demonstrations
+from torch_mapirl.envs import chain_mdp, gridworld_mdp, sample_gridworld_weights
+from torch_mapirl.errors import ArgumentError
+from torch_mapirl.likelihoods import (
+    BoltzmannLikelihood,
+    GameLikelihood,
+    MaxEntLikelihood,
+    PolicyMatchingLikelihood,
+    ValueLikelihood,
+)
+from torch_mapirl.mdp.solvers import policy_iteration
+from torch_mapirl.mdp.tabular import TabularMDP
+from torch_mapirl.posterior import LogPosterior
+from torch_mapirl.priors import GaussianPrior, LaplacePrior, Prior, UniformPrior
+from torch_mapirl.rewards import LinearReward
+
+__all__ = ["Problem", "make_problem", "make_prior", "build_posterior", "algorithm_name", "ALGORITHM_LETTERS"]
+
+#: Letters of the paper's algorithm names: likelihood (B, E, J, V; W for the MWAL game value,
+#: whose "G" would clash with the Gaussian prior) and prior (G, U, L).
+ALGORITHM_LETTERS = {
+    "likelihood": {"boltzmann": "B", "maxent": "E", "policy_matching": "J", "value": "V", "game": "W"},
+    "prior": {"gaussian": "G", "uniform": "U", "laplace": "L"},
+}
+
+LIKELIHOODS = {
+    "boltzmann": BoltzmannLikelihood,
+    "maxent": MaxEntLikelihood,
+    "policy_matching": PolicyMatchingLikelihood,
+    "value": ValueLikelihood,
+    "game": GameLikelihood,
+}
+
+
+@dataclass
+class Problem:
+    """A domain with its true reward and demonstrations.
+
+    Attributes:
+        env: ``"chain"`` or ``"gridworld"``.
+        name: Run-directory name of the domain, e.g. ``gridworld24x24-d36``.
+        mdp: The MDP (with features).
+        true_weight: ``w*``.
+        true_reward: ``Φ w*``.
+        demonstrations: The expert data.
+        seed: The seed everything was drawn from.
+        generator: The generator after drawing (for the initial point of a fit).
+    """
+
+    env: str
+    name: str
+    mdp: TabularMDP
+    true_weight: torch.Tensor
+    true_reward: torch.Tensor
+    demonstrations: Demonstrations
+    seed: int
+    generator: torch.Generator
+
+
+def make_problem(env: str = "gridworld", *, size: int = 24, block: int = 4, seed: int = 0,
+                 trajectories: int = 10, horizon: int = 50, weight_std: float = 0.1) -> Problem:
+    """Build the chain or a gridworld problem from one seed (SPEC §7.1, §7.2)."""
+    generator = torch.Generator().manual_seed(seed)
+    if env == "chain":
+        mdp = chain_mdp()
+        weight = torch.tensor([0.1, 1.0], dtype=torch.float64)
+        demos = Demonstrations([[s] for s in range(mdp.num_states)], [[0]] * mdp.num_states)
+        return Problem("chain", "chain", mdp, weight, mdp.linear_reward(weight), demos, seed, generator)
+    if env != "gridworld":
+        raise ArgumentError(f"env must be 'chain' or 'gridworld'; got {env!r}")
+    mdp = gridworld_mdp(size, block)
+    weight = sample_gridworld_weights(mdp.num_features, generator, std=weight_std)
+    reward = mdp.linear_reward(weight)
+    expert = policy_iteration(mdp, reward).policy
+    demos = Demonstrations.sample(mdp, expert, trajectories, horizon, generator)
+    name = f"gridworld{size}x{size}-d{mdp.num_features}"
+    return Problem("gridworld", name, mdp, weight, reward, demos, seed, generator)
+
+
+def make_prior(problem: Problem, prior: str, *, std: float | None = None) -> Prior:
+    """The prior of a configuration: the "true" one of each domain for ``gaussian``.
+
+    gridworld: ``N(0, 0.1²)``, ``Laplace(0, 0.1)`` or uniform, all on ``[−1, 1]^d``;
+    chain: ``N((0.1, 1), 1)`` or uniform on ``[0, 1]²`` (SPEC §7.1).
+    """
+    if problem.env == "chain":
+        if prior == "gaussian":
+            return GaussianPrior(torch.tensor([0.1, 1.0]), 1.0 if std is None else std, 0.0, 1.0)
+        if prior == "uniform":
+            return UniformPrior(0.0, 1.0)
+        if prior == "laplace":
+            return LaplacePrior(torch.tensor([0.1, 1.0]), 1.0 if std is None else std, 0.0, 1.0)
+    else:
+        scale = 0.1 if std is None else std
+        if prior == "gaussian":
+            return GaussianPrior(0.0, scale, -1.0, 1.0)
+        if prior == "uniform":
+            return UniformPrior(-1.0, 1.0)
+        if prior == "laplace":
+            return LaplacePrior(0.0, scale, -1.0, 1.0)
+    raise ArgumentError(f"prior must be one of {sorted(ALGORITHM_LETTERS['prior'])}; got {prior!r}")
+
+
+def algorithm_name(likelihood: str, prior: str) -> str:
+    """``MAP-<likelihood letter>-<prior letter>``, e.g. ``MAP-B-G``."""
+    try:
+        return f"MAP-{ALGORITHM_LETTERS['likelihood'][likelihood]}-{ALGORITHM_LETTERS['prior'][prior]}"
+    except KeyError as error:
+        raise ArgumentError(f"unknown likelihood or prior: {error}") from error
+
+
+def build_posterior(problem: Problem, likelihood: str = "boltzmann", prior: str = "gaussian", *,
+                    beta: float = 1.0, cache: str = "cached", **likelihood_options) -> LogPosterior:
+    """The log posterior of a configuration, started at a draw from its prior (Algorithm 1, step 1)."""
+    if likelihood not in LIKELIHOODS:
+        raise ArgumentError(f"likelihood must be one of {sorted(LIKELIHOODS)}; got {likelihood!r}")
+    prior_module = make_prior(problem, prior)
+    start = prior_module.sample((problem.mdp.num_features,), problem.generator)
+    options = dict(likelihood_options)
+    if LIKELIHOODS[likelihood].uses_optimal_q:
+        options["cache_mode"] = cache
+    made = LIKELIHOODS[likelihood](problem.mdp, problem.demonstrations, beta=beta, **options)
+    return LogPosterior(LinearReward(problem.mdp, start), prior_module, made)

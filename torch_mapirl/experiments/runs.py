@@ -1,0 +1,63 @@
+"""Run directories ``runs/<experiment>/<env>/<algorithm>/seed<k>/`` with atomic result files."""
+
+from __future__ import annotations
+
+import csv
+import io
+import json
+import os
+import tempfile
+
+__all__ = ["RunDirectory", "write_atomic"]
+
+
+def write_atomic(path: str, text: str) -> None:
+    """Write ``text`` to ``path`` through a temporary file and a rename (never half-written)."""
+    directory = os.path.dirname(os.path.abspath(path))
+    os.makedirs(directory, exist_ok=True)
+    handle, temporary = tempfile.mkstemp(dir=directory, suffix=".tmp")
+    try:
+        with os.fdopen(handle, "w") as stream:
+            stream.write(text)
+        os.replace(temporary, path)
+    except BaseException:
+        if os.path.exists(temporary):
+            os.unlink(temporary)
+        raise
+
+
+class RunDirectory:
+    """One run's folder: TensorBoard events, ``config.json``, ``metrics.csv``, ``summary.json``.
+
+    Args:
+        root: The runs root (``runs``).
+        experiment: Experiment name.
+        env: Environment name, e.g. ``gridworld24x24-d36``.
+        algorithm: e.g. ``MAP-B-G``.
+        seed: The training-set seed.
+    """
+
+    def __init__(self, root: str, experiment: str, env: str, algorithm: str, seed: int) -> None:
+        self.path = os.path.join(root, experiment, env, algorithm, f"seed{seed}")
+        os.makedirs(self.path, exist_ok=True)
+        self.rows: list[dict] = []
+
+    def file(self, name: str) -> str:
+        return os.path.join(self.path, name)
+
+    def write_json(self, name: str, payload: dict) -> None:
+        write_atomic(self.file(name), json.dumps(payload, indent=2, sort_keys=True) + "\n")
+
+    def add_metrics(self, row: dict) -> None:
+        """Append one row of per-step metrics (flushed by :meth:`write_metrics`)."""
+        self.rows.append(row)
+
+    def write_metrics(self) -> None:
+        columns: list[str] = []
+        for row in self.rows:
+            columns.extend(key for key in row if key not in columns)
+        buffer = io.StringIO()
+        writer = csv.DictWriter(buffer, fieldnames=columns)
+        writer.writeheader()
+        writer.writerows(self.rows)
+        write_atomic(self.file("metrics.csv"), buffer.getvalue())
