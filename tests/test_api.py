@@ -17,7 +17,10 @@ PUBLIC = [
     "TabularMDP", "value_iteration", "policy_iteration", "policy_evaluation", "soft_value_iteration",
     "greedy_policy", "q_from_values", "state_occupancy", "state_action_occupancy", "Demonstrations",
     "SolveResult", "factorize", "factorize_policy", "MapIRLError", "MDPValidationError",
-    "DemonstrationError", "SolverError",
+    "DemonstrationError", "SolverError", "NonFiniteError", "OptimalQ", "optimal_q", "LinearReward",
+    "TabularReward", "UniformPrior", "GaussianPrior", "LaplacePrior", "BoltzmannLikelihood",
+    "MaxEntLikelihood", "PolicyMatchingLikelihood", "ValueLikelihood", "GameLikelihood", "LogPosterior",
+    "fit_map", "MAPResult", "TensorBoardLogger",
 ]
 
 
@@ -84,6 +87,8 @@ def test_import_direction_and_third_party_confinement():
                 target = LAYERS[parts[1]]
                 if target > layer:
                     problems.append(f"{relative} (layer {layer}) imports {module} (layer {target})")
+            if relative == "map.py" and module.startswith("torch_mapirl.logger"):
+                problems.append("map.py imports logger: logging must stay a callback")
             for package, allowed in CONFINED.items():
                 if parts[0] == package and not any(relative.startswith(a) for a in allowed):
                     problems.append(f"{relative} imports {package}")

@@ -93,10 +93,21 @@ class Prior(nn.Module):
         log_density = self.log_density(theta).sum()
         if self.low is None:
             return log_density
-        log_density = log_density - self.log_normalizer(theta)
+        log_density = log_density - self._cached_normalizer(theta)
         if enforce_support and not bool(self.contains(theta)):
             return log_density + theta.new_tensor(-math.inf)
         return log_density
+
+    def _cached_normalizer(self, theta: Tensor) -> Tensor:
+        """:meth:`log_normalizer`, computed once per shape, dtype and device (it is a constant)."""
+        key = (tuple(theta.shape), theta.dtype, theta.device) + tuple(
+            (b.data_ptr(), b._version) for b in self.buffers()
+        )
+        if getattr(self, "_normalizer_key", None) != key:
+            self._normalizer_key = key
+            with torch.no_grad():
+                self._normalizer_value = self.log_normalizer(theta.detach())
+        return self._normalizer_value
 
     def contains(self, theta: Tensor) -> Tensor:
         """Whether every coordinate of ``theta`` lies in the box (always true without one)."""

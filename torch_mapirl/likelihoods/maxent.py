@@ -25,8 +25,8 @@ from torch.autograd.function import once_differentiable
 from torch_mapirl.errors import ArgumentError
 from torch_mapirl.likelihoods.base import Likelihood, state_action
 from torch_mapirl.mdp._checks import check_reward
-from torch_mapirl.mdp.occupancy import state_action_occupancy
-from torch_mapirl.mdp.solvers import soft_value_iteration
+from torch_mapirl.mdp.occupancy import forward_visitation, state_action_occupancy
+from torch_mapirl.mdp.solvers import reward_columns, soft_backups, soft_value_iteration
 
 __all__ = ["MaxEntLikelihood"]
 
@@ -60,8 +60,10 @@ class MaxEntLikelihood(Likelihood):
         return _SoftValue.apply(reward, self)
 
     def expected_occupancy(self, reward: Tensor) -> Tensor:
-        """``D_sa``: the soft-optimal policy's discounted state-action occupancy ``(S, A)``."""
-        return _expected_occupancy(self, *_soft_policy(self, reward.detach()))
+        """``D_sa``: the soft-optimal policy's discounted state-action occupancy ``(..., S, A)``."""
+        reward, state_only = check_reward(self.mdp, reward.detach())
+        batch = reward.shape[:-1] if state_only else reward.shape[:-2]
+        return _expected_occupancy(self, _soft_policy(self, reward, state_only)[1], batch)
 
     def forward(self, reward: Tensor) -> Tensor:
         _, state_only = check_reward(self.mdp, reward)
@@ -74,21 +76,27 @@ class MaxEntLikelihood(Likelihood):
         return super().extra_repr() + f", horizon={horizon}"
 
 
-def _soft_policy(likelihood: MaxEntLikelihood, reward: Tensor):
-    """Soft values and the (time-varying) log policy for every batch element."""
-    result = soft_value_iteration(likelihood.mdp, reward, horizon=likelihood.horizon)
-    start = result.values if likelihood.horizon is None else result.values[..., 0, :]
-    return start, result.log_policy
+def _soft_policy(likelihood: MaxEntLikelihood, reward: Tensor, state_only: bool):
+    """Start values ``(b, S)`` and log policies: ``(H, A, S, b)`` (finite) or ``(b, S, A)`` (infinite)."""
+    mdp = likelihood.mdp
+    if likelihood.horizon is None:
+        result = soft_value_iteration(mdp, reward)
+        S, A = mdp.num_states, mdp.num_actions
+        return result.values.reshape(-1, S), result.log_policy.reshape(-1, S, A)
+    q, values = soft_backups(mdp, reward_columns(mdp, reward, state_only), likelihood.horizon)
+    return values[0].t(), q - values[:, None]
 
 
-def _expected_occupancy(likelihood: MaxEntLikelihood, start_values: Tensor, log_policy: Tensor) -> Tensor:
-    mdp, horizon = likelihood.mdp, likelihood.horizon
-    policy = log_policy.exp()
-    tail = 2 if horizon is None else 3
-    batch = policy.shape[: policy.dim() - tail]
-    flat = policy.reshape(-1, *policy.shape[policy.dim() - tail:])
-    occupancies = [state_action_occupancy(mdp, p, horizon=horizon) for p in flat]
-    return torch.stack(occupancies).reshape(*batch, mdp.num_states, mdp.num_actions)
+def _expected_occupancy(likelihood: MaxEntLikelihood, log_policy: Tensor, batch) -> Tensor:
+    """``D_sa`` of shape ``(*batch, S, A)``."""
+    mdp = likelihood.mdp
+    S, A = mdp.num_states, mdp.num_actions
+    if likelihood.horizon is None:
+        occupancies = torch.stack([state_action_occupancy(mdp, p.exp()) for p in log_policy])
+    else:  # softmax policies are valid by construction: no per-call policy check
+        start = mdp.initial[:, None].expand(S, log_policy.shape[-1])
+        occupancies = forward_visitation(mdp, log_policy.exp(), start, likelihood.horizon).permute(2, 1, 0)
+    return occupancies.reshape(*batch, S, A)
 
 
 class _SoftValue(torch.autograd.Function):
@@ -97,16 +105,17 @@ class _SoftValue(torch.autograd.Function):
     @staticmethod
     def forward(ctx, reward: Tensor, likelihood: MaxEntLikelihood):
         reward_, state_only = check_reward(likelihood.mdp, reward.detach())
-        start_values, log_policy = _soft_policy(likelihood, reward_)
-        ctx.likelihood, ctx.state_only, ctx.dtype = likelihood, state_only, reward.dtype
-        ctx.save_for_backward(start_values, log_policy)
-        return (start_values @ likelihood.mdp.initial).to(reward.dtype)
+        batch = reward_.shape[:-1] if state_only else reward_.shape[:-2]
+        start_values, log_policy = _soft_policy(likelihood, reward_, state_only)
+        ctx.likelihood, ctx.state_only, ctx.dtype, ctx.batch = likelihood, state_only, reward.dtype, batch
+        ctx.save_for_backward(log_policy)
+        return (start_values @ likelihood.mdp.initial).reshape(batch).to(reward.dtype)
 
     @staticmethod
     @once_differentiable
     def backward(ctx, grad_output: Tensor):
-        start_values, log_policy = ctx.saved_tensors
-        occupancy = _expected_occupancy(ctx.likelihood, start_values, log_policy)
+        (log_policy,) = ctx.saved_tensors
+        occupancy = _expected_occupancy(ctx.likelihood, log_policy, ctx.batch)
         grad = grad_output.to(occupancy.dtype)[..., None, None] * occupancy
         if ctx.state_only:
             grad = grad.sum(-1)

@@ -90,8 +90,13 @@ def _as_probabilities(mdp: TabularMDP, policy: Tensor, deterministic: bool) -> T
     return torch.nn.functional.one_hot(policy, mdp.num_actions).to(mdp.dtype)
 
 
-def _finite_occupancy(mdp: TabularMDP, policy: Tensor, start: Tensor, horizon: int) -> Tensor:
-    """``Σ_{t<H} γ^t D_{sa,t}`` with ``D_{sa,t} = π_t ⊙ D_t`` and ``D_{t+1} = Tᵀ D_{sa,t}``."""
+def _finite_occupancy(mdp: TabularMDP, policy: Tensor, start: Tensor, horizon: int, *, validate: bool = True) -> Tensor:
+    """``Σ_{t<H} γ^t D_{sa,t}`` with ``D_{sa,t} = π_t ⊙ D_t`` and ``D_{t+1} = Tᵀ D_{sa,t}``.
+
+    Runs in the action-major layout of the transition matrix, so each step is one product
+    with ``Tᵀ`` and no transposes. ``validate=False`` skips the policy check for callers whose
+    policies are valid by construction (softmax policies of the MaxEnt forward pass).
+    """
     if isinstance(horizon, bool) or not isinstance(horizon, int) or horizon < 1:
         raise ArgumentError(f"horizon must be a positive int or None; got {horizon!r}")
     S, A = mdp.num_states, mdp.num_actions
@@ -100,15 +105,41 @@ def _finite_occupancy(mdp: TabularMDP, policy: Tensor, start: Tensor, horizon: i
         raise ArgumentError(
             f"a time-varying policy must have {horizon} steps to match horizon; got shape {tuple(policy.shape)}"
         )
-    probabilities = _as_probabilities(mdp, *check_policy(mdp, policy))  # validated once, all steps
-    steps = list(probabilities) if time_varying else [probabilities] * horizon
+    if validate:
+        policy, deterministic = check_policy(mdp, policy)
+    else:
+        deterministic = policy.dtype in (torch.int32, torch.int64)
+    probabilities = _as_probabilities(mdp, policy, deterministic).transpose(-1, -2)  # (.., A, S)
+    if time_varying:
+        columns = probabilities[..., None]
+    else:
+        columns = probabilities[None, :, :, None].expand(horizon, A, S, 1)
+    return forward_visitation(mdp, columns, start[:, None], horizon)[..., 0].t()
+
+
+def forward_visitation(mdp: TabularMDP, policy_columns: Tensor, start: Tensor, horizon: int) -> Tensor:
+    """``Σ_{t<H} γ^t D_{sa,t}`` for time-varying policies in the action-major column layout.
+
+    Args:
+        mdp: The MDP.
+        policy_columns: ``(H, A, S, b)`` probabilities ``π_t(a|s)`` for b policies.
+        start: ``(S, b)`` start distributions.
+        horizon: H.
+
+    Returns:
+        ``(A, S, b)`` discounted state-action visitations.
+    """
+    S, A = mdp.num_states, mdp.num_actions
+    matrix_t = mdp.transition_matrix_t
     distribution = start
-    total = torch.zeros(S, A, dtype=mdp.dtype, device=mdp.device)
+    total = torch.zeros(A, S, start.shape[1], dtype=mdp.dtype, device=mdp.device)
+    single = start.shape[1] == 1
     weight = 1.0
-    for t, step in enumerate(steps):
-        joint = distribution[:, None] * step
+    for t in range(horizon):
+        joint = policy_columns[t] * distribution
         total.add_(joint, alpha=weight)
         if t + 1 < horizon:
-            distribution = mdp.expected_previous(joint)
+            flat = joint.reshape(A * S, -1)
+            distribution = (matrix_t @ flat[:, 0])[:, None] if single else matrix_t @ flat
             weight *= mdp.discount
     return total

@@ -385,16 +385,55 @@ def _soft_backup(mdp, reward, state_only, values, temperature, gamma):
     return q, temperature * torch.logsumexp(q / temperature, dim=-1)
 
 
-def _soft_finite(mdp, reward, state_only, horizon, temperature, gamma) -> SoftSolveResult:
+def reward_columns(mdp: TabularMDP, reward: Tensor, state_only: bool) -> Tensor:
+    """A reward batch ``(..., S[, A])`` as action-major columns ``(S·A, b)`` (row ``a·S + s``)."""
+    S, A = mdp.num_states, mdp.num_actions
     batch = reward.shape[:-1] if state_only else reward.shape[:-2]
-    values = torch.zeros(*batch, mdp.num_states, dtype=mdp.dtype, device=mdp.device)
+    sa = (reward[..., None].expand(*batch, S, A) if state_only else reward).reshape(-1, S, A)
+    return sa.permute(2, 1, 0).reshape(A * S, -1).contiguous()
+
+
+def soft_backups(mdp: TabularMDP, reward_cols: Tensor, horizon: int, temperature: float = 1.0,
+                 gamma: float | None = None) -> tuple[Tensor, Tensor]:
+    """``horizon`` soft backups from ``V_H = 0`` in the action-major layout.
+
+    One mat-vec (or mat-mat for several rewards) and one log-sum-exp over the leading action
+    axis per step; contiguous reductions over a leading axis of size A are ~1.5× faster than
+    over a trailing one.
+
+    Args:
+        mdp: The MDP.
+        reward_cols: ``(S·A, b)`` from :func:`reward_columns`.
+        horizon: H ≥ 1.
+        temperature: τ.
+        gamma: Discount (the MDP's by default).
+
+    Returns:
+        ``q`` of shape ``(H, A, S, b)`` and ``values`` of shape ``(H, S, b)``, time-ordered ``t = 0..H−1``.
+    """
+    S, A = mdp.num_states, mdp.num_actions
+    gamma = mdp.discount if gamma is None else gamma
+    single = reward_cols.shape[1] == 1
+    matrix = mdp.transition_matrix
+    values = torch.zeros(S, reward_cols.shape[1], dtype=mdp.dtype, device=mdp.device)
     qs, vs = [], []
     for _ in range(horizon):
-        q, values = _soft_backup(mdp, reward, state_only, values, temperature, gamma)
+        if single:
+            q = torch.addmv(reward_cols[:, 0], matrix, values[:, 0], alpha=gamma).view(A, S, 1)
+        else:
+            q = torch.addmm(reward_cols, matrix, values, alpha=gamma).view(A, S, -1)
+        values = torch.logsumexp(q, 0) if temperature == 1.0 else temperature * torch.logsumexp(q / temperature, 0)
         qs.append(q)
         vs.append(values)
-    q = torch.stack(qs[::-1], dim=-3)
-    v = torch.stack(vs[::-1], dim=-2)
+    return torch.stack(qs[::-1]), torch.stack(vs[::-1])
+
+
+def _soft_finite(mdp, reward, state_only, horizon, temperature, gamma) -> SoftSolveResult:
+    S, A = mdp.num_states, mdp.num_actions
+    batch = reward.shape[:-1] if state_only else reward.shape[:-2]
+    q, v = soft_backups(mdp, reward_columns(mdp, reward, state_only), horizon, temperature, gamma)
+    q = q.permute(3, 0, 2, 1).reshape(*batch, horizon, S, A)
+    v = v.permute(2, 0, 1).reshape(*batch, horizon, S)
     return SoftSolveResult(q, v, (q - v[..., None]) / temperature, horizon, True)
 
 

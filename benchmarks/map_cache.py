@@ -1,0 +1,140 @@
+"""Benchmark the optimality-region cache: MAP-B-G to convergence in cold, warm and cached modes.
+
+* cold   — every evaluation solves the MDP by policy iteration from scratch (the paper's baseline);
+* warm   — policy iteration warm-started from the previous evaluation's policy, no region cache;
+* cached — Algorithm 1's region cache (OptimalQ's default).
+
+All three give identical objective values and gradients (tested in tests/test_solve.py), so
+each configuration takes the same optimizer path; only the time differs. Reports steps,
+evaluations, MDP solves, factorizations, cache hits, seconds to convergence and the final
+metrics, on the paper's 24×24 (d = 36, 144) and 32×32 (d = 64, 256, 1024) gridworlds, averaged
+over training sets. Also times one MaxEnt likelihood gradient (value + backward) on 24×24 and
+32×32. Run::
+
+    python benchmarks/map_cache.py              # 3 training sets per cell (~3 minutes)
+    python benchmarks/map_cache.py --sets 1 --quick
+
+Results go to stdout as markdown and to ``benchmarks/results/map_cache.json``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import time
+
+import torch
+
+import torch_mapirl as mi
+from torch_mapirl.experiments import build_posterior, make_problem
+
+CELLS = [(24, 4), (24, 2), (32, 4), (32, 2), (32, 1)]
+MODES = ("cold", "warm", "cached")
+
+
+def warm_up() -> None:
+    """One short fit per mode first: torch.optim's first step imports torch._dynamo (~1 s),
+    which would otherwise be charged to whichever configuration runs first."""
+    for mode in MODES:
+        problem = make_problem("gridworld", size=8, block=4, seed=0)
+        mi.fit_map(build_posterior(problem, "boltzmann", "gaussian", beta=100.0, cache=mode), max_steps=3)
+
+
+def run_cell(size: int, block: int, sets: int, beta: float) -> dict:
+    out = {"grid": f"{size}x{size}", "features": (size // block) ** 2}
+    for mode in MODES:
+        totals = dict(steps=0, evaluations=0, solves=0, factorizations=0, hits=0, seconds=0.0,
+                      reward_error=0.0, value_loss=0.0)
+        for seed in range(sets):
+            problem = make_problem("gridworld", size=size, block=block, seed=seed)
+            posterior = build_posterior(problem, "boltzmann", "gaussian", beta=beta, cache=mode)
+            start = time.perf_counter()
+            result = mi.fit_map(posterior, max_steps=500)
+            totals["seconds"] += time.perf_counter() - start
+            info = result.solver
+            totals["steps"] += result.steps
+            totals["evaluations"] += info.hits + info.misses
+            totals["solves"] += info.solves
+            totals["factorizations"] += info.factorizations
+            totals["hits"] += info.hits
+            totals["reward_error"] += mi.metrics.reward_error(problem.true_weight, result.weight)
+            learned = posterior.reward_model().detach()
+            totals["value_loss"] += mi.metrics.value_loss(problem.mdp, problem.true_reward, learned)
+        out[mode] = {k: v / sets for k, v in totals.items()}
+    out["speedup_vs_cold"] = out["cold"]["seconds"] / out["cached"]["seconds"]
+    out["speedup_vs_warm"] = out["warm"]["seconds"] / out["cached"]["seconds"]
+    return out
+
+
+def maxent_gradient_ms(size: int, repeats: int = 10) -> float:
+    """Milliseconds for one MaxEnt log-likelihood value and gradient (H = 50 soft backups + forward)."""
+    problem = make_problem("gridworld", size=size, block=4, seed=0)
+    likelihood = mi.MaxEntLikelihood(problem.mdp, problem.demonstrations)
+    model = mi.LinearReward(problem.mdp, problem.true_weight)
+
+    def once():
+        model.weight.grad = None
+        likelihood(model()).backward()
+
+    once()
+    times = []
+    for _ in range(repeats):
+        start = time.perf_counter()
+        once()
+        times.append(time.perf_counter() - start)
+    return 1e3 * min(times)
+
+
+def markdown(rows: list[dict]) -> str:
+    lines = [
+        "| grid | d | mode | steps | evaluations | MDP solves | factorizations | hits | seconds "
+        "| ‖w*−w^L‖₂ | V*−V^L |",
+        "|" + "---|" * 11,
+    ]
+    for row in rows:
+        for mode in MODES:
+            m = row[mode]
+            lines.append(
+                f"| {row['grid']} | {row['features']} | {mode} | {m['steps']:.1f} | {m['evaluations']:.1f} "
+                f"| {m['solves']:.1f} | {m['factorizations']:.1f} | {m['hits']:.1f} | {m['seconds']:.3f} "
+                f"| {m['reward_error']:.3f} | {m['value_loss']:.3f} |"
+            )
+    lines.append("")
+    lines.append("| grid | d | cached vs cold | cached vs warm |")
+    lines.append("|---|---|---|---|")
+    for row in rows:
+        lines.append(f"| {row['grid']} | {row['features']} | {row['speedup_vs_cold']:.2f}× "
+                     f"| {row['speedup_vs_warm']:.2f}× |")
+    return "\n".join(lines)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--sets", type=int, default=3, help="training sets (seeds) per cell")
+    parser.add_argument("--beta", type=float, default=100.0)
+    parser.add_argument("--quick", action="store_true", help="only 24×24 with d = 36")
+    parser.add_argument("--out", default=os.path.join(os.path.dirname(__file__), "results", "map_cache.json"))
+    args = parser.parse_args()
+    torch.set_num_threads(1)
+    cells = CELLS[:1] if args.quick else CELLS
+    warm_up()
+    rows = []
+    for size, block in cells:
+        rows.append(run_cell(size, block, args.sets, args.beta))
+        print(f"done {size}x{size} d={(size // block) ** 2}", flush=True)
+    maxent = {f"{n}x{n}": maxent_gradient_ms(n) for n in (24, 32)}
+    print(markdown(rows))
+    print("\nMaxEnt likelihood value + gradient (H = 50): "
+          + ", ".join(f"{k}: {v:.2f} ms" for k, v in maxent.items()))
+    os.makedirs(os.path.dirname(args.out), exist_ok=True)
+    meta = {"torch": torch.__version__, "python": platform.python_version(), "threads": 1,
+            "sets": args.sets, "beta": args.beta, "date": time.strftime("%Y-%m-%d")}
+    with open(args.out + ".tmp", "w") as stream:
+        json.dump({"meta": meta, "rows": rows, "maxent_gradient_ms": maxent}, stream, indent=2)
+    os.replace(args.out + ".tmp", args.out)
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,67 @@
+"""The scripts run end to end and print what they promise (JSON on the last line)."""
+
+from __future__ import annotations
+
+import csv
+import json
+import os
+import subprocess
+import sys
+
+import pytest
+
+ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+
+
+def _run(script, *args, cwd):
+    out = subprocess.run([sys.executable, os.path.join(ROOT, "scripts", script), *args], cwd=cwd,
+                         capture_output=True, text=True, check=True, timeout=600)
+    return out.stdout
+
+
+def test_train_writes_the_run_directory_and_json(tmp_path):
+    stdout = _run("train.py", "--size", "8", "--block", "4", "--steps", "30", "--json", "--no-progress",
+                  "--log-dir", str(tmp_path / "runs"), cwd=tmp_path)
+    summary = json.loads(stdout.strip().splitlines()[-1])
+    for key in ("reward_error", "value_loss", "policy_disagreement", "cache_hits", "cache_misses", "seconds",
+                "log_dir"):
+        assert key in summary
+    run = summary["log_dir"]
+    assert run.endswith(os.path.join("train", "gridworld8x8-d4", "MAP-B-G", "seed0"))
+    names = set(os.listdir(run))
+    assert {"config.json", "metrics.csv", "summary.json"} <= names
+    assert any(name.startswith("events.out.tfevents") for name in names)
+    with open(os.path.join(run, "metrics.csv")) as stream:
+        rows = list(csv.DictReader(stream))
+    assert rows[0]["step"] == "0" and "reward_error" in rows[0] and len(rows) == summary["steps"] + 1
+    with open(os.path.join(run, "config.json")) as stream:
+        assert json.load(stream)["algorithm"] == "MAP-B-G"
+    assert "reward error" in stdout and "cache hit rate" in stdout
+
+
+@pytest.mark.parametrize("likelihood, prior, name", [("maxent", "uniform", "MAP-E-U"),
+                                                      ("policy_matching", "laplace", "MAP-J-L")])
+def test_train_other_configurations(tmp_path, likelihood, prior, name):
+    stdout = _run("train.py", "--size", "8", "--block", "4", "--steps", "10", "--json", "--no-progress",
+                  "--likelihood", likelihood, "--prior", prior, "--optimizer", "adam", "--beta", "1",
+                  "--log-dir", str(tmp_path), cwd=tmp_path)
+    assert json.loads(stdout.strip().splitlines()[-1])["algorithm"] == name
+
+
+def test_train_on_the_chain(tmp_path):
+    stdout = _run("train.py", "--env", "chain", "--beta", "1.1", "--json", "--no-progress",
+                  "--log-dir", str(tmp_path), cwd=tmp_path)
+    summary = json.loads(stdout.strip().splitlines()[-1])
+    assert summary["policy_disagreement"] == 0.0 and summary["value_loss"] < 1e-9
+
+
+def test_reproduce_chain_matches_the_papers_claims(tmp_path):
+    stdout = _run("reproduce_chain.py", "--points", "41", "--json", "--out", str(tmp_path / "fig.png"),
+                  cwd=tmp_path)
+    result = json.loads(stdout.strip().splitlines()[-1])
+    for prior in ("gaussian", "uniform"):
+        assert result[prior]["map"] == pytest.approx([0.0, 1.0], abs=1e-3)
+        assert result[prior]["map_policy"] == [0, 0, 0, 0, 0]
+        assert result[prior]["mean_policy"][0] == 1  # the mean's policy jumps back at s1
+    assert result["boundary_slope"] == pytest.approx(3.8815, abs=1e-4)
+    assert (tmp_path / "fig.png").stat().st_size > 10_000
