@@ -8,8 +8,7 @@ All three give identical objective values and gradients (tested in tests/test_so
 each configuration takes the same optimizer path; only the time differs. Reports steps,
 evaluations, MDP solves, factorizations, cache hits, seconds to convergence and the final
 metrics, on the paper's 24×24 (d = 36, 144) and 32×32 (d = 64, 256, 1024) gridworlds, averaged
-over training sets. Also times one MaxEnt likelihood gradient (value + backward) on 24×24 and
-32×32. Run::
+over training sets (the MaxEnt timing is ``maxent_vs_imitation.py``). Run::
 
     python benchmarks/map_cache.py              # 3 training sets per cell (~3 minutes)
     python benchmarks/map_cache.py --sets 1 --quick
@@ -68,25 +67,6 @@ def run_cell(size: int, block: int, sets: int, beta: float) -> dict:
     return out
 
 
-def maxent_gradient_ms(size: int, repeats: int = 10) -> float:
-    """Milliseconds for one MaxEnt log-likelihood value and gradient (H = 50 soft backups + forward)."""
-    problem = make_problem("gridworld", size=size, block=4, seed=0)
-    likelihood = mi.MaxEntLikelihood(problem.mdp, problem.demonstrations)
-    model = mi.LinearReward(problem.mdp, problem.true_weight)
-
-    def once():
-        model.weight.grad = None
-        likelihood(model()).backward()
-
-    once()
-    times = []
-    for _ in range(repeats):
-        start = time.perf_counter()
-        once()
-        times.append(time.perf_counter() - start)
-    return 1e3 * min(times)
-
-
 def markdown(rows: list[dict]) -> str:
     lines = [
         "| grid | d | mode | steps | evaluations | MDP solves | factorizations | hits | seconds "
@@ -115,8 +95,11 @@ def main() -> None:
     parser.add_argument("--sets", type=int, default=3, help="training sets (seeds) per cell")
     parser.add_argument("--beta", type=float, default=100.0)
     parser.add_argument("--quick", action="store_true", help="only 24×24 with d = 36")
-    parser.add_argument("--out", default=os.path.join(os.path.dirname(__file__), "results", "map_cache.json"))
+    parser.add_argument("--out", default=None, help="JSON path (default: results/map_cache[-quick].json)")
     args = parser.parse_args()
+    # a quick run never overwrites the recorded full results
+    args.out = args.out or os.path.join(os.path.dirname(__file__), "results",
+                                        "map_cache-quick.json" if args.quick else "map_cache.json")
     torch.set_num_threads(1)
     cells = CELLS[:1] if args.quick else CELLS
     warm_up()
@@ -124,15 +107,12 @@ def main() -> None:
     for size, block in cells:
         rows.append(run_cell(size, block, args.sets, args.beta))
         print(f"done {size}x{size} d={(size // block) ** 2}", flush=True)
-    maxent = {f"{n}x{n}": maxent_gradient_ms(n) for n in (24, 32)}
     print(markdown(rows))
-    print("\nMaxEnt likelihood value + gradient (H = 50): "
-          + ", ".join(f"{k}: {v:.2f} ms" for k, v in maxent.items()))
     os.makedirs(os.path.dirname(args.out), exist_ok=True)
     meta = {"torch": torch.__version__, "python": platform.python_version(), "threads": 1,
             "sets": args.sets, "beta": args.beta, "date": time.strftime("%Y-%m-%d")}
     with open(args.out + ".tmp", "w") as stream:
-        json.dump({"meta": meta, "rows": rows, "maxent_gradient_ms": maxent}, stream, indent=2)
+        json.dump({"meta": meta, "rows": rows}, stream, indent=2)
     os.replace(args.out + ".tmp", args.out)
 
 

@@ -19,10 +19,10 @@ import json
 import os
 import subprocess
 import tempfile
-import time
 
 import numpy as np
 import torch
+from _timing import best_time
 
 import torch_mapirl as mi
 from torch_mapirl.experiments import make_problem
@@ -54,6 +54,7 @@ print(json.dumps({"ms": 1e3 * min(times)}))
 
 
 def ours_ms(problem, repeats: int) -> float:
+    """Best milliseconds for one MaxEnt log-likelihood value and gradient."""
     likelihood = mi.MaxEntLikelihood(problem.mdp, problem.demonstrations)
     model = mi.LinearReward(problem.mdp, problem.true_weight)
 
@@ -61,13 +62,7 @@ def ours_ms(problem, repeats: int) -> float:
         model.weight.grad = None
         likelihood(model()).backward()
 
-    once()
-    times = []
-    for _ in range(repeats):
-        start = time.perf_counter()
-        once()
-        times.append(time.perf_counter() - start)
-    return 1e3 * min(times)
+    return 1e3 * best_time(once, repeats)
 
 
 def peer_ms(problem, python: str, repeats: int) -> float:

@@ -29,22 +29,12 @@ import numpy as np
 import scipy.sparse as sp
 import scipy.sparse.linalg as sla
 import torch
+from _timing import best_time
 
 import torch_mapirl as mi
 from torch_mapirl import envs
 
 DENSE_LIMIT = 32  # dense (S, A, S) transitions above 32×32 need > 1 GB
-
-
-def best_time(function, repeats: int) -> float:
-    """Minimum wall time of ``repeats`` calls (after one warm-up call), in seconds."""
-    function()
-    times = []
-    for _ in range(repeats):
-        start = time.perf_counter()
-        function()
-        times.append(time.perf_counter() - start)
-    return min(times)
 
 
 def plain_policy_iteration(T: sp.csr_matrix, reward: np.ndarray, gamma: float, policy=None):
@@ -155,8 +145,11 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true", help="only the 24×24 and 32×32 grids")
     parser.add_argument("--seed", type=int, default=0, help="seed of the true weights")
-    parser.add_argument("--out", default=os.path.join(os.path.dirname(__file__), "results", "solvers.json"))
+    parser.add_argument("--out", default=None, help="JSON path (default: results/solvers[-quick].json)")
     args = parser.parse_args()
+    # a quick run never overwrites the recorded full results
+    args.out = args.out or os.path.join(os.path.dirname(__file__), "results",
+                                        "solvers-quick.json" if args.quick else "solvers.json")
     torch.set_num_threads(1)
     sizes = [24, 32] if args.quick else [24, 32, 100, 316]
     rows = []

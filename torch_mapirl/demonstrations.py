@@ -12,12 +12,12 @@ For M trajectories with steps ``h = 1..H_m``:
 from __future__ import annotations
 
 import os
-import tempfile
 from collections.abc import Sequence
 
 import torch
 from torch import Tensor
 
+from torch_mapirl._io import atomic_torch_save
 from torch_mapirl.errors import DemonstrationError
 from torch_mapirl.mdp._checks import check_policy
 from torch_mapirl.mdp.tabular import TabularMDP
@@ -221,16 +221,7 @@ class Demonstrations:
             "actions": self.actions.cpu(),
             "lengths": self.lengths.cpu(),
         }
-        directory = os.path.dirname(os.path.abspath(path))
-        handle, temporary = tempfile.mkstemp(dir=directory, suffix=".tmp")
-        try:
-            with os.fdopen(handle, "wb") as stream:
-                torch.save(payload, stream)
-            os.replace(temporary, path)
-        except BaseException:
-            if os.path.exists(temporary):
-                os.unlink(temporary)
-            raise
+        atomic_torch_save(payload, path)
 
     @classmethod
     def load(cls, path: str | os.PathLike) -> Demonstrations:

@@ -15,7 +15,6 @@ from __future__ import annotations
 import enum
 import math
 import os
-import tempfile
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -23,6 +22,7 @@ from dataclasses import dataclass, field
 import torch
 from torch import Tensor
 
+from torch_mapirl._io import atomic_torch_save
 from torch_mapirl.errors import ArgumentError, MapIRLError, NonFiniteError
 from torch_mapirl.posterior import LogPosterior, flat_parameters
 from torch_mapirl.solve import CacheInfo
@@ -356,17 +356,7 @@ def _save_checkpoint(path, posterior, optimizer, step, history, elapsed, status)
         "reward_model": posterior.reward_model.state_dict(),
         "optimizer": optimizer.state_dict(),
     }
-    directory = os.path.dirname(os.path.abspath(path))
-    os.makedirs(directory, exist_ok=True)
-    handle, temporary = tempfile.mkstemp(dir=directory, suffix=".tmp")
-    try:
-        with os.fdopen(handle, "wb") as stream:
-            torch.save(payload, stream)
-        os.replace(temporary, path)
-    except BaseException:
-        if os.path.exists(temporary):
-            os.unlink(temporary)
-        raise
+    atomic_torch_save(payload, path)
 
 
 def _load_checkpoint(path, posterior, optimizer, parameters):

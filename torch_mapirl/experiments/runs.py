@@ -6,24 +6,10 @@ import csv
 import io
 import json
 import os
-import tempfile
 
-__all__ = ["RunDirectory", "write_atomic"]
+from torch_mapirl._io import atomic_write_text
 
-
-def write_atomic(path: str, text: str) -> None:
-    """Write ``text`` to ``path`` through a temporary file and a rename (never half-written)."""
-    directory = os.path.dirname(os.path.abspath(path))
-    os.makedirs(directory, exist_ok=True)
-    handle, temporary = tempfile.mkstemp(dir=directory, suffix=".tmp")
-    try:
-        with os.fdopen(handle, "w") as stream:
-            stream.write(text)
-        os.replace(temporary, path)
-    except BaseException:
-        if os.path.exists(temporary):
-            os.unlink(temporary)
-        raise
+__all__ = ["RunDirectory"]
 
 
 class RunDirectory:
@@ -46,7 +32,7 @@ class RunDirectory:
         return os.path.join(self.path, name)
 
     def write_json(self, name: str, payload: dict) -> None:
-        write_atomic(self.file(name), json.dumps(payload, indent=2, sort_keys=True) + "\n")
+        atomic_write_text(self.file(name), json.dumps(payload, indent=2, sort_keys=True) + "\n")
 
     def add_metrics(self, row: dict) -> None:
         """Append one row of per-step metrics (flushed by :meth:`write_metrics`)."""
@@ -60,4 +46,4 @@ class RunDirectory:
         writer = csv.DictWriter(buffer, fieldnames=columns)
         writer.writeheader()
         writer.writerows(self.rows)
-        write_atomic(self.file("metrics.csv"), buffer.getvalue())
+        atomic_write_text(self.file("metrics.csv"), buffer.getvalue())
