@@ -64,4 +64,9 @@ def test_reproduce_chain_matches_the_papers_claims(tmp_path):
         assert result[prior]["map_policy"] == [0, 0, 0, 0, 0]
         assert result[prior]["mean_policy"][0] == 1  # the mean's policy jumps back at s1
     assert result["boundary_slope"] == pytest.approx(3.8815, abs=1e-4)
-    assert (tmp_path / "fig.png").stat().st_size > 10_000
+    try:
+        import matplotlib  # noqa: F401  (the plot extra)
+    except ImportError:
+        assert "matplotlib is not installed" in stdout and not (tmp_path / "fig.png").exists()
+    else:
+        assert (tmp_path / "fig.png").stat().st_size > 10_000
