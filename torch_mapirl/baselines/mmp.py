@@ -1,0 +1,116 @@
+r"""Maximum margin planning (Ratliff, Bagnell & Zinkevich 2006) by projected subgradient (SPEC §6.2).
+
+Minimizes ``c(w) = λ/2‖w‖² + ξ(w)^q`` with the slack
+``ξ(w) = max(0, max_π (Φw + l)ᵀρ^π − wᵀμ̂_E)``, where ``l`` is the loss (zero: "MMP without the
+loss function", Table 1; or Hamming: 1 on state-action pairs the expert never took) and
+``μ̂_E = Φᵀρ̂_E``. The subgradient is ``λw + q ξ^{q−1}(Φᵀρ^{π̂} − μ̂_E)`` with ``π̂`` optimal for the
+loss-augmented reward; steps are ``α_t = α_0/√t``. MMP with the true prior means ``λ = 1/σ²``;
+without the loss it is MAP with :class:`~torch_mapirl.ValueLikelihood` and a Gaussian prior.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+
+import torch
+from torch import Tensor
+
+from torch_mapirl.demonstrations import Demonstrations
+from torch_mapirl.errors import ArgumentError
+from torch_mapirl.mdp.occupancy import state_action_occupancy
+from torch_mapirl.mdp.solvers import policy_iteration
+from torch_mapirl.mdp.tabular import TabularMDP
+
+__all__ = ["mmp", "MMPResult"]
+
+
+@dataclass
+class MMPResult:
+    """An MMP run.
+
+    Attributes:
+        weight: The iterate with the lowest objective.
+        objective: Its objective ``c(w)``.
+        history: ``c(w_t)`` at every iterate.
+        steps: Subgradient steps taken.
+        solves: Loss-augmented MDP solves.
+        runtime: Seconds.
+    """
+
+    weight: Tensor
+    objective: float
+    history: list[float] = field(default_factory=list)
+    steps: int = 0
+    solves: int = 0
+    runtime: float = 0.0
+
+
+def mmp(
+    mdp: TabularMDP,
+    demonstrations: Demonstrations,
+    *,
+    lam: float = 100.0,
+    power: int = 1,
+    loss: str | None = None,
+    steps: int = 200,
+    step_size: float = 0.001,
+    bounds: tuple[float, float] | None = (-1.0, 1.0),
+    initial: Tensor | None = None,
+) -> MMPResult:
+    """Run MMP's projected subgradient method on a linear-reward MDP.
+
+    Args:
+        mdp: The MDP; must have state or state-action features Φ.
+        demonstrations: Expert data (μ̂_E is discounted with the MDP's γ).
+        lam: λ = 1/σ² (σ = 0.1 gives 100, the "true prior" of Table 2).
+        power: Slack power q ∈ {1, 2}.
+        loss: ``None`` (no loss) or ``"hamming"``.
+        steps: Number of subgradient steps.
+        step_size: α_0 of ``α_t = α_0/√t``.
+        bounds: Box onto which w is projected, or ``None``.
+        initial: Starting weight (zeros by default).
+
+    Returns:
+        An :class:`MMPResult`.
+    """
+    if mdp.features is None:
+        raise ArgumentError("mmp needs an MDP with features")
+    if power not in (1, 2) or isinstance(power, bool):
+        raise ArgumentError(f"power must be 1 or 2; got {power!r}")
+    if loss not in (None, "hamming"):
+        raise ArgumentError(f"loss must be None or 'hamming'; got {loss!r}")
+    for name, value in (("lam", lam), ("step_size", step_size)):
+        if not (isinstance(value, (int, float)) and math.isfinite(value) and value >= 0):
+            raise ArgumentError(f"{name} must be a finite number >= 0; got {value!r}")
+    if isinstance(steps, bool) or not isinstance(steps, int) or steps < 1:
+        raise ArgumentError(f"steps must be an int >= 1; got {steps!r}")
+    start_time = time.perf_counter()
+    S, A = mdp.num_states, mdp.num_actions
+    demonstrations.check_mdp(mdp)
+    expert = demonstrations.feature_expectations(mdp)
+    augment = torch.zeros(S, A, dtype=mdp.dtype, device=mdp.device)
+    if loss == "hamming":
+        augment = (demonstrations.counts(mdp) == 0).to(mdp.dtype)
+    weight = torch.zeros(mdp.num_features, dtype=mdp.dtype) if initial is None else initial.to(mdp.dtype).clone()
+    policy = None
+    best_weight, best_objective, history = weight.clone(), math.inf, []
+    for step in range(1, steps + 1):
+        reward = mdp.linear_reward(weight)
+        augmented = (reward[:, None] if reward.dim() == 1 else reward) + augment
+        solution = policy_iteration(mdp, augmented, initial_policy=policy)
+        policy = solution.policy
+        occupancy = state_action_occupancy(mdp, policy, factorization=solution.factorization)
+        slack = max(0.0, float(mdp.initial @ solution.values) - float(weight @ expert))
+        objective = 0.5 * lam * float(weight @ weight) + slack**power
+        history.append(objective)
+        if objective < best_objective:
+            best_objective, best_weight = objective, weight.clone()
+        gradient = lam * weight
+        if slack > 0:
+            gradient = gradient + power * slack ** (power - 1) * (mdp.feature_expectations(occupancy) - expert)
+        weight = weight - step_size / math.sqrt(step) * gradient
+        if bounds is not None:
+            weight = weight.clamp(bounds[0], bounds[1])
+    return MMPResult(best_weight, best_objective, history, steps, steps, time.perf_counter() - start_time)
