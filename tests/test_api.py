@@ -57,7 +57,7 @@ LAYERS = {
     "demonstrations": 1, "rewards": 1, "solve": 1,
     "priors": 2, "likelihoods": 2,
     "posterior": 3,
-    "map": 4, "metrics": 4, "logger": 4,
+    "map": 4, "metrics": 4, "logger": 4, "projected": 4,
     "baselines": 5, "envs": 5,
     "experiments": 6,
 }

@@ -25,6 +25,7 @@ from torch import Tensor
 from torch_mapirl._io import atomic_torch_save
 from torch_mapirl.errors import ArgumentError, MapIRLError, NonFiniteError
 from torch_mapirl.posterior import LogPosterior, flat_parameters
+from torch_mapirl.projected import BoundedLBFGS
 from torch_mapirl.solve import CacheInfo
 
 __all__ = ["fit_map", "MAPResult", "MAPStatus", "StepInfo", "default_optimizer"]
@@ -98,12 +99,18 @@ class MAPResult:
     history: list[float] = field(default_factory=list)
 
 
-def default_optimizer(parameters) -> torch.optim.Optimizer:
+def default_optimizer(parameters, bounds=None) -> torch.optim.Optimizer:
     """L-BFGS with a strong-Wolfe line search, one iteration per ``fit_map`` step.
+
+    With a box (``bounds``, one ``(low, high)`` per parameter) it is
+    :class:`~torch_mapirl.projected.BoundedLBFGS`: L-BFGS until a step leaves the box, then
+    projected gradient with Armijo backtracking.
 
     ``max_eval`` must be set explicitly: torch derives it from ``max_iter`` (1.25·max_iter),
     which for one iteration per step would leave the line search a single evaluation.
     """
+    if bounds is not None:
+        return BoundedLBFGS(parameters, bounds)
     return torch.optim.LBFGS(
         parameters, lr=1.0, max_iter=1, max_eval=25, history_size=20, line_search_fn="strong_wolfe"
     )
@@ -155,7 +162,8 @@ def fit_map(
         posterior: The objective.
         optimizer: An optimizer over ``posterior``'s parameters, or a factory called with the
             parameters (a class such as ``torch.optim.Adam`` or a ``functools.partial``).
-            Default: :func:`default_optimizer` (L-BFGS with strong Wolfe line search).
+            Default: :func:`default_optimizer` (L-BFGS with strong Wolfe line search, switching
+            to projected gradient once a step leaves the prior's box).
         max_steps: Step limit.
         rtol: Stop when ``|f_t − f_{t−1}| ≤ rtol·max(1, |f_t|)``; ``None`` disables.
         gtol: Stop when the projected-gradient norm ≤ gtol; ``None`` disables.
@@ -186,8 +194,8 @@ def fit_map(
     if isinstance(callback, (list, tuple)):
         callback = _Callbacks(callback)
     parameters = [p for p in posterior.reward_model.parameters() if p.requires_grad]
-    optimizer = _make_optimizer(optimizer, parameters)
     bounds = _parameter_bounds(posterior, parameters) if project else None
+    optimizer = default_optimizer(parameters, bounds) if optimizer is None else _make_optimizer(optimizer, parameters)
     objective = _Objective(posterior, parameters)
 
     step, history, elapsed, status = 0, [], 0.0, None
@@ -269,8 +277,6 @@ class _Callbacks:
 
 
 def _make_optimizer(optimizer, parameters) -> torch.optim.Optimizer:
-    if optimizer is None:
-        return default_optimizer(parameters)
     if isinstance(optimizer, torch.optim.Optimizer):
         given = {id(p) for group in optimizer.param_groups for p in group["params"]}
         if given != {id(p) for p in parameters}:
