@@ -178,9 +178,17 @@ class OptimalQ(nn.Module):
         return (q, values) if return_values else q
 
     def policy(self, reward: Tensor) -> Tensor:
-        """The optimal policy ``(..., S)`` that the last solve or hit for ``reward`` used."""
+        """The optimal policy ``(..., S)`` of ``reward`` (a cache hit or a solve, counted as usual)."""
         with torch.no_grad():
             return self._solve_all(reward)[2]
+
+    def region(self, reward: Tensor) -> Region:
+        """The :class:`Region` (policy and factorization) of one reward ``(S,)`` or ``(S, A)``."""
+        with torch.no_grad():
+            regions = self._solve_all(reward)[3]
+        if len(regions) != 1:
+            raise ArgumentError(f"region() takes one reward, not a batch of {len(regions)}")
+        return regions[0]
 
     def cache_info(self) -> CacheInfo:
         """Hits, misses, solves, factorizations, region tests and regions held."""

@@ -44,8 +44,8 @@ class GameLikelihood(Likelihood):
         values = []
         with torch.no_grad():
             for r in flat:
-                policy = self.optimal_q.policy(r)
-                occupancy = state_action_occupancy(self.mdp, policy)
+                region = self.optimal_q.region(r)  # reuse its factorization for the occupancy
+                occupancy = state_action_occupancy(self.mdp, region.policy, factorization=region.factorization)
                 gap = self.mdp.feature_expectations(occupancy) - self.feature_expectations
                 values.append(gap.min())
         return torch.stack(values).reshape(batch)
