@@ -131,9 +131,19 @@ def forward_visitation(mdp: TabularMDP, policy_columns: Tensor, start: Tensor, h
     """
     S, A = mdp.num_states, mdp.num_actions
     matrix_t = mdp.transition_matrix_t
+    if start.shape[1] == 1:
+        # one policy: D_t into preallocated rows, then one weighted reduction over t
+        policy = policy_columns[..., 0]  # (H, A, S)
+        distributions = torch.empty(horizon, S, dtype=mdp.dtype, device=mdp.device)
+        distributions[0] = start[:, 0]
+        for t in range(horizon - 1):
+            torch.mv(matrix_t, (policy[t] * distributions[t]).reshape(A * S), out=distributions[t + 1])
+        discounts = mdp.discount ** torch.arange(horizon, dtype=mdp.dtype, device=mdp.device)
+        weighted = (discounts[:, None] * distributions)[:, None, :]
+        return (policy * weighted).sum(0)[..., None]
     distribution = start
     total = torch.zeros(A, S, start.shape[1], dtype=mdp.dtype, device=mdp.device)
-    single = start.shape[1] == 1
+    single = False
     weight = 1.0
     for t in range(horizon):
         joint = policy_columns[t] * distribution

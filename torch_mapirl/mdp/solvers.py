@@ -415,6 +415,15 @@ def soft_backups(mdp: TabularMDP, reward_cols: Tensor, horizon: int, temperature
     gamma = mdp.discount if gamma is None else gamma
     single = reward_cols.shape[1] == 1
     matrix = mdp.transition_matrix
+    if single and temperature == 1.0:
+        # one reward: write every step into preallocated rows (no per-step lists or stacking)
+        q = torch.empty(horizon, A * S, dtype=mdp.dtype, device=mdp.device)
+        values = torch.zeros(horizon + 1, S, dtype=mdp.dtype, device=mdp.device)
+        reward = reward_cols[:, 0]
+        for t in range(horizon - 1, -1, -1):
+            torch.addmv(reward, matrix, values[t + 1], alpha=gamma, out=q[t])
+            torch.logsumexp(q[t].view(A, S), 0, out=values[t])
+        return q.view(horizon, A, S, 1), values[:horizon, :, None]
     values = torch.zeros(S, reward_cols.shape[1], dtype=mdp.dtype, device=mdp.device)
     qs, vs = [], []
     for _ in range(horizon):
