@@ -12,7 +12,7 @@ from torch import Tensor
 
 from torch_mapirl.errors import ArgumentError
 
-__all__ = ["sample_truncated_normal"]
+__all__ = ["sample_truncated_normal", "truncate"]
 
 TRUNCATION_MODES = ("reject", "clip")
 
@@ -58,16 +58,34 @@ def sample_truncated_normal(
         raise ArgumentError(f"scale must be > 0; got min {scale.min().item()}")
     if bool((low >= high).any()):
         raise ArgumentError("low must be < high in every coordinate")
-    draw = loc + scale * torch.randn(shape, generator=generator, dtype=dtype, device=device)
+    normal = lambda: loc + scale * torch.randn(shape, generator=generator, dtype=dtype, device=device)
+    return truncate(normal, low, high, mode=mode, max_rounds=max_rounds)
+
+
+def truncate(draw, low: Tensor, high: Tensor, *, mode: str = "reject", max_rounds: int = 1000) -> Tensor:
+    """Restrict samples from ``draw()`` to ``[low, high]``: redraw entries outside, or clip them.
+
+    Args:
+        draw: Callable returning a fresh sample of the full shape.
+        low: Lower bounds (broadcast against the sample).
+        high: Upper bounds.
+        mode: ``"reject"`` or ``"clip"``.
+        max_rounds: Rejection rounds before giving up.
+
+    Raises:
+        ArgumentError: Bad mode, or rejection cannot finish (the box holds almost no mass).
+    """
+    if mode not in TRUNCATION_MODES:
+        raise ArgumentError(f"mode must be one of {TRUNCATION_MODES}; got {mode!r}")
+    sample = draw()
     if mode == "clip":
-        return torch.maximum(low, torch.minimum(high, draw))
+        return torch.maximum(low, torch.minimum(high, sample))
     for _ in range(max_rounds):
-        outside = (draw < low) | (draw > high)
+        outside = (sample < low) | (sample > high)
         if not bool(outside.any()):
-            return draw
-        fresh = loc + scale * torch.randn(shape, generator=generator, dtype=dtype, device=device)
-        draw = torch.where(outside, fresh, draw)
+            return sample
+        sample = torch.where(outside, draw(), sample)
     raise ArgumentError(
         f"rejection sampling did not finish in {max_rounds} rounds: the box holds too little "
-        "of the Gaussian's mass; use mode='clip' or widen the bounds"
+        "mass; use mode='clip' or widen the bounds"
     )

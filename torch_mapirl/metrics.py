@@ -12,8 +12,8 @@ import torch
 from torch import Tensor
 
 from torch_mapirl.errors import ArgumentError
-from torch_mapirl.mdp._checks import check_reward, tie_tolerance
-from torch_mapirl.mdp.solvers import greedy_policy, policy_evaluation, policy_iteration
+from torch_mapirl.mdp._checks import check_reward
+from torch_mapirl.mdp.solvers import greedy_policy, near_best, policy_evaluation, policy_iteration
 from torch_mapirl.mdp.tabular import TabularMDP
 
 __all__ = ["reward_error", "value_loss", "policy_disagreement", "optimal_policy"]
@@ -73,7 +73,5 @@ def policy_disagreement(mdp: TabularMDP, true_reward: Tensor, learned_reward: Te
     sets = []
     for name, reward in (("true_reward", true_reward), ("learned_reward", learned_reward)):
         reward, _ = check_reward(mdp, reward.detach(), name)
-        q = policy_iteration(mdp, reward).q
-        scale = float(q.abs().max().clamp_min(1.0))
-        sets.append(q >= q.amax(-1, keepdim=True) - tie_tolerance(q.dtype) * scale)
+        sets.append(near_best(policy_iteration(mdp, reward).q))
     return float((sets[0] != sets[1]).any(-1).to(torch.float64).mean())

@@ -18,7 +18,7 @@ import math
 import torch
 from torch import Tensor, nn
 
-from torch_mapirl._truncated import TRUNCATION_MODES, sample_truncated_normal
+from torch_mapirl._truncated import TRUNCATION_MODES, sample_truncated_normal, truncate
 from torch_mapirl.errors import ArgumentError
 
 __all__ = ["Prior", "UniformPrior", "GaussianPrior", "LaplacePrior"]
@@ -248,18 +248,9 @@ class LaplacePrior(_LocationScalePrior):
     def sample(self, shape, generator=None, *, truncation: str = "reject", max_rounds: int = 1000) -> Tensor:
         self._check_truncation(truncation)
         draw = lambda: self.loc + self.scale * _standard_laplace(shape, generator, self.loc)
-        sample = draw()
         if self.low is None:
-            return sample
-        if truncation == "clip":
-            return torch.maximum(self.low, torch.minimum(self.high, sample))
-        for _ in range(max_rounds):
-            outside = (sample < self.low) | (sample > self.high)
-            if not bool(outside.any()):
-                return sample
-            sample = torch.where(outside, draw(), sample)
-        raise ArgumentError("rejection sampling did not finish: the box holds too little mass; use 'clip'")
-
+            return draw()
+        return truncate(draw, self.low, self.high, mode=truncation, max_rounds=max_rounds)
 
 
 def _standard_laplace(shape, generator, like: Tensor) -> Tensor:

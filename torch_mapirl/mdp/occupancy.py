@@ -143,13 +143,11 @@ def forward_visitation(mdp: TabularMDP, policy_columns: Tensor, start: Tensor, h
         return (policy * weighted).sum(0)[..., None]
     distribution = start
     total = torch.zeros(A, S, start.shape[1], dtype=mdp.dtype, device=mdp.device)
-    single = False
     weight = 1.0
     for t in range(horizon):
         joint = policy_columns[t] * distribution
         total.add_(joint, alpha=weight)
         if t + 1 < horizon:
-            flat = joint.reshape(A * S, -1)
-            distribution = (matrix_t @ flat[:, 0])[:, None] if single else matrix_t @ flat
+            distribution = matrix_t @ joint.reshape(A * S, -1)
             weight *= mdp.discount
     return total

@@ -122,6 +122,13 @@ def _q(mdp: TabularMDP, reward: Tensor, state_only: bool, values: Tensor) -> Ten
     return future.add_(reward[..., None] if state_only else reward)
 
 
+def near_best(q: Tensor, rtol: float | None = None) -> Tensor:
+    """``(..., S, A)`` mask of the actions within ``rtol·max(1, max|q|)`` of each state's best."""
+    rtol = tie_tolerance(q.dtype) if rtol is None else rtol
+    scale = q.detach().abs().amax(dim=(-2, -1), keepdim=True).clamp_min(1.0)
+    return q >= q.amax(-1, keepdim=True) - rtol * scale
+
+
 def greedy_policy(q: Tensor, *, current: Tensor | None = None, rtol: float | None = None) -> Tensor:
     """The greedy policy of ``q`` with the deterministic tie-breaking of SPEC §1.
 
@@ -138,9 +145,7 @@ def greedy_policy(q: Tensor, *, current: Tensor | None = None, rtol: float | Non
     """
     if q.dim() < 2:
         raise ArgumentError(f"q must have shape (..., S, A); got {tuple(q.shape)}")
-    rtol = tie_tolerance(q.dtype) if rtol is None else rtol
-    scale = q.detach().abs().amax(dim=(-2, -1), keepdim=True).clamp_min(1.0)
-    near = q >= q.amax(-1, keepdim=True) - rtol * scale
+    near = near_best(q, rtol)
     policy = near.to(torch.uint8).argmax(-1)
     if current is not None:
         keep = near.gather(-1, current[..., None].to(torch.int64)).squeeze(-1)
@@ -279,11 +284,10 @@ def value_iteration(
     S, A, gamma = mdp.num_states, mdp.num_actions, mdp.discount
     batch = reward.shape[:-1] if state_only else reward.shape[:-2]
     rtol = _SWEEP_RTOL[mdp.dtype] if rtol is None else rtol
-    sa = (reward[..., None].expand(*batch, S, A) if state_only else reward).reshape(-1, S, A)
     # Column layout (S·A, b), action-major, so one sparse mat-mat product does a whole sweep.
-    reward_cols = sa.permute(2, 1, 0).reshape(A * S, -1).contiguous()
+    reward_cols = reward_columns(mdp, reward, state_only)
     if initial_values is None:
-        values = sa.amax(-1).t().contiguous()
+        values = reward_cols.view(A, S, -1).amax(0).contiguous()
     else:
         values = initial_values.to(mdp.device, mdp.dtype).expand(*batch, S).reshape(-1, S).t().contiguous()
     matrix = mdp.transition_matrix
