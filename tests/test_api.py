@@ -61,7 +61,7 @@ LAYERS = {
     "baselines": 5, "envs": 5,
     "experiments": 6,
 }
-CONFINED = {"gymnasium": ("envs",), "tensorboard": ("logger",), "scipy": ("mdp/linalg.py",)}
+CONFINED = {"gymnasium": ("envs",), "tensorboard": ("logger",), "scipy": ("mdp/linalg.py", "baselines/lp_irl.py")}
 
 
 def _imports(path: pathlib.Path):

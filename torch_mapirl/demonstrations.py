@@ -18,7 +18,7 @@ import torch
 from torch import Tensor
 
 from torch_mapirl._io import atomic_torch_save
-from torch_mapirl.errors import DemonstrationError
+from torch_mapirl.errors import ArgumentError, DemonstrationError
 from torch_mapirl.mdp._checks import check_policy
 from torch_mapirl.mdp.tabular import TabularMDP
 from torch_mapirl.mdp.validation import check_initial
@@ -210,6 +210,27 @@ class Demonstrations:
     def feature_expectations(self, mdp: TabularMDP, discount: float | None = None) -> Tensor:
         """``Φᵀ ρ̂_E``: ``(K,)`` discounted empirical feature expectations (SPEC §1)."""
         return mdp.feature_expectations(self.occupancy(mdp, discount))
+
+    def horizon_steps(self, horizon: str | int) -> int | None:
+        """Resolve a model-side horizon option against these data.
+
+        Args:
+            horizon: ``"match_data"`` (the longest trajectory's length, so that model feature
+                counts are comparable with the data's), ``"infinite"`` or a positive int.
+
+        Returns:
+            The number of steps, or ``None`` for the infinite horizon.
+
+        Raises:
+            ArgumentError: Any other value.
+        """
+        if horizon == "match_data":
+            return int(self.lengths.max())
+        if horizon == "infinite":
+            return None
+        if isinstance(horizon, int) and not isinstance(horizon, bool) and horizon >= 1:
+            return horizon
+        raise ArgumentError(f"horizon must be 'match_data', 'infinite' or a positive int; got {horizon!r}")
 
     # ------------------------------------------------------------------ persistence
     def save(self, path: str | os.PathLike) -> None:

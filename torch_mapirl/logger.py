@@ -19,7 +19,7 @@ from torch_mapirl.errors import ArgumentError
 from torch_mapirl.map import MAPResult, StepInfo
 from torch_mapirl.mdp.solvers import policy_iteration
 
-__all__ = ["TensorBoardLogger"]
+__all__ = ["TensorBoardLogger", "write_series"]
 
 
 class TensorBoardLogger:
@@ -123,3 +123,29 @@ class TensorBoardLogger:
         self.writer.add_hparams(hparams, final, run_name=".")
         self.writer.flush()
         self.writer.close()
+
+
+def write_series(log_dir: str | os.PathLike, series: dict[str, list[float]], *, final: dict[str, float],
+                 hparams: dict | None = None) -> None:
+    """Write a finished run that is not a ``fit_map`` fit (a baseline) as TensorBoard scalars.
+
+    Args:
+        log_dir: Directory of the event files (created).
+        series: Tag → values, one per step (e.g. ``{"train/objective": history}``).
+        final: Final metrics, written as ``eval/<name>`` at the last step and to the HParams tab.
+        hparams: Hyperparameters of the run.
+    """
+    from torch.utils.tensorboard import SummaryWriter
+
+    writer = SummaryWriter(os.fspath(log_dir))
+    last = 0
+    for tag, values in series.items():
+        for step, value in enumerate(values):
+            writer.add_scalar(tag, float(value), step)
+        last = max(last, len(values) - 1)
+    for name, value in final.items():
+        writer.add_scalar(f"eval/{name}", float(value), last)
+    clean = {k: v if isinstance(v, (int, float, str, bool)) else str(v) for k, v in (hparams or {}).items()}
+    writer.add_hparams(clean, {f"hparam/{k}": float(v) for k, v in final.items()}, run_name=".")
+    writer.flush()
+    writer.close()

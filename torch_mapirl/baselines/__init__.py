@@ -1,9 +1,11 @@
 """Baselines of Tables 1–2 on the library's own pieces (layer 5; they do not import each other).
 
-So far: :class:`PolicyWalk` (BIRL MCMC), :func:`mmp`, :func:`natpm` and :func:`mwal`; LP-IRL and
-the Table 2 study follow (issue 4).
+:class:`PolicyWalk` (BIRL MCMC), :func:`mmp`, :func:`natpm` (and PlainPM as ``natural=False``),
+:func:`lp_irl` and :func:`mwal`. MaxEnt and PlainPM of Table 2 are also ``fit_map``
+configurations (MAP-E-U, MAP-J-U; see :mod:`torch_mapirl.experiments.table2`).
 """
 
+from torch_mapirl.baselines.lp_irl import LPIRLResult, lp_irl
 from torch_mapirl.baselines.mmp import MMPResult, mmp
 from torch_mapirl.baselines.mwal import MWALResult, mwal
 from torch_mapirl.baselines.natpm import NatPMResult, natpm, policy_matching_step
@@ -17,6 +19,8 @@ __all__ = [
     "natpm",
     "NatPMResult",
     "policy_matching_step",
+    "lp_irl",
+    "LPIRLResult",
     "mwal",
     "MWALResult",
 ]

@@ -74,14 +74,7 @@ def mwal(mdp: TabularMDP, demonstrations: Demonstrations, *, iterations: int = 1
         raise ArgumentError("mwal needs an MDP with state features")
     if isinstance(iterations, bool) or not isinstance(iterations, int) or iterations < 1:
         raise ArgumentError(f"iterations must be an int >= 1; got {iterations!r}")
-    if horizon == "match_data":
-        steps = int(demonstrations.lengths.max())
-    elif horizon == "infinite":
-        steps = None
-    elif isinstance(horizon, int) and not isinstance(horizon, bool) and horizon >= 1:
-        steps = horizon
-    else:
-        raise ArgumentError(f"horizon must be 'match_data', 'infinite' or a positive int; got {horizon!r}")
+    steps = demonstrations.horizon_steps(horizon)
     start_time = time.perf_counter()
     demonstrations.check_mdp(mdp)
     expert = demonstrations.feature_expectations(mdp)

@@ -40,6 +40,8 @@ class PolicyWalkResult:
         acceptance_rate: Accepted proposals / proposals.
         runtime: Seconds.
         solver: Region-cache counters of the likelihood (MDP solves, hits).
+        elapsed: ``(n,)`` seconds since the start when each sample was recorded (for
+            error-versus-CPU-time curves such as Figure 2).
     """
 
     mean: Tensor
@@ -49,6 +51,7 @@ class PolicyWalkResult:
     acceptance_rate: float
     runtime: float
     solver: CacheInfo | None
+    elapsed: Tensor | None = None
 
 
 class PolicyWalk:
@@ -142,6 +145,7 @@ class PolicyWalk:
         current = self.log_posterior(self.weight_of(state))
         samples = torch.empty(self.num_samples, self.dimension, dtype=self.dtype)
         log_posteriors = torch.empty(self.num_samples, dtype=torch.float64)
+        elapsed = torch.empty(self.num_samples, dtype=torch.float64)
         accepted = 0
         # all proposal randomness up front: coordinate, direction and the acceptance uniform
         coordinates = torch.randint(0, self.dimension, (self.num_samples,), generator=self.generator)
@@ -159,6 +163,7 @@ class PolicyWalk:
                     accepted += 1
             samples[step] = self.weight_of(state)
             log_posteriors[step] = current
+            elapsed[step] = time.perf_counter() - start_time
         return PolicyWalkResult(
             mean=samples[self.burn_in:].mean(0),
             samples=samples,
@@ -167,4 +172,5 @@ class PolicyWalk:
             acceptance_rate=accepted / self.num_samples,
             runtime=time.perf_counter() - start_time,
             solver=self.posterior.likelihood.cache_info(),
+            elapsed=elapsed,
         )

@@ -1,6 +1,7 @@
 """The paper's domains as tabular MDPs and gymnasium envs (the only place that imports gymnasium).
 
-Importing this package registers ``torch_mapirl/Chain-v0`` and ``torch_mapirl/GridWorld-v0``.
+Importing this package registers ``torch_mapirl/Chain-v0``, ``torch_mapirl/GridWorld-v0`` and
+``torch_mapirl/RaceTrack-v0``.
 """
 
 from gymnasium.envs.registration import register, registry
@@ -9,10 +10,26 @@ from torch_mapirl.envs.base import TabularEnv
 from torch_mapirl.envs.chain import CHAIN_TRUE_REWARD, ChainEnv, chain_mdp
 from torch_mapirl.envs.export import TabularModel, to_tabular_mdp
 from torch_mapirl.envs.gridworld import GridWorldEnv, gridworld_mdp, sample_gridworld_weights
+from torch_mapirl.envs.racetrack import (
+    FAST_EXPERT,
+    SLOW_EXPERT,
+    RaceTrackEnv,
+    episode_statistics,
+    load_track,
+    racetrack_mdp,
+    sample_episodes,
+)
 
 __all__ = [
     "chain_mdp",
     "gridworld_mdp",
+    "racetrack_mdp",
+    "load_track",
+    "episode_statistics",
+    "sample_episodes",
+    "RaceTrackEnv",
+    "FAST_EXPERT",
+    "SLOW_EXPERT",
     "sample_gridworld_weights",
     "to_tabular_mdp",
     "TabularModel",
@@ -23,12 +40,14 @@ __all__ = [
     "ENV_IDS",
 ]
 
-#: Env ids registered with gymnasium, with the paper's 50-step trajectories as the time limit.
+#: Env ids registered with gymnasium, with the paper's 50-step trajectories as the time limit
+#: (100 steps for the racetrack, whose episodes end at the goal).
 ENV_IDS = {
     "torch_mapirl/Chain-v0": "torch_mapirl.envs.chain:ChainEnv",
     "torch_mapirl/GridWorld-v0": "torch_mapirl.envs.gridworld:GridWorldEnv",
+    "torch_mapirl/RaceTrack-v0": "torch_mapirl.envs.racetrack:RaceTrackEnv",
 }
 
 for _env_id, _entry_point in ENV_IDS.items():
     if _env_id not in registry:
-        register(id=_env_id, entry_point=_entry_point, max_episode_steps=50)
+        register(id=_env_id, entry_point=_entry_point, max_episode_steps=100 if "RaceTrack" in _env_id else 50)

@@ -14,7 +14,15 @@ from dataclasses import dataclass
 import torch
 
 from torch_mapirl.demonstrations import Demonstrations
-from torch_mapirl.envs import chain_mdp, gridworld_mdp, sample_gridworld_weights
+from torch_mapirl.envs import (
+    FAST_EXPERT,
+    SLOW_EXPERT,
+    chain_mdp,
+    gridworld_mdp,
+    racetrack_mdp,
+    sample_episodes,
+    sample_gridworld_weights,
+)
 from torch_mapirl.errors import ArgumentError
 from torch_mapirl.likelihoods import (
     BoltzmannLikelihood,
@@ -72,22 +80,52 @@ class Problem:
     generator: torch.Generator
 
 
+#: The racetrack's experts (SPEC §7.3).
+RACETRACK_EXPERTS = {"slow": SLOW_EXPERT, "fast": FAST_EXPERT}
+#: The racetrack prior's box: SPEC §7.3 states none; PolicyWalk's lattice needs one (Rmax = 2).
+RACETRACK_BOX = 2.0
+
+
 def make_problem(env: str = "gridworld", *, size: int = 24, block: int = 4, seed: int = 0,
-                 trajectories: int = 10, horizon: int = 50, weight_std: float = 0.1) -> Problem:
-    """Build the chain or a gridworld problem from one seed (SPEC §7.1, §7.2)."""
+                 trajectories: int | None = None, horizon: int | None = None, weight_std: float = 0.1,
+                 expert: str = "fast") -> Problem:
+    """Build the chain, a gridworld or a racetrack problem from one seed (SPEC §7.1–§7.3).
+
+    Args:
+        env: ``"chain"``, ``"gridworld"`` or ``"racetrack"``.
+        size: Gridworld side N.
+        block: Gridworld feature block side M.
+        seed: Seed of the true weight (gridworld) and of the demonstrations.
+        trajectories: Demonstrations per set (default 10 for the gridworld, 5 for the racetrack).
+        horizon: Trajectory length (gridworld, default 50) or cap (racetrack, default 100:
+            episodes run start to goal).
+        weight_std: Std of the gridworld's true weights.
+        expert: Racetrack expert, ``"slow"`` or ``"fast"``.
+    """
     generator = torch.Generator().manual_seed(seed)
+    if env == "racetrack":
+        if expert not in RACETRACK_EXPERTS:
+            raise ArgumentError(f"expert must be one of {sorted(RACETRACK_EXPERTS)}; got {expert!r}")
+        mdp = racetrack_mdp()
+        weight = torch.tensor(RACETRACK_EXPERTS[expert], dtype=torch.float64)
+        reward = mdp.linear_reward(weight)
+        policy = policy_iteration(mdp, reward).policy
+        states, actions = sample_episodes(mdp, policy, trajectories or 5, generator, max_steps=horizon or 100)
+        return Problem("racetrack", f"racetrack-{expert}", mdp, weight, reward, Demonstrations(states, actions),
+                       seed, generator)
+    trajectories, horizon = trajectories or 10, horizon or 50
     if env == "chain":
         mdp = chain_mdp()
         weight = torch.tensor([0.1, 1.0], dtype=torch.float64)
         demos = Demonstrations([[s] for s in range(mdp.num_states)], [[0]] * mdp.num_states)
         return Problem("chain", "chain", mdp, weight, mdp.linear_reward(weight), demos, seed, generator)
     if env != "gridworld":
-        raise ArgumentError(f"env must be 'chain' or 'gridworld'; got {env!r}")
+        raise ArgumentError(f"env must be 'chain', 'gridworld' or 'racetrack'; got {env!r}")
     mdp = gridworld_mdp(size, block)
     weight = sample_gridworld_weights(mdp.num_features, generator, std=weight_std)
     reward = mdp.linear_reward(weight)
-    expert = policy_iteration(mdp, reward).policy
-    demos = Demonstrations.sample(mdp, expert, trajectories, horizon, generator)
+    expert_policy = policy_iteration(mdp, reward).policy
+    demos = Demonstrations.sample(mdp, expert_policy, trajectories, horizon, generator)
     name = f"gridworld{size}x{size}-d{mdp.num_features}"
     return Problem("gridworld", name, mdp, weight, reward, demos, seed, generator)
 
@@ -96,9 +134,19 @@ def make_prior(problem: Problem, prior: str, *, std: float | None = None) -> Pri
     """The prior of a configuration: the "true" one of each domain for ``gaussian``.
 
     gridworld: ``N(0, 0.1²)``, ``Laplace(0, 0.1)`` or uniform, all on ``[−1, 1]^d``;
-    chain: ``N((0.1, 1), 1)`` or uniform on ``[0, 1]²`` (SPEC §7.1).
+    chain: ``N((0.1, 1), 1)`` or uniform on ``[0, 1]²`` (SPEC §7.1);
+    racetrack: ``N(1, 1)`` on the goal weight and ``N(0, 1)`` on the rest, or uniform, on
+    ``[−2, 2]^5`` (SPEC §7.3).
     """
-    if problem.env == "chain":
+    if problem.env == "racetrack":
+        loc = torch.tensor([1.0, 0.0, 0.0, 0.0, 0.0])
+        if prior == "gaussian":
+            return GaussianPrior(loc, 1.0 if std is None else std, -RACETRACK_BOX, RACETRACK_BOX)
+        if prior == "uniform":
+            return UniformPrior(-RACETRACK_BOX, RACETRACK_BOX)
+        if prior == "laplace":
+            return LaplacePrior(loc, 1.0 if std is None else std, -RACETRACK_BOX, RACETRACK_BOX)
+    elif problem.env == "chain":
         if prior == "gaussian":
             return GaussianPrior(torch.tensor([0.1, 1.0]), 1.0 if std is None else std, 0.0, 1.0)
         if prior == "uniform":

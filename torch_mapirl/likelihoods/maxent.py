@@ -22,7 +22,6 @@ import torch
 from torch import Tensor
 from torch.autograd.function import once_differentiable
 
-from torch_mapirl.errors import ArgumentError
 from torch_mapirl.likelihoods.base import Likelihood, state_action
 from torch_mapirl.mdp._checks import check_reward
 from torch_mapirl.mdp.occupancy import forward_visitation, state_action_occupancy
@@ -45,14 +44,7 @@ class MaxEntLikelihood(Likelihood):
 
     def __init__(self, mdp, demonstrations, *, beta: float = 1.0, horizon="match_data", **kwargs) -> None:
         super().__init__(mdp, demonstrations, beta=beta, **kwargs)
-        if horizon == "match_data":
-            self.horizon = int(demonstrations.lengths.max())
-        elif horizon == "infinite":
-            self.horizon = None
-        elif isinstance(horizon, int) and not isinstance(horizon, bool) and horizon >= 1:
-            self.horizon = horizon
-        else:
-            raise ArgumentError(f"horizon must be 'match_data', 'infinite' or a positive int; got {horizon!r}")
+        self.horizon = demonstrations.horizon_steps(horizon)
         self.register_buffer("occupancy", demonstrations.occupancy(mdp))
 
     def soft_value(self, reward: Tensor) -> Tensor:

@@ -1,0 +1,78 @@
+"""Reproduce Table 2: 10 methods × 6 gridworld columns × 10 training sets (SPEC §7.2).
+
+Every fit writes ``results/table2/fits/<method>/<grid>-d<d>/seed<k>.json`` atomically when it
+ends and a TensorBoard run under ``runs/table2/``; a killed run resumes without redoing finished
+fits. At the end (and after every finished fit) ``results/table2.csv`` and ``results/table2.md``
+are rebuilt from the finished fits, ours beside the paper's.
+
+    python scripts/reproduce_table2.py --processes 2         # the whole table
+    python scripts/reproduce_table2.py --quick               # 24×24/d=36, 2 sets, short chains
+    python scripts/reproduce_table2.py --methods MAP-B-G BIRL-G --columns 24x24-d36
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import time
+
+from torch_mapirl.experiments.paper import TABLE2_COLUMNS
+from torch_mapirl.experiments.study import run_tasks
+from torch_mapirl.experiments.table2 import HYPERPARAMETERS, METHODS
+from torch_mapirl.experiments.table2_study import table2_tasks, write_table2
+
+COLUMN_NAMES = {f"{n}x{n}-d{d}": (n, m, d) for n, m, d in TABLE2_COLUMNS}
+#: --quick: one column, two sets, and a PolicyWalk chain short enough for a test.
+QUICK = {"columns": ["24x24-d36"], "seeds": 2, "overrides": {"birl_samples": 500, "map_steps": 100, "mmp_steps": 50,
+                                                           "natpm_steps": 20}}
+
+
+def parse(argv=None) -> argparse.Namespace:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0],
+                                formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+    p.add_argument("--methods", nargs="+", choices=METHODS, default=list(METHODS))
+    p.add_argument("--columns", nargs="+", choices=list(COLUMN_NAMES), default=list(COLUMN_NAMES))
+    p.add_argument("--seeds", type=int, default=10, help="training sets per cell (seeds 0..n-1)")
+    p.add_argument("--processes", type=int, default=max(1, min(2, os.cpu_count() or 1)))
+    p.add_argument("--out", default=None, help="results folder (default results/, results/table2-quick/ with --quick)")
+    p.add_argument("--runs", default="runs", help="TensorBoard runs root")
+    p.add_argument("--quick", action="store_true", help=f"small subset for tests: {QUICK}")
+    p.add_argument("--no-progress", action="store_true")
+    return p.parse_args(argv)
+
+
+def main(argv=None) -> list[dict]:
+    args = parse(argv)
+    overrides = None
+    columns, seeds = args.columns, args.seeds
+    out = args.out or "results"
+    if args.quick:
+        columns, seeds, overrides = QUICK["columns"], QUICK["seeds"], QUICK["overrides"]
+        out = args.out or os.path.join("results", "table2-quick")
+    fits_dir = os.path.join(out, "table2")
+    tasks = table2_tasks(fits_dir, methods=args.methods, columns=[COLUMN_NAMES[c] for c in columns],
+                         seeds=range(seeds), runs_root=args.runs, overrides=overrides)
+    done_before = sum(os.path.exists(t.path) for t in tasks)
+    print(f"Table 2: {len(tasks)} fits ({done_before} already done), {args.processes} processes; "
+          f"hyperparameters {HYPERPARAMETERS if overrides is None else {**HYPERPARAMETERS, **overrides}}", flush=True)
+    start = time.perf_counter()
+    try:
+        run_tasks(tasks, processes=args.processes, progress=False if args.no_progress else None,
+                  on_done=lambda _: write_table2(tasks, out))
+    finally:
+        rows = write_table2(tasks, out)
+    print(f"finished in {time.perf_counter() - start:.0f} s; wrote {os.path.join(out, 'table2.csv')} and table2.md")
+    _print(rows)
+    return rows
+
+
+def _print(rows: list[dict]) -> None:
+    print(f"{'method':9} {'column':14} {'metric':13} {'ours':>16} {'paper':>6}  n")
+    for row in rows:
+        ours = "not run" if row["mean"] == "" else f"{float(row['mean']):.3f} ± {float(row['std']):.3f}"
+        print(f"{row['method']:9} {row['grid'] + '-d' + str(row['features']):14} {row['metric']:13} "
+              f"{ours:>16} {row['paper'] or 'n.a.':>6}  {row['n']}")
+
+
+if __name__ == "__main__":
+    main()
