@@ -26,42 +26,18 @@ import time
 
 import torch
 
-import torch_mapirl as mi
-from torch_mapirl.experiments import build_posterior, make_problem
+from torch_mapirl.experiments.timing import CACHE_MODES_TIMED as MODES
+from torch_mapirl.experiments.timing import cache_timing, warm_up
 
 CELLS = [(24, 4), (24, 2), (32, 4), (32, 2), (32, 1)]
-MODES = ("cold", "warm", "cached")
-
-
-def warm_up() -> None:
-    """One short fit per mode first: torch.optim's first step imports torch._dynamo (~1 s),
-    which would otherwise be charged to whichever configuration runs first."""
-    for mode in MODES:
-        problem = make_problem("gridworld", size=8, block=4, seed=0)
-        mi.fit_map(build_posterior(problem, "boltzmann", "gaussian", beta=100.0, cache=mode), max_steps=3)
 
 
 def run_cell(size: int, block: int, sets: int, beta: float) -> dict:
+    """Mean per-set counters and seconds of each mode over ``sets`` training sets."""
     out = {"grid": f"{size}x{size}", "features": (size // block) ** 2}
+    runs = [cache_timing(size, block, seed, beta=beta, max_steps=500) for seed in range(sets)]
     for mode in MODES:
-        totals = dict(steps=0, evaluations=0, solves=0, factorizations=0, hits=0, seconds=0.0,
-                      reward_error=0.0, value_loss=0.0)
-        for seed in range(sets):
-            problem = make_problem("gridworld", size=size, block=block, seed=seed)
-            posterior = build_posterior(problem, "boltzmann", "gaussian", beta=beta, cache=mode)
-            start = time.perf_counter()
-            result = mi.fit_map(posterior, max_steps=500)
-            totals["seconds"] += time.perf_counter() - start
-            info = result.solver
-            totals["steps"] += result.steps
-            totals["evaluations"] += info.hits + info.misses
-            totals["solves"] += info.solves
-            totals["factorizations"] += info.factorizations
-            totals["hits"] += info.hits
-            totals["reward_error"] += mi.metrics.reward_error(problem.true_weight, result.weight)
-            learned = posterior.reward_model().detach()
-            totals["value_loss"] += mi.metrics.value_loss(problem.mdp, problem.true_reward, learned)
-        out[mode] = {k: v / sets for k, v in totals.items()}
+        out[mode] = {k: sum(run[mode][k] for run in runs) / sets for k in runs[0][mode]}
     out["speedup_vs_cold"] = out["cold"]["seconds"] / out["cached"]["seconds"]
     out["speedup_vs_warm"] = out["warm"]["seconds"] / out["cached"]["seconds"]
     return out

@@ -56,9 +56,16 @@ def main(argv=None) -> list[dict]:
     print(f"Table 2: {len(tasks)} fits ({done_before} already done), {args.processes} processes; "
           f"hyperparameters {HYPERPARAMETERS if overrides is None else {**HYPERPARAMETERS, **overrides}}", flush=True)
     start = time.perf_counter()
+    last_write = [start]
+
+    def refresh(_path: str) -> None:
+        # rebuild the tables at most every 30 s while the study runs (each rebuild rereads every fit)
+        if time.perf_counter() - last_write[0] >= 30:
+            write_table2(tasks, out)
+            last_write[0] = time.perf_counter()
+
     try:
-        run_tasks(tasks, processes=args.processes, progress=False if args.no_progress else None,
-                  on_done=lambda _: write_table2(tasks, out))
+        run_tasks(tasks, processes=args.processes, progress=False if args.no_progress else None, on_done=refresh)
     finally:
         rows = write_table2(tasks, out)
     print(f"finished in {time.perf_counter() - start:.0f} s; wrote {os.path.join(out, 'table2.csv')} and table2.md")

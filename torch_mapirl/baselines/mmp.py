@@ -58,6 +58,7 @@ def mmp(
     step_size: float = 0.001,
     bounds: tuple[float, float] | None = (-1.0, 1.0),
     initial: Tensor | None = None,
+    horizon: str | int = "match_data",
 ) -> MMPResult:
     """Run MMP's projected subgradient method on a linear-reward MDP.
 
@@ -71,6 +72,14 @@ def mmp(
         step_size: α_0 of ``α_t = α_0/√t``.
         bounds: Box onto which w is projected, or ``None``.
         initial: Starting weight (zeros by default).
+        horizon: Horizon of the planner's counts ``Φᵀρ^π̂`` and ``lᵀρ^π̂``. ``"match_data"``
+            (default, as MWAL and LP-IRL) or an int: the counts of the loss-augmented optimal
+            policy over that many steps, comparable with 50-step data; ``"infinite"`` is SPEC
+            §6.2 as written, under which partition features count 100 steps against μ̂_E's
+            39.5 and the subgradient is biased along 1 (with the Hamming loss on the 8×8 grid
+            its policies were worse than the zero reward's). The planner stays the
+            infinite-horizon optimum, so with a finite horizon the step is an approximate
+            subgradient. Without the loss, w = 0 is a fixed point under either horizon.
 
     Returns:
         An :class:`MMPResult`.
@@ -86,6 +95,7 @@ def mmp(
             raise ArgumentError(f"{name} must be a finite number >= 0; got {value!r}")
     if isinstance(steps, bool) or not isinstance(steps, int) or steps < 1:
         raise ArgumentError(f"steps must be an int >= 1; got {steps!r}")
+    steps_h = demonstrations.horizon_steps(horizon)
     start_time = time.perf_counter()
     S, A = mdp.num_states, mdp.num_actions
     demonstrations.check_mdp(mdp)
@@ -101,8 +111,13 @@ def mmp(
         augmented = (reward[:, None] if reward.dim() == 1 else reward) + augment
         solution = policy_iteration(mdp, augmented, initial_policy=policy)
         policy = solution.policy
-        occupancy = state_action_occupancy(mdp, policy, factorization=solution.factorization)
-        slack = max(0.0, float(mdp.initial @ solution.values) - float(weight @ expert))
+        if steps_h is None:
+            occupancy = state_action_occupancy(mdp, policy, factorization=solution.factorization)
+            planned = float(mdp.initial @ solution.values)
+        else:
+            occupancy = state_action_occupancy(mdp, policy, horizon=steps_h)
+            planned = float((occupancy * augmented).sum())
+        slack = max(0.0, planned - float(weight @ expert))
         objective = 0.5 * lam * float(weight @ weight) + slack**power
         history.append(objective)
         if objective < best_objective:
