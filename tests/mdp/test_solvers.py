@@ -17,9 +17,12 @@ def _assert_bellman_optimal(mdp, reward, result, atol=1e-8):
     """Q = R + γTV, V = max_a Q and the policy attains the max."""
     q = mi.q_from_values(mdp, reward, result.values)
     torch.testing.assert_close(result.q, q, atol=atol, rtol=0)
-    torch.testing.assert_close(result.values, q.amax(-1), atol=atol, rtol=0)
+    # policy iteration keeps its current action within the SPEC §1 tie tolerance 1e-9·max(1, max|Q|),
+    # so V^π may sit that far below max_a Q
+    ties = max(atol, 1e-9 * max(1.0, float(q.abs().max())))
+    torch.testing.assert_close(result.values, q.amax(-1), atol=ties, rtol=0)
     chosen = q.gather(-1, result.policy[..., None]).squeeze(-1)
-    torch.testing.assert_close(chosen, q.amax(-1), atol=atol, rtol=0)
+    torch.testing.assert_close(chosen, q.amax(-1), atol=ties, rtol=0)
 
 
 @settings(max_examples=40, deadline=None)
