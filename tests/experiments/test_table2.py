@@ -82,6 +82,22 @@ def test_every_method_fits_a_small_gridworld_and_the_table_is_well_formed(tmp_pa
     assert "| MAP-B-G |" in markdown and "n.a." in markdown  # no paper value for an 8×8 grid
 
 
+def test_claims_are_checked_on_ours_and_on_the_papers_numbers():
+    from torch_mapirl.experiments.table2_study import check_claims
+
+    def row(method, metric, mean, paper):
+        return {"method": method, "grid": "24x24", "features": 36, "metric": metric, "mean": mean, "paper": paper}
+
+    rows = [row("MAP-B-G", "value_loss", "0.2", "0.16"), row("MMP", "value_loss", "0.1", "10.74"),
+            row("MAP-B-G", "reward_error", "0.7", "0.83"), row("BIRL-G", "reward_error", "", "0.86")]
+    claims = {c["claim"]: c for c in check_claims(rows)}
+    mmp = claims["MMP has a poor V gap (worse than MAP-B-G)"]
+    assert mmp["holds"] is False and mmp["paper_holds"] is True
+    birl = claims["MAP-B beats BIRL (Gaussian prior), ‖w*−w^L‖"]
+    assert birl["holds"] is None and birl["paper_holds"] is True
+    assert len(claims) == 2  # claims whose methods are absent are skipped
+
+
 def test_missing_cells_have_an_empty_mean(tmp_path):
     tasks = table2_tasks(str(tmp_path / "fits"), methods=["MMP"], columns=[(24, 4, 36)], seeds=range(1), runs_root=None)
     rows = write_table2(tasks, str(tmp_path))

@@ -24,7 +24,7 @@ from torch_mapirl.experiments.study import Task, read_results
 from torch_mapirl.experiments.table2 import METHODS, fit_method, method_seconds_hint
 from torch_mapirl.logger import write_series
 
-__all__ = ["fit_cell", "table2_tasks", "write_table2", "CSV_COLUMNS", "METRICS"]
+__all__ = ["fit_cell", "table2_tasks", "write_table2", "check_claims", "CSV_COLUMNS", "METRICS", "CLAIMS"]
 
 CSV_COLUMNS = ("method", "grid", "features", "metric", "mean", "std", "n", "paper")
 METRICS = ("reward_error", "value_loss")
@@ -159,6 +159,18 @@ def _markdown(rows: list[dict], cells: dict, order: list[tuple]) -> str:
                 entries.append(f"{ours}{n} [{paper}]")
             lines.append(f"| {method} | " + " | ".join(entries) + " |")
         lines.append("")
+    claims = check_claims(rows)
+    if claims:
+        mark = {True: "yes", False: "**no**", None: "–"}
+        lines += ["## The paper's qualitative claims (SPEC §8), per column", "",
+                  "yes = the first method's mean is lower; in brackets the same comparison on the paper's numbers.", "",
+                  "| claim | " + " | ".join(f"{g}, d={d}" for g, d in columns) + " |", "|---|" + "---|" * len(columns)]
+        for name in dict.fromkeys(c["claim"] for c in claims):
+            found = {(c["grid"], c["features"]): c for c in claims if c["claim"] == name}
+            marks = [f"{mark[found[k]['holds']]} [{mark[found[k]['paper_holds']]}]" if k in found else ""
+                     for k in columns]
+            lines.append(f"| {name} | " + " | ".join(marks) + " |")
+        lines.append("")
     lines += ["## Cost per fit (seconds, mean over sets)", "",
               "| method | " + " | ".join(f"{g}, d={d}" for g, d in columns) + " |",
               "|---|" + "---|" * len(columns)]
@@ -170,6 +182,48 @@ def _markdown(rows: list[dict], cells: dict, order: list[tuple]) -> str:
         lines.append(f"| {method} | " + " | ".join(entries) + " |")
     lines.append("")
     return "\n".join(lines)
+
+
+#: SPEC §8's qualitative claims as (name, metric, better method, worse method) comparisons of means.
+CLAIMS = (
+    ("MMP has a poor V gap (worse than MAP-B-G)", "value_loss", "MAP-B-G", "MMP"),
+    ("NatPM has a poor V gap (worse than MAP-B-G)", "value_loss", "MAP-B-G", "NatPM"),
+    ("MAP-B beats BIRL (Gaussian prior), ‖w*−w^L‖", "reward_error", "MAP-B-G", "BIRL-G"),
+    ("MAP-B beats BIRL (Gaussian prior), V gap", "value_loss", "MAP-B-G", "BIRL-G"),
+    ("MAP-B beats BIRL (uniform prior), ‖w*−w^L‖", "reward_error", "MAP-B-U", "BIRL-U"),
+    ("MAP-B beats BIRL (uniform prior), V gap", "value_loss", "MAP-B-U", "BIRL-U"),
+    ("Gaussian beats uniform: MAP-J-G vs PlainPM, ‖w*−w^L‖", "reward_error", "MAP-J-G", "PlainPM"),
+    ("Gaussian beats uniform: MAP-J-G vs PlainPM, V gap", "value_loss", "MAP-J-G", "PlainPM"),
+    ("Gaussian beats uniform: MAP-E-G vs MaxEnt, ‖w*−w^L‖", "reward_error", "MAP-E-G", "MaxEnt"),
+    ("Gaussian beats uniform: MAP-E-G vs MaxEnt, V gap", "value_loss", "MAP-E-G", "MaxEnt"),
+    ("Gaussian beats uniform: BIRL-G vs BIRL-U, ‖w*−w^L‖", "reward_error", "BIRL-G", "BIRL-U"),
+    ("Gaussian beats uniform: BIRL-G vs BIRL-U, V gap", "value_loss", "BIRL-G", "BIRL-U"),
+    ("Gaussian beats uniform: MAP-B-G vs MAP-B-U, ‖w*−w^L‖", "reward_error", "MAP-B-G", "MAP-B-U"),
+    ("Gaussian beats uniform: MAP-B-G vs MAP-B-U, V gap", "value_loss", "MAP-B-G", "MAP-B-U"),
+)
+
+
+def check_claims(rows: list[dict]) -> list[dict]:
+    """Evaluate :data:`CLAIMS` per column on measured rows (and on the paper's values).
+
+    Returns:
+        One dict per claim and column with ``holds`` (ours; ``None`` if a cell is missing),
+        ``paper_holds`` (the same comparison on the paper's numbers; ``None`` for "n.a.") and the
+        two means.
+    """
+    by_key = {(r["method"], r["grid"], r["features"], r["metric"]): r for r in rows}
+    columns = list(dict.fromkeys((r["grid"], r["features"]) for r in rows))
+    out = []
+    for name, metric, better, worse in CLAIMS:
+        for grid, features in columns:
+            a, b = by_key.get((better, grid, features, metric)), by_key.get((worse, grid, features, metric))
+            if a is None or b is None:
+                continue
+            ours = None if "" in (a["mean"], b["mean"]) else float(a["mean"]) < float(b["mean"])
+            paper = None if "" in (a["paper"], b["paper"]) else float(a["paper"]) < float(b["paper"])
+            out.append({"claim": name, "grid": grid, "features": features, "holds": ours, "paper_holds": paper,
+                        "better": a["mean"], "worse": b["mean"]})
+    return out
 
 
 def is_number(text: str) -> bool:
