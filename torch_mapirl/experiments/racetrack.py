@@ -90,7 +90,8 @@ def sign_flip_test(differences: list[float]) -> float:
 
     Under the null each paired difference is symmetric about 0, so all ``2^n`` sign patterns
     are equally likely; the p-value is the fraction whose |mean| is at least the observed one.
-    Exact and distribution-free (n ≤ 20 enumerates at most 10⁶ patterns).
+    Exact and distribution-free (n ≤ 20 enumerates at most 10⁶ patterns). Differences within
+    1e-9 of the largest are zeros (two policies with the same counts up to rounding).
     """
     n = len(differences)
     if n == 0:
@@ -98,10 +99,13 @@ def sign_flip_test(differences: list[float]) -> float:
     if n > 20:
         raise ArgumentError(f"sign_flip_test enumerates 2^n patterns; n must be <= 20, got {n}")
     values = torch.tensor(differences, dtype=torch.float64)
+    # differences at rounding level are zeros: their "signs" are noise and must not count
+    tolerance = 1e-9 * max(1.0, float(values.abs().max()))
+    values = torch.where(values.abs() <= tolerance, torch.zeros_like(values), values)
     signs = torch.tensor(list(itertools.product((1.0, -1.0), repeat=n)), dtype=torch.float64)
     means = (signs * values).mean(1).abs()
     observed = float(values.mean().abs())
-    return float((means >= observed - 1e-12).to(torch.float64).mean())
+    return float((means >= observed - tolerance).to(torch.float64).mean())
 
 
 def _expert_row(expert: str) -> dict:
