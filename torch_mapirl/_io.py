@@ -23,6 +23,10 @@ def atomic_write(path: str | os.PathLike, write: Callable, mode: str = "wb") -> 
     try:
         with os.fdopen(handle, mode) as stream:
             write(stream)
+        # mkstemp creates 0600; give the file the permissions a plain open() would have
+        umask = os.umask(0)
+        os.umask(umask)
+        os.chmod(temporary, 0o666 & ~umask)
         os.replace(temporary, path)
     except BaseException:
         if os.path.exists(temporary):
