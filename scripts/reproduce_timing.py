@@ -17,6 +17,7 @@ import argparse
 import json
 import os
 import statistics
+import time
 
 from torch_mapirl._io import atomic_write_text
 from torch_mapirl.experiments.study import Task, read_results, run_tasks
@@ -138,7 +139,9 @@ def main(argv=None) -> dict:
     args = parse(argv)
     study = tasks(args)
     print(f"Figure 2: {len(study)} fits ({sum(os.path.exists(t.path) for t in study)} already done)", flush=True)
+    start = time.perf_counter()
     run_tasks(study, processes=args.processes)
+    print(f"fits finished in {time.perf_counter() - start:.0f} s", flush=True)
     records = list(read_results([t.path for t in study]).values())
     summary = summarize(records)
     os.makedirs(args.out, exist_ok=True)
