@@ -89,7 +89,10 @@ def main(argv=None):
         rows, tests = write_racetrack(tasks, out)
     print(f"finished in {time.perf_counter() - start:.0f} s; wrote {os.path.join(out, 'racetrack.csv')} and .md")
     if not args.no_plot:
-        print("rollouts:", rollouts(tasks, out))
+        try:
+            print("rollouts:", rollouts(tasks, out))
+        except ImportError:
+            print("matplotlib is not installed: no rollout figure (pip install -e '.[plot]')")
     with open(os.path.join(out, "racetrack.md")) as handle:
         print(handle.read())
     return rows, tests

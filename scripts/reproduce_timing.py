@@ -150,7 +150,11 @@ def main(argv=None) -> dict:
     text = markdown(summary, args.prior)
     atomic_write_text(stem + ".md", text)
     if not args.no_plot:
-        plot(records, stem + ".png")
+        try:
+            plot(records, stem + ".png")
+            print(f"figure: {stem}.png")
+        except ImportError:
+            print("matplotlib is not installed: no figure (pip install -e '.[plot]')")
     print(text)
     return summary
 

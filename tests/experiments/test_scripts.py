@@ -70,3 +70,36 @@ def test_reproduce_chain_matches_the_papers_claims(tmp_path):
         assert "matplotlib is not installed" in stdout and not (tmp_path / "fig.png").exists()
     else:
         assert (tmp_path / "fig.png").stat().st_size > 10_000
+
+
+def _has_matplotlib() -> bool:
+    try:
+        import matplotlib  # noqa: F401  (the plot extra)
+    except ImportError:
+        return False
+    return True
+
+
+def test_reproduce_timing_writes_curves_and_cache_speedups(tmp_path):
+    stdout = _run("reproduce_timing.py", "--sets", "1", "--samples", "300", "--out", str(tmp_path), cwd=tmp_path)
+    with open(tmp_path / "figure2.json") as stream:
+        result = json.load(stream)
+    assert set(result["summary"]) == {"36", "144"}
+    for row in result["summary"].values():
+        assert row["MAP-B"]["sets"] == row["BIRL"]["sets"] == row["cache"]["sets"] == 1
+        assert row["cache"]["factorizations"]["cached"] < row["cache"]["factorizations"]["cold"]
+    curves = [r for r in result["records"] if r["kind"] in ("MAP-B", "BIRL")]
+    assert len(curves) == 4 and all(len(r["seconds"]) == len(r["value_loss"]) > 5 for r in curves)
+    assert all(r["seconds"] == sorted(r["seconds"]) for r in curves)
+    assert "cached vs cold" in stdout and "fits finished in" in stdout
+    assert (tmp_path / "figure2.png").exists() == _has_matplotlib()
+
+
+def test_reproduce_racetrack_quick(tmp_path):
+    stdout = _run("reproduce_racetrack.py", "--quick", "--experts", "fast", "--processes", "1", "--out", str(tmp_path),
+                  cwd=tmp_path)
+    with open(tmp_path / "racetrack.csv") as stream:
+        rows = list(csv.DictReader(stream))
+    assert len(rows) == 33 and {r["n"] for r in rows if r["method"] != "expert"} == {"2"}
+    assert "Table 3" in stdout and "Paired sign-flip" in stdout
+    assert (tmp_path / "racetrack_rollouts.png").exists() == _has_matplotlib()
