@@ -6,13 +6,15 @@ half-written file, even when the process is killed mid-write.
 
 from __future__ import annotations
 
+import csv
+import io
 import os
 import tempfile
 from collections.abc import Callable
 
 import torch
 
-__all__ = ["atomic_write", "atomic_torch_save", "atomic_write_text"]
+__all__ = ["atomic_write", "atomic_torch_save", "atomic_write_text", "atomic_write_csv"]
 
 
 def atomic_write(path: str | os.PathLike, write: Callable, mode: str = "wb") -> None:
@@ -42,3 +44,12 @@ def atomic_torch_save(payload, path: str | os.PathLike) -> None:
 def atomic_write_text(path: str | os.PathLike, text: str) -> None:
     """Write text atomically."""
     atomic_write(path, lambda stream: stream.write(text), mode="w")
+
+
+def atomic_write_csv(path: str | os.PathLike, rows: list[dict], columns) -> None:
+    """Write dict rows as CSV with a header (``columns`` in order) atomically."""
+    buffer = io.StringIO()
+    writer = csv.DictWriter(buffer, fieldnames=list(columns), lineterminator="\n")
+    writer.writeheader()
+    writer.writerows(rows)
+    atomic_write_text(path, buffer.getvalue())

@@ -10,15 +10,13 @@ Monte-Carlo noise. Records are resumable study tasks (:mod:`~torch_mapirl.experi
 
 from __future__ import annotations
 
-import csv
-import io
 import itertools
 import os
 import statistics
 
 import torch
 
-from torch_mapirl._io import atomic_write_text
+from torch_mapirl._io import atomic_write_csv, atomic_write_text
 from torch_mapirl.baselines import PolicyWalk
 from torch_mapirl.envs import episode_statistics
 from torch_mapirl.envs.racetrack import FEATURE_NAMES, STATISTICS
@@ -157,12 +155,7 @@ def write_racetrack(tasks: list[Task], out_dir: str) -> tuple[list[dict], dict]:
                 "closer_margin": statistics.fmean(gap) if paired else None,
                 "p_closer": sign_flip_test(gap),
             }
-    buffer = io.StringIO()
-    writer = csv.DictWriter(buffer, fieldnames=CSV_COLUMNS, lineterminator="\n")
-    writer.writeheader()
-    writer.writerows(rows)
-    os.makedirs(out_dir, exist_ok=True)
-    atomic_write_text(os.path.join(out_dir, "racetrack.csv"), buffer.getvalue())
+    atomic_write_csv(os.path.join(out_dir, "racetrack.csv"), rows, CSV_COLUMNS)
     atomic_write_text(os.path.join(out_dir, "racetrack.md"), _markdown(rows, tests, experts))
     return rows, tests
 

@@ -2,12 +2,10 @@
 
 from __future__ import annotations
 
-import csv
-import io
 import json
 import os
 
-from torch_mapirl._io import atomic_write_text
+from torch_mapirl._io import atomic_write_csv, atomic_write_text
 
 __all__ = ["RunDirectory"]
 
@@ -42,8 +40,4 @@ class RunDirectory:
         columns: list[str] = []
         for row in self.rows:
             columns.extend(key for key in row if key not in columns)
-        buffer = io.StringIO()
-        writer = csv.DictWriter(buffer, fieldnames=columns)
-        writer.writeheader()
-        writer.writerows(self.rows)
-        atomic_write_text(self.file("metrics.csv"), buffer.getvalue())
+        atomic_write_csv(self.file("metrics.csv"), self.rows, columns)

@@ -163,4 +163,6 @@ def method_seconds_hint(method: str, features: int, states: int) -> float:
     scale = states / 576
     if method.startswith("BIRL"):
         return 25.0 * scale
+    if method == "NatPM":  # a dense d×d metric and d right-hand sides per trial step: ≈50 s at d = 1024
+        return (0.5 + (features / 150) ** 2) * scale
     return (1.0 + features / 100) * scale

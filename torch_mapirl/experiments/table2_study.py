@@ -9,14 +9,12 @@ results exist into ``table2.csv`` (columns ``method,grid,features,metric,mean,st
 
 from __future__ import annotations
 
-import csv
-import io
 import math
 import os
 import statistics
 
 from torch_mapirl import metrics
-from torch_mapirl._io import atomic_write_text
+from torch_mapirl._io import atomic_write_csv, atomic_write_text
 from torch_mapirl.experiments.paper import TABLE2, TABLE2_COLUMNS
 from torch_mapirl.experiments.problems import make_problem
 from torch_mapirl.experiments.runs import RunDirectory
@@ -125,12 +123,7 @@ def write_table2(tasks: list[Task], out_dir: str) -> list[dict]:
             rows.append({"method": method, "grid": grid, "features": features, "metric": metric,
                          "mean": "" if mean is None else f"{mean:.4f}", "std": "" if std is None else f"{std:.4f}",
                          "n": len(found), "paper": "" if paper is None else f"{paper:.2f}"})
-    buffer = io.StringIO()
-    writer = csv.DictWriter(buffer, fieldnames=CSV_COLUMNS, lineterminator="\n")
-    writer.writeheader()
-    writer.writerows(rows)
-    os.makedirs(out_dir, exist_ok=True)
-    atomic_write_text(os.path.join(out_dir, "table2.csv"), buffer.getvalue())
+    atomic_write_csv(os.path.join(out_dir, "table2.csv"), rows, CSV_COLUMNS)
     atomic_write_text(os.path.join(out_dir, "table2.md"), _markdown(rows, cells, order))
     return rows
 
