@@ -95,7 +95,7 @@ def mmp(
             raise ArgumentError(f"{name} must be a finite number >= 0; got {value!r}")
     if isinstance(steps, bool) or not isinstance(steps, int) or steps < 1:
         raise ArgumentError(f"steps must be an int >= 1; got {steps!r}")
-    steps_h = demonstrations.horizon_steps(horizon)
+    count_steps = demonstrations.horizon_steps(horizon)
     start_time = time.perf_counter()
     S, A = mdp.num_states, mdp.num_actions
     demonstrations.check_mdp(mdp)
@@ -111,11 +111,11 @@ def mmp(
         augmented = (reward[:, None] if reward.dim() == 1 else reward) + augment
         solution = policy_iteration(mdp, augmented, initial_policy=policy)
         policy = solution.policy
-        if steps_h is None:
+        if count_steps is None:
             occupancy = state_action_occupancy(mdp, policy, factorization=solution.factorization)
             planned = float(mdp.initial @ solution.values)
         else:
-            occupancy = state_action_occupancy(mdp, policy, horizon=steps_h)
+            occupancy = state_action_occupancy(mdp, policy, horizon=count_steps)
             planned = float((occupancy * augmented).sum())
         slack = max(0.0, planned - float(weight @ expert))
         objective = 0.5 * lam * float(weight @ weight) + slack**power
