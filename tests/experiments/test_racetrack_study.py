@@ -33,6 +33,7 @@ def test_sign_flip_test_is_exact():
     assert 0.05 < sign_flip_test([1.0, 2.0, -0.5, 3.0, 1.5]) < 0.2
     # rounding-level differences are zeros, not nine agreeing signs
     assert sign_flip_test([-5.9] + [-1e-13] * 9) == 1.0
+    assert sign_flip_test([-1e-8] * 10) == 1.0 and sign_flip_test([-1e-8] * 10, atol=1e-12) == pytest.approx(2 / 1024)
     with pytest.raises(mi.ArgumentError, match="n must be <= 20, got 21"):
         sign_flip_test([1.0] * 21)
 

@@ -34,7 +34,7 @@ __all__ = ["RACETRACK_HYPERPARAMETERS", "WEIGHT_QUANTITIES", "fit_racetrack", "r
 RACETRACK_HYPERPARAMETERS = {
     "beta": 100.0,          # the gridworld study's β: the paper gives none for either domain
     "map_steps": 500,
-    "birl_samples": 2000,   # 10⁴ would cost ≈4 min per set at ≈23 ms per sample (misses re-solve 3150 states)
+    "birl_samples": 10_000,  # as in Table 2 (SPEC §6.1's default): ≈1.5–2 min per set at 9–12 ms per sample
     "birl_burn_in": 0.2,
     "birl_step": 0.1,       # SPEC §6.1 default 0.05·(high − low)/2 on [−2, 2]
 }
@@ -83,13 +83,14 @@ def racetrack_tasks(out_dir: str, *, experts=("slow", "fast"), methods=METHODS, 
             for expert, method, seed in itertools.product(experts, methods, seeds)]
 
 
-def sign_flip_test(differences: list[float]) -> float:
+def sign_flip_test(differences: list[float], *, atol: float = 1e-6) -> float:
     """Two-sided p-value of the exact paired sign-flip (permutation) test of mean zero.
 
     Under the null each paired difference is symmetric about 0, so all ``2^n`` sign patterns
     are equally likely; the p-value is the fraction whose |mean| is at least the observed one.
-    Exact and distribution-free (n ≤ 20 enumerates at most 10⁶ patterns). Differences within
-    1e-9 of the largest are zeros (two policies with the same counts up to rounding).
+    Exact and distribution-free (n ≤ 20 enumerates at most 10⁶ patterns). Differences with
+    ``|d| ≤ atol`` are zeros: two policies whose expected counts agree to 10⁻⁶ steps differ
+    only by the series' truncation and rounding, and such "signs" must not count.
     """
     n = len(differences)
     if n == 0:
@@ -97,8 +98,7 @@ def sign_flip_test(differences: list[float]) -> float:
     if n > 20:
         raise ArgumentError(f"sign_flip_test enumerates 2^n patterns; n must be <= 20, got {n}")
     values = torch.tensor(differences, dtype=torch.float64)
-    # differences at rounding level are zeros: their "signs" are noise and must not count
-    tolerance = 1e-9 * max(1.0, float(values.abs().max()))
+    tolerance = max(atol, 1e-9 * float(values.abs().max()))
     values = torch.where(values.abs() <= tolerance, torch.zeros_like(values), values)
     signs = torch.tensor(list(itertools.product((1.0, -1.0), repeat=n)), dtype=torch.float64)
     means = (signs * values).mean(1).abs()
