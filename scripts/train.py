@@ -17,12 +17,14 @@ from __future__ import annotations
 import argparse
 import json
 
+from torch_mapirl.experiments.paper import TABLE2, TABLE2_COLUMNS
 from torch_mapirl.experiments.problems import ALGORITHM_LETTERS
 from torch_mapirl.experiments.train import DEFAULTS, OPTIMIZERS, train
 from torch_mapirl.solve import CACHE_MODES
 
-PAPER_MAP_B_G = {"24x24-d36": (0.83, 0.16), "24x24-d144": (1.30, 0.45), "24x24-d576": (2.40, 0.40),
-                 "32x32-d64": (0.94, 0.41), "32x32-d256": (1.62, 0.77), "32x32-d1024": (3.17, 0.87)}
+#: The paper's MAP-B-G cell of each Table 2 column: (‖w*−w^L‖₂, V*−V^L).
+PAPER_MAP_B_G = {f"{n}x{n}-d{d}": (TABLE2["reward_error"]["MAP-B-G"][i], TABLE2["value_loss"]["MAP-B-G"][i])
+                 for i, (n, _, d) in enumerate(TABLE2_COLUMNS)}
 
 
 def parse(argv=None) -> argparse.Namespace:
