@@ -19,6 +19,8 @@ import os
 import statistics
 import time
 
+import torch
+
 from torch_mapirl._io import atomic_write_text
 from torch_mapirl.experiments.study import Task, read_results, run_tasks
 
@@ -137,6 +139,8 @@ def plot(records: list[dict], path: str) -> None:
 
 def main(argv=None) -> dict:
     args = parse(argv)
+    # single-threaded timings, as the benchmarks (worker processes get this from the study runner)
+    torch.set_num_threads(1)
     study = tasks(args)
     print(f"Figure 2: {len(study)} fits ({sum(os.path.exists(t.path) for t in study)} already done)", flush=True)
     start = time.perf_counter()

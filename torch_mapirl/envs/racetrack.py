@@ -285,6 +285,8 @@ def episode_statistics(mdp: TabularMDP, policy: torch.Tensor, *, max_steps: int 
         ``{name: expected count}`` for :data:`STATISTICS` plus ``reach_probability``.
     """
     transition = mdp.policy_matrix(policy).to(torch.float64)
+    # one step is D ← (T^π)ᵀ D: transpose once (CSR stays CSR), not at every step
+    forward = _sparse.transpose(transition) if transition.is_sparse else transition.t()
     features = mdp.features.to_dense().to(torch.float64) if mdp.features.is_sparse else mdp.features.to(torch.float64)
     goal = _goal_mask(mdp)
     distribution = mdp.initial.to(torch.float64).clone()
@@ -294,7 +296,7 @@ def episode_statistics(mdp: TabularMDP, policy: torch.Tensor, *, max_steps: int 
         distribution = distribution.masked_fill(goal, 0.0)
         if float(distribution.sum()) < 1e-12:
             break
-        distribution = transition.t() @ distribution if transition.is_sparse else distribution @ transition
+        distribution = forward @ distribution
     reached = float(counts[0])
     on = float(counts[2:].sum())
     return {"steps_to_goal": float(counts.sum()), "steps_offtrack": float(counts[1]),

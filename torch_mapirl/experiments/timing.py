@@ -111,7 +111,6 @@ def cache_timing(size: int, block: int, seed: int, *, beta: float = 100.0, prior
 def trace_task(kind: str, size: int, block: int, seed: int, prior: str = "gaussian", beta: float = 100.0,
                samples: int = 10_000) -> dict:
     """A study worker (:mod:`~torch_mapirl.experiments.study`): ``kind`` ∈ {MAP-B, BIRL, cache}."""
-    torch.set_num_threads(1)
     if kind == "cache":
         warm_up()
         modes = cache_timing(size, block, seed, beta=beta, prior=prior)
