@@ -53,7 +53,7 @@ def test_importing_the_core_does_not_import_gymnasium_or_tensorboard():
 
 # layer of each module (DESIGN §3); a module may import only its own layer or lower ones
 LAYERS = {
-    "errors": 0, "mdp": 0, "_truncated": 0, "_io": 0,
+    "errors": 0, "arguments": 0, "mdp": 0, "_truncated": 0, "_io": 0,
     "demonstrations": 1, "rewards": 1, "solve": 1,
     "priors": 2, "likelihoods": 2,
     "posterior": 3,
