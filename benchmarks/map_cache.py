@@ -44,9 +44,9 @@ def run_cell(size: int, block: int, sets: int, beta: float) -> dict:
 
 
 def markdown(rows: list[dict]) -> str:
+    """The results as two Markdown tables: per-mode counts and the cache speed-ups."""
     lines = [
-        "| grid | d | mode | steps | evaluations | MDP solves | factorizations | hits | seconds "
-        "| ‖w*−w^L‖₂ | V*−V^L |",
+        "| grid | d | mode | steps | evaluations | MDP solves | factorizations | hits | seconds | ‖w*−w^L‖₂ | V*−V^L |",
         "|" + "---|" * 11,
     ]
     for row in rows:
@@ -61,12 +61,14 @@ def markdown(rows: list[dict]) -> str:
     lines.append("| grid | d | cached vs cold | cached vs warm |")
     lines.append("|---|---|---|---|")
     for row in rows:
-        lines.append(f"| {row['grid']} | {row['features']} | {row['speedup_vs_cold']:.2f}× "
-                     f"| {row['speedup_vs_warm']:.2f}× |")
+        lines.append(
+            f"| {row['grid']} | {row['features']} | {row['speedup_vs_cold']:.2f}× | {row['speedup_vs_warm']:.2f}× |"
+        )
     return "\n".join(lines)
 
 
 def main() -> None:
+    """Run the benchmark, print the tables and write the JSON results."""
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--sets", type=int, default=3, help="training sets (seeds) per cell")
     parser.add_argument("--beta", type=float, default=100.0)
@@ -74,8 +76,9 @@ def main() -> None:
     parser.add_argument("--out", default=None, help="JSON path (default: results/map_cache[-quick].json)")
     args = parser.parse_args()
     # a quick run never overwrites the recorded full results
-    args.out = args.out or os.path.join(os.path.dirname(__file__), "results",
-                                        "map_cache-quick.json" if args.quick else "map_cache.json")
+    args.out = args.out or os.path.join(
+        os.path.dirname(__file__), "results", "map_cache-quick.json" if args.quick else "map_cache.json"
+    )
     torch.set_num_threads(1)
     cells = CELLS[:1] if args.quick else CELLS
     warm_up()
@@ -85,8 +88,14 @@ def main() -> None:
         print(f"done {size}x{size} d={(size // block) ** 2}", flush=True)
     print(markdown(rows))
     os.makedirs(os.path.dirname(args.out), exist_ok=True)
-    meta = {"torch": torch.__version__, "python": platform.python_version(), "threads": 1,
-            "sets": args.sets, "beta": args.beta, "date": time.strftime("%Y-%m-%d")}
+    meta = {
+        "torch": torch.__version__,
+        "python": platform.python_version(),
+        "threads": 1,
+        "sets": args.sets,
+        "beta": args.beta,
+        "date": time.strftime("%Y-%m-%d"),
+    }
     with open(args.out + ".tmp", "w") as stream:
         json.dump({"meta": meta, "rows": rows}, stream, indent=2)
     os.replace(args.out + ".tmp", args.out)

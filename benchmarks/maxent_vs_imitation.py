@@ -66,19 +66,27 @@ def ours_ms(problem, repeats: int) -> float:
 
 
 def peer_ms(problem, python: str, repeats: int) -> float:
+    """Milliseconds per MCE IRL iteration of ``imitation``, timed in a subprocess with ``python``."""
     mdp = problem.mdp
     with tempfile.TemporaryDirectory() as folder:
         path = os.path.join(folder, "mdp.npz")
-        np.savez(path, T=mdp.dense_transitions().numpy(), initial=mdp.initial.numpy(),
-                 reward=problem.true_reward.numpy(), horizon=int(problem.demonstrations.lengths.max()),
-                 gamma=mdp.discount)
+        np.savez(
+            path,
+            T=mdp.dense_transitions().numpy(),
+            initial=mdp.initial.numpy(),
+            reward=problem.true_reward.numpy(),
+            horizon=int(problem.demonstrations.lengths.max()),
+            gamma=mdp.discount,
+        )
         env = {**os.environ, "OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
-        out = subprocess.run([python, "-c", PEER, path, str(repeats)], capture_output=True, text=True,
-                             check=True, env=env)
+        out = subprocess.run(
+            [python, "-c", PEER, path, str(repeats)], capture_output=True, text=True, check=True, env=env
+        )
     return json.loads(out.stdout.strip().splitlines()[-1])["ms"]
 
 
 def main() -> None:
+    """Time both on the 24×24 and 32×32 gridworlds and print a Markdown table."""
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--imitation-python", default=os.environ.get("IMITATION_PYTHON", "/tmp/imit/bin/python"))
     parser.add_argument("--repeats", type=int, default=30)

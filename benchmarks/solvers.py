@@ -72,6 +72,7 @@ def sweep_time(mdp, reward, sweeps: int) -> float:
 
 
 def bench_size(size: int, seed: int) -> dict:
+    """Time the library's solvers and their plain scipy counterparts on one gridworld; returns its row."""
     mdp = envs.gridworld_mdp(size, 4)
     weight = envs.sample_gridworld_weights(mdp.num_features, torch.Generator().manual_seed(seed))
     reward = mdp.linear_reward(weight)
@@ -96,16 +97,15 @@ def bench_size(size: int, seed: int) -> dict:
     row["plain_pi_sparse_s"] = best_time(lambda: plain_policy_iteration(T, r, mdp.discount), repeats)
     values, policy, _ = plain_policy_iteration(T, r, mdp.discount)
     assert np.abs(values - cold.values.numpy()).max() < 1e-8, "plain scipy and library disagree"
-    row["plain_pi_warm_s"] = best_time(
-        lambda: plain_policy_iteration(T, nudged.numpy(), mdp.discount, policy), repeats
-    )
+    row["plain_pi_warm_s"] = best_time(lambda: plain_policy_iteration(T, nudged.numpy(), mdp.discount, policy), repeats)
 
     sweeps = 20 if big else 500
     row["vi_sweep_sparse_us"] = 1e6 * sweep_time(mdp, reward, sweeps)
     sa_reward = np.tile(r, mdp.num_actions)
     v0 = r.copy()
-    row["plain_vi_sweep_us"] = 1e6 * best_time(lambda: [plain_sweep(T, sa_reward, mdp.discount, v0)
-                                                      for _ in range(sweeps)], 3) / sweeps
+    row["plain_vi_sweep_us"] = (
+        1e6 * best_time(lambda: [plain_sweep(T, sa_reward, mdp.discount, v0) for _ in range(sweeps)], 3) / sweeps
+    )
     if not big:
         vi = mi.value_iteration(mdp, reward)
         row["vi_iterations"] = vi.iterations
@@ -119,6 +119,8 @@ def bench_size(size: int, seed: int) -> dict:
 
 
 def markdown(rows: list[dict]) -> str:
+    """The result rows as a Markdown table (``n/a`` for timings not taken)."""
+
     def cell(row, key, scale=1.0, fmt="{:.3g}"):
         return fmt.format(row[key] * scale) if key in row else "n/a"
 
@@ -142,14 +144,16 @@ def markdown(rows: list[dict]) -> str:
 
 
 def main() -> None:
+    """Run the benchmark, print the table and write the JSON results."""
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true", help="only the 24×24 and 32×32 grids")
     parser.add_argument("--seed", type=int, default=0, help="seed of the true weights")
     parser.add_argument("--out", default=None, help="JSON path (default: results/solvers[-quick].json)")
     args = parser.parse_args()
     # a quick run never overwrites the recorded full results
-    args.out = args.out or os.path.join(os.path.dirname(__file__), "results",
-                                        "solvers-quick.json" if args.quick else "solvers.json")
+    args.out = args.out or os.path.join(
+        os.path.dirname(__file__), "results", "solvers-quick.json" if args.quick else "solvers.json"
+    )
     torch.set_num_threads(1)
     sizes = [24, 32] if args.quick else [24, 32, 100, 316]
     rows = []
@@ -158,8 +162,13 @@ def main() -> None:
         print(f"done {size}×{size}", flush=True)
     print(markdown(rows))
     os.makedirs(os.path.dirname(args.out), exist_ok=True)
-    meta = {"torch": torch.__version__, "python": platform.python_version(), "threads": 1,
-            "machine": platform.machine(), "date": time.strftime("%Y-%m-%d")}
+    meta = {
+        "torch": torch.__version__,
+        "python": platform.python_version(),
+        "threads": 1,
+        "machine": platform.machine(),
+        "date": time.strftime("%Y-%m-%d"),
+    }
     temporary = args.out + ".tmp"
     with open(temporary, "w") as stream:
         json.dump({"meta": meta, "rows": rows}, stream, indent=2)

@@ -21,6 +21,7 @@ SPEC_BOUNDARY = 3.8815
 
 
 def main(argv=None) -> dict:
+    """Reproduce Figure 1 and print it; returns the results."""
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--beta", type=float, default=DEFAULT_BETA, help="BIRL confidence β")
     parser.add_argument("--points", type=int, default=101, help="grid points per axis")
@@ -32,22 +33,38 @@ def main(argv=None) -> dict:
     figures = [chain_figure(prior, beta=args.beta, points=args.points) for prior in ("gaussian", "uniform")]
     print(f"Figure 1, 5-state chain, beta = {args.beta}, {args.points}x{args.points} grid on [0,1]^2")
     print(f"optimality-region boundary of a1-everywhere: r5 = {slope:.4f} r1 (SPEC §2: {SPEC_BOUNDARY})")
-    print(f"{'prior':9s} {'MAP (fit_map)':>16s} {'MAP (grid)':>14s} {'posterior mean':>16s} "
-          f"{'MAP policy':>11s} {'mean policy':>12s}  paper's claim")
+    print(
+        f"{'prior':9s} {'MAP (fit_map)':>16s} {'MAP (grid)':>14s} {'posterior mean':>16s} "
+        f"{'MAP policy':>11s} {'mean policy':>12s}  paper's claim"
+    )
     out = {"beta": args.beta, "boundary_slope": slope}
+
+    def fmt(point) -> str:
+        return f"({point[0]:.3f}, {point[1]:.3f})"
+
+    def pol(policy) -> str:
+        return "".join(f"a{a + 1}"[1] for a in policy)
+
     for figure in figures:
-        fmt = lambda p: f"({p[0]:.3f}, {p[1]:.3f})"
-        pol = lambda p: "".join(f"a{a + 1}"[1] for a in p)
         map_ok = figure.map_policy == [0] * 5
         mean_ok = figure.mean_policy != [0] * 5
-        verdict = "holds" if (map_ok and mean_ok) else (
-            "differs: " + ("MAP policy is not a1 everywhere" if not map_ok else "the mean keeps the true policy"))
-        print(f"{figure.prior:9s} {fmt(figure.map_fit):>16s} {fmt(figure.map_grid):>14s} "
-              f"{fmt(figure.posterior_mean):>16s} {pol(figure.map_policy):>11s} {pol(figure.mean_policy):>12s}  "
-              f"{verdict}")
-        out[figure.prior] = {"map": figure.map_fit, "map_grid": figure.map_grid,
-                             "posterior_mean": figure.posterior_mean, "map_policy": figure.map_policy,
-                             "mean_policy": figure.mean_policy}
+        verdict = (
+            "holds"
+            if (map_ok and mean_ok)
+            else ("differs: " + ("MAP policy is not a1 everywhere" if not map_ok else "the mean keeps the true policy"))
+        )
+        print(
+            f"{figure.prior:9s} {fmt(figure.map_fit):>16s} {fmt(figure.map_grid):>14s} "
+            f"{fmt(figure.posterior_mean):>16s} {pol(figure.map_policy):>11s} {pol(figure.mean_policy):>12s}  "
+            f"{verdict}"
+        )
+        out[figure.prior] = {
+            "map": figure.map_fit,
+            "map_grid": figure.map_grid,
+            "posterior_mean": figure.posterior_mean,
+            "map_policy": figure.map_policy,
+            "mean_policy": figure.mean_policy,
+        }
     print("policies list the action per state s1..s5 (1 = a1 move right, 2 = a2 jump to s1).")
     print("SPEC §7.1 at beta = 1.1: Gaussian mean (0.211, 0.685) -> a2 in s1; uniform (0.226, 0.654) -> a2 in s1, s2.")
     if args.out:

@@ -29,13 +29,16 @@ QUICK = {"seeds": 2, "overrides": {"birl_samples": 100, "map_steps": 60}}
 
 
 def parse(argv=None) -> argparse.Namespace:
-    p = argparse.ArgumentParser(description=__doc__.splitlines()[0],
-                                formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+    """Parse the command line."""
+    p = argparse.ArgumentParser(
+        description=__doc__.splitlines()[0], formatter_class=argparse.ArgumentDefaultsHelpFormatter
+    )
     p.add_argument("--seeds", type=int, default=10, help="training sets per expert")
     p.add_argument("--experts", nargs="+", choices=["slow", "fast"], default=["slow", "fast"])
     p.add_argument("--processes", type=int, default=max(1, min(2, os.cpu_count() or 1)))
-    p.add_argument("--out", default=None,
-                   help="results folder (default results/, results/racetrack-quick/ with --quick)")
+    p.add_argument(
+        "--out", default=None, help="results folder (default results/, results/racetrack-quick/ with --quick)"
+    )
     p.add_argument("--quick", action="store_true", help=f"small run for tests: {QUICK}")
     p.add_argument("--no-plot", action="store_true")
     return p.parse_args(argv)
@@ -56,8 +59,9 @@ def rollouts(tasks, out: str) -> str:
     for row, expert in enumerate(experts):
         problem = make_problem("racetrack", expert=expert, seed=0)
         weights = {"expert": problem.true_weight}
-        weights.update({r["method"]: torch.tensor(r["weight"], dtype=torch.float64) for r in chosen
-                        if r["expert"] == expert})
+        weights.update(
+            {r["method"]: torch.tensor(r["weight"], dtype=torch.float64) for r in chosen if r["expert"] == expert}
+        )
         for column, (name, weight) in enumerate(sorted(weights.items(), key=lambda kv: kv[0] != "expert")):
             policy = optimal_policy(problem.mdp, problem.mdp.linear_reward(weight))
             states, _ = sample_episodes(problem.mdp, policy, 1, torch.Generator().manual_seed(7))
@@ -73,15 +77,20 @@ def rollouts(tasks, out: str) -> str:
 
 
 def main(argv=None):
+    """Run the racetrack study and write its tables; returns ``(rows, tests)`` of :func:`write_racetrack`."""
     args = parse(argv)
     seeds, overrides, out = args.seeds, None, args.out or "results"
     if args.quick:
         seeds, overrides = QUICK["seeds"], QUICK["overrides"]
         out = args.out or os.path.join("results", "racetrack-quick")
-    tasks = racetrack_tasks(os.path.join(out, "racetrack"), experts=args.experts, seeds=range(seeds),
-                            overrides=overrides)
-    print(f"racetrack: {len(tasks)} fits ({sum(os.path.exists(t.path) for t in tasks)} already done), "
-          f"{args.processes} processes; {({**RACETRACK_HYPERPARAMETERS, **(overrides or {})})}", flush=True)
+    tasks = racetrack_tasks(
+        os.path.join(out, "racetrack"), experts=args.experts, seeds=range(seeds), overrides=overrides
+    )
+    print(
+        f"racetrack: {len(tasks)} fits ({sum(os.path.exists(t.path) for t in tasks)} already done), "
+        f"{args.processes} processes; { ({**RACETRACK_HYPERPARAMETERS, **(overrides or {})}) }",
+        flush=True,
+    )
     start = time.perf_counter()
     try:
         run_tasks(tasks, processes=args.processes)

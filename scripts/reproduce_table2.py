@@ -23,13 +23,18 @@ from torch_mapirl.experiments.table2_study import table2_tasks, write_table2
 
 COLUMN_NAMES = {f"{n}x{n}-d{d}": (n, m, d) for n, m, d in TABLE2_COLUMNS}
 #: --quick: one column, two sets, and a PolicyWalk chain short enough for a test.
-QUICK = {"columns": ["24x24-d36"], "seeds": 2, "overrides": {"birl_samples": 500, "map_steps": 100, "mmp_steps": 50,
-                                                           "natpm_steps": 20}}
+QUICK = {
+    "columns": ["24x24-d36"],
+    "seeds": 2,
+    "overrides": {"birl_samples": 500, "map_steps": 100, "mmp_steps": 50, "natpm_steps": 20},
+}
 
 
 def parse(argv=None) -> argparse.Namespace:
-    p = argparse.ArgumentParser(description=__doc__.splitlines()[0],
-                                formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+    """Parse the command line."""
+    p = argparse.ArgumentParser(
+        description=__doc__.splitlines()[0], formatter_class=argparse.ArgumentDefaultsHelpFormatter
+    )
     p.add_argument("--methods", nargs="+", choices=METHODS, default=list(METHODS))
     p.add_argument("--columns", nargs="+", choices=list(COLUMN_NAMES), default=list(COLUMN_NAMES))
     p.add_argument("--seeds", type=int, default=10, help="training sets per cell (seeds 0..n-1)")
@@ -42,6 +47,7 @@ def parse(argv=None) -> argparse.Namespace:
 
 
 def main(argv=None) -> list[dict]:
+    """Run the Table 2 study, write and print its table; returns the table rows."""
     args = parse(argv)
     overrides = None
     columns, seeds = args.columns, args.seeds
@@ -50,11 +56,20 @@ def main(argv=None) -> list[dict]:
         columns, seeds, overrides = QUICK["columns"], QUICK["seeds"], QUICK["overrides"]
         out = args.out or os.path.join("results", "table2-quick")
     fits_dir = os.path.join(out, "table2")
-    tasks = table2_tasks(fits_dir, methods=args.methods, columns=[COLUMN_NAMES[c] for c in columns],
-                         seeds=range(seeds), runs_root=args.runs, overrides=overrides)
+    tasks = table2_tasks(
+        fits_dir,
+        methods=args.methods,
+        columns=[COLUMN_NAMES[c] for c in columns],
+        seeds=range(seeds),
+        runs_root=args.runs,
+        overrides=overrides,
+    )
     done_before = sum(os.path.exists(t.path) for t in tasks)
-    print(f"Table 2: {len(tasks)} fits ({done_before} already done), {args.processes} processes; "
-          f"hyperparameters {HYPERPARAMETERS if overrides is None else {**HYPERPARAMETERS, **overrides}}", flush=True)
+    print(
+        f"Table 2: {len(tasks)} fits ({done_before} already done), {args.processes} processes; "
+        f"hyperparameters {HYPERPARAMETERS if overrides is None else {**HYPERPARAMETERS, **overrides}}",
+        flush=True,
+    )
     start = time.perf_counter()
     last_write = [start]
 
@@ -77,8 +92,10 @@ def _print(rows: list[dict]) -> None:
     print(f"{'method':9} {'column':14} {'metric':13} {'ours':>16} {'paper':>6}  n")
     for row in rows:
         ours = "not run" if row["mean"] == "" else f"{float(row['mean']):.3f} ± {float(row['std']):.3f}"
-        print(f"{row['method']:9} {row['grid'] + '-d' + str(row['features']):14} {row['metric']:13} "
-              f"{ours:>16} {row['paper'] or 'n.a.':>6}  {row['n']}")
+        print(
+            f"{row['method']:9} {row['grid'] + '-d' + str(row['features']):14} {row['metric']:13} "
+            f"{ours:>16} {row['paper'] or 'n.a.':>6}  {row['n']}"
+        )
 
 
 if __name__ == "__main__":

@@ -21,7 +21,7 @@ import time
 
 import torch
 
-from torch_mapirl._io import atomic_write_text
+from torch_mapirl.atomic import atomic_write_text
 from torch_mapirl.experiments.study import Task, read_results, run_tasks
 
 WORKER = "torch_mapirl.experiments.timing:trace_task"
@@ -29,20 +29,22 @@ COLUMNS = ((24, 4), (24, 2))
 
 
 def parse(argv=None) -> argparse.Namespace:
-    p = argparse.ArgumentParser(description=__doc__.splitlines()[0],
-                                formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+    """Parse the command line."""
+    p = argparse.ArgumentParser(
+        description=__doc__.splitlines()[0], formatter_class=argparse.ArgumentDefaultsHelpFormatter
+    )
     p.add_argument("--sets", type=int, default=5, help="training sets (seeds 0..n-1)")
     p.add_argument("--prior", choices=["gaussian", "uniform"], default="gaussian")
     p.add_argument("--beta", type=float, default=100.0, help="Boltzmann β (Table 2's)")
     p.add_argument("--samples", type=int, default=10_000, help="PolicyWalk chain length (Table 2's)")
     p.add_argument("--out", default="results")
-    p.add_argument("--processes", type=int, default=1,
-                   help="worker processes (1 keeps the timings free of contention)")
+    p.add_argument("--processes", type=int, default=1, help="worker processes (1 keeps the timings free of contention)")
     p.add_argument("--no-plot", action="store_true")
     return p.parse_args(argv)
 
 
 def tasks(args) -> list[Task]:
+    """One task per column, training set and kind (``BIRL``, ``MAP-B``, ``cache``)."""
     folder = os.path.join(args.out, "figure2", args.prior)
     out = []
     for size, block in COLUMNS:
@@ -50,8 +52,15 @@ def tasks(args) -> list[Task]:
         for seed in range(args.sets):
             for kind, cost in (("BIRL", 10.0), ("MAP-B", 1.0), ("cache", 2.0)):
                 path = os.path.join(folder, f"d{d}", f"{kind}-seed{seed}.json")
-                arguments = {"kind": kind, "size": size, "block": block, "seed": seed, "prior": args.prior,
-                             "beta": args.beta, "samples": args.samples}
+                arguments = {
+                    "kind": kind,
+                    "size": size,
+                    "block": block,
+                    "seed": seed,
+                    "prior": args.prior,
+                    "beta": args.beta,
+                    "samples": args.samples,
+                }
                 out.append(Task(path, WORKER, arguments, cost))
     return out
 
@@ -65,49 +74,68 @@ def summarize(records: list[dict]) -> dict:
         for kind in ("MAP-B", "BIRL"):
             runs = [r for r in mine if r["kind"] == kind]
             if runs:
-                row[kind] = {"sets": len(runs),
-                             "seconds": statistics.fmean(r["total_seconds"] for r in runs),
-                             "reward_error": statistics.fmean(r["reward_error"][-1] for r in runs),
-                             "value_loss": statistics.fmean(r["value_loss"][-1] for r in runs)}
+                row[kind] = {
+                    "sets": len(runs),
+                    "seconds": statistics.fmean(r["total_seconds"] for r in runs),
+                    "reward_error": statistics.fmean(r["reward_error"][-1] for r in runs),
+                    "value_loss": statistics.fmean(r["value_loss"][-1] for r in runs),
+                }
         caches = [r["modes"] for r in mine if r["kind"] == "cache"]
         if caches:
             seconds = {m: sum(c[m]["seconds"] for c in caches) for m in ("cold", "warm", "cached")}
-            row["cache"] = {"sets": len(caches), **{f"{m}_seconds": s / len(caches) for m, s in seconds.items()},
-                            "speedup_vs_cold": seconds["cold"] / seconds["cached"],
-                            "speedup_vs_warm": seconds["warm"] / seconds["cached"],
-                            "per_set_vs_cold": [c["cold"]["seconds"] / c["cached"]["seconds"] for c in caches],
-                            "solves": {m: statistics.fmean(c[m]["solves"] for c in caches) for m in seconds},
-                            "factorizations": {m: statistics.fmean(c[m]["factorizations"] for c in caches)
-                                               for m in seconds}}
+            row["cache"] = {
+                "sets": len(caches),
+                **{f"{m}_seconds": s / len(caches) for m, s in seconds.items()},
+                "speedup_vs_cold": seconds["cold"] / seconds["cached"],
+                "speedup_vs_warm": seconds["warm"] / seconds["cached"],
+                "per_set_vs_cold": [c["cold"]["seconds"] / c["cached"]["seconds"] for c in caches],
+                "solves": {m: statistics.fmean(c[m]["solves"] for c in caches) for m in seconds},
+                "factorizations": {m: statistics.fmean(c[m]["factorizations"] for c in caches) for m in seconds},
+            }
         summary[d] = row
     return summary
 
 
 def markdown(summary: dict, prior: str) -> str:
-    lines = [f"# Figure 2 as measured (24×24, {prior} prior)", "",
-             "| d | method | sets | seconds per fit | final ‖w*−w^L‖₂ | final V*−V^L |", "|---|---|---|---|---|---|"]
+    """The summary as Markdown: per-method error and seconds, then the cache speed-ups."""
+    lines = [
+        f"# Figure 2 as measured (24×24, {prior} prior)",
+        "",
+        "| d | method | sets | seconds per fit | final ‖w*−w^L‖₂ | final V*−V^L |",
+        "|---|---|---|---|---|---|",
+    ]
     for d, row in summary.items():
         for kind in ("MAP-B", "BIRL"):
             if kind in row:
                 m = row[kind]
-                lines.append(f"| {d} | {kind} | {m['sets']} | {m['seconds']:.2f} | {m['reward_error']:.3f} "
-                             f"| {m['value_loss']:.3f} |")
-    lines += ["", "MAP-B to convergence by solve mode (mean seconds per fit; speed-up = total cold or warm / "
-              "total cached; paper: 1.5–4.2× from caching):", "",
-              "| d | cold | warm | cached | cached vs cold | cached vs warm | per set vs cold | factorizations "
-              "cold / warm / cached |", "|---|---|---|---|---|---|---|---|"]
+                lines.append(
+                    f"| {d} | {kind} | {m['sets']} | {m['seconds']:.2f} | {m['reward_error']:.3f} "
+                    f"| {m['value_loss']:.3f} |"
+                )
+    lines += [
+        "",
+        "MAP-B to convergence by solve mode (mean seconds per fit; speed-up = total cold or warm / "
+        "total cached; paper: 1.5–4.2× from caching):",
+        "",
+        "| d | cold | warm | cached | cached vs cold | cached vs warm | per set vs cold | factorizations "
+        "cold / warm / cached |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
     for d, row in summary.items():
         if "cache" in row:
             c = row["cache"]
             per = ", ".join(f"{x:.2f}" for x in c["per_set_vs_cold"])
             f = c["factorizations"]
-            lines.append(f"| {d} | {c['cold_seconds']:.3f} | {c['warm_seconds']:.3f} | {c['cached_seconds']:.3f} "
-                         f"| {c['speedup_vs_cold']:.2f}× | {c['speedup_vs_warm']:.2f}× | {per} "
-                         f"| {f['cold']:.0f} / {f['warm']:.0f} / {f['cached']:.0f} |")
+            lines.append(
+                f"| {d} | {c['cold_seconds']:.3f} | {c['warm_seconds']:.3f} | {c['cached_seconds']:.3f} "
+                f"| {c['speedup_vs_cold']:.2f}× | {c['speedup_vs_warm']:.2f}× | {per} "
+                f"| {f['cold']:.0f} / {f['warm']:.0f} / {f['cached']:.0f} |"
+            )
     return "\n".join(lines) + "\n"
 
 
 def plot(records: list[dict], path: str) -> None:
+    """Plot each record's error curves against CPU seconds, one column per d, to ``path``."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -122,8 +150,14 @@ def plot(records: list[dict], path: str) -> None:
             for r in records:
                 if r["kind"] in colors and (r["size"] // r["block"]) ** 2 == d:
                     seconds = [max(s, 1e-4) for s in r["seconds"]]
-                    ax.plot(seconds, r[metric], color=colors[r["kind"]], alpha=0.6, lw=1,
-                            label=r["kind"] if r["seed"] == 0 else None)
+                    ax.plot(
+                        seconds,
+                        r[metric],
+                        color=colors[r["kind"]],
+                        alpha=0.6,
+                        lw=1,
+                        label=r["kind"] if r["seed"] == 0 else None,
+                    )
             ax.set_xscale("log")
             ax.set_xlabel("CPU seconds")
             ax.set_ylabel("‖w*−w^L‖₂" if metric == "reward_error" else "V*−V^L")
@@ -138,6 +172,7 @@ def plot(records: list[dict], path: str) -> None:
 
 
 def main(argv=None) -> dict:
+    """Run the Figure 2 study and write its results; returns the summary."""
     args = parse(argv)
     # single-threaded timings, as the benchmarks (worker processes get this from the study runner)
     torch.set_num_threads(1)

@@ -23,13 +23,17 @@ from torch_mapirl.experiments.train import DEFAULTS, OPTIMIZERS, train
 from torch_mapirl.solve import CACHE_MODES
 
 #: The paper's MAP-B-G cell of each Table 2 column: (‖w*−w^L‖₂, V*−V^L).
-PAPER_MAP_B_G = {f"{n}x{n}-d{d}": (TABLE2["reward_error"]["MAP-B-G"][i], TABLE2["value_loss"]["MAP-B-G"][i])
-                 for i, (n, _, d) in enumerate(TABLE2_COLUMNS)}
+PAPER_MAP_B_G = {
+    f"{n}x{n}-d{d}": (TABLE2["reward_error"]["MAP-B-G"][i], TABLE2["value_loss"]["MAP-B-G"][i])
+    for i, (n, _, d) in enumerate(TABLE2_COLUMNS)
+}
 
 
 def parse(argv=None) -> argparse.Namespace:
-    p = argparse.ArgumentParser(description=__doc__.splitlines()[0],
-                                formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+    """Parse the command line."""
+    p = argparse.ArgumentParser(
+        description=__doc__.splitlines()[0], formatter_class=argparse.ArgumentDefaultsHelpFormatter
+    )
     p.add_argument("--env", choices=["gridworld", "chain"], default=DEFAULTS["env"])
     p.add_argument("--size", type=int, default=DEFAULTS["size"], help="gridworld side N")
     p.add_argument("--block", type=int, default=DEFAULTS["block"], help="feature block side M (d = (N/M)²)")
@@ -40,34 +44,47 @@ def parse(argv=None) -> argparse.Namespace:
     p.add_argument("--lr", type=float, default=None, help="learning rate (optimizer default when omitted)")
     p.add_argument("--steps", type=int, default=DEFAULTS["steps"], help="step limit")
     p.add_argument("--seed", type=int, default=DEFAULTS["seed"], help="seed of w* and the demonstrations")
-    p.add_argument("--seeds", type=int, default=1,
-                   help="run this many training sets (seeds seed..seed+n-1) and report their means")
+    p.add_argument(
+        "--seeds", type=int, default=1, help="run this many training sets (seeds seed..seed+n-1) and report their means"
+    )
     p.add_argument("--log-dir", default=DEFAULTS["log_dir"], help="runs root")
     p.add_argument("--experiment", default=DEFAULTS["experiment"], help="experiment name in the runs path")
-    p.add_argument("--cache", choices=CACHE_MODES, default=DEFAULTS["cache"],
-                   help="Q* solve mode: region cache, warm-started or cold policy iteration")
+    p.add_argument(
+        "--cache",
+        choices=CACHE_MODES,
+        default=DEFAULTS["cache"],
+        help="Q* solve mode: region cache, warm-started or cold policy iteration",
+    )
     p.add_argument("--no-progress", action="store_true", help="no progress bar even on a terminal")
     p.add_argument("--json", action="store_true", help="print the summary as one JSON object on the last line")
     return p.parse_args(argv)
 
 
 def main(argv=None) -> dict:
+    """Train, print the summary and return it (the mean over training sets with ``--seeds``)."""
     args = parse(argv)
     options = {k: v for k, v in vars(args).items() if k not in ("json", "no_progress", "seeds")}
     options["progress"] = False if args.no_progress else None
     runs = [train(**{**options, "seed": args.seed + k}) for k in range(max(1, args.seeds))]
     summary = runs[0] if len(runs) == 1 else _mean_summary(runs)
     seeds = f"seed {summary['seed']}" if len(runs) == 1 else f"mean of {len(runs)} seeds from {args.seed}"
-    print(f"{summary['algorithm']} on {summary['env']} ({seeds}): "
-          f"{summary['steps']} steps, {summary['status']}, {summary['seconds']:.2f} s")
+    print(
+        f"{summary['algorithm']} on {summary['env']} ({seeds}): "
+        f"{summary['steps']} steps, {summary['status']}, {summary['seconds']:.2f} s"
+    )
     key = summary["env"].removeprefix("gridworld")
     paper = PAPER_MAP_B_G.get(key) if summary["algorithm"] == "MAP-B-G" else None
-    beside = lambda i: f"   (paper, mean of 10 sets: {paper[i]})" if paper else ""
+
+    def beside(index: int) -> str:
+        return f"   (paper, mean of 10 sets: {paper[index]})" if paper else ""
+
     print(f"  reward error ||w*-w^L||_2 : {summary['reward_error']:.4f}{beside(0)}")
     print(f"  value loss   V*-V^L       : {summary['value_loss']:.4f}{beside(1)}")
     print(f"  policy disagreement       : {summary['policy_disagreement']:.4f}")
-    print(f"  cache hit rate            : {summary['cache_hit_rate']:.3f} "
-          f"({summary['cache_hits']} hits, {summary['cache_misses']} misses = MDP solves)")
+    print(
+        f"  cache hit rate            : {summary['cache_hit_rate']:.3f} "
+        f"({summary['cache_hits']} hits, {summary['cache_misses']} misses = MDP solves)"
+    )
     print(f"  logs                      : {summary['log_dir']}  (tensorboard --logdir {args.log_dir})")
     if args.json:
         print(json.dumps({k: v for k, v in summary.items() if k != "weight"}))
@@ -77,8 +94,18 @@ def main(argv=None) -> dict:
 def _mean_summary(runs: list[dict]) -> dict:
     """Means over several training sets (and the per-seed values under ``runs``)."""
     out = dict(runs[0])
-    for key in ("reward_error", "value_loss", "policy_disagreement", "log_posterior", "steps", "cache_hits",
-                "cache_misses", "cache_hit_rate", "solves", "seconds"):
+    for key in (
+        "reward_error",
+        "value_loss",
+        "policy_disagreement",
+        "log_posterior",
+        "steps",
+        "cache_hits",
+        "cache_misses",
+        "cache_hit_rate",
+        "solves",
+        "seconds",
+    ):
         out[key] = sum(r[key] for r in runs) / len(runs)
     out["seconds"] = sum(r["seconds"] for r in runs)
     out["status"] = ",".join(sorted({r["status"] for r in runs}))

@@ -14,13 +14,40 @@ import torch_mapirl as mi
 PACKAGE = pathlib.Path(mi.__file__).parent
 
 PUBLIC = [
-    "TabularMDP", "value_iteration", "policy_iteration", "policy_evaluation", "soft_value_iteration",
-    "greedy_policy", "q_from_values", "state_occupancy", "state_action_occupancy", "Demonstrations",
-    "SolveResult", "factorize", "factorize_policy", "MapIRLError", "MDPValidationError",
-    "DemonstrationError", "SolverError", "NonFiniteError", "OptimalQ", "optimal_q", "LinearReward",
-    "TabularReward", "UniformPrior", "GaussianPrior", "LaplacePrior", "BoltzmannLikelihood",
-    "MaxEntLikelihood", "PolicyMatchingLikelihood", "ValueLikelihood", "GameLikelihood", "LogPosterior",
-    "fit_map", "MAPResult", "TensorBoardLogger",
+    "TabularMDP",
+    "value_iteration",
+    "policy_iteration",
+    "policy_evaluation",
+    "soft_value_iteration",
+    "greedy_policy",
+    "q_from_values",
+    "state_occupancy",
+    "state_action_occupancy",
+    "Demonstrations",
+    "SolveResult",
+    "factorize",
+    "factorize_policy",
+    "MapIRLError",
+    "MDPValidationError",
+    "DemonstrationError",
+    "SolverError",
+    "NonFiniteError",
+    "OptimalQ",
+    "optimal_q",
+    "LinearReward",
+    "TabularReward",
+    "UniformPrior",
+    "GaussianPrior",
+    "LaplacePrior",
+    "BoltzmannLikelihood",
+    "MaxEntLikelihood",
+    "PolicyMatchingLikelihood",
+    "ValueLikelihood",
+    "GameLikelihood",
+    "LogPosterior",
+    "fit_map",
+    "MAPResult",
+    "TensorBoardLogger",
 ]
 
 
@@ -53,12 +80,26 @@ def test_importing_the_core_does_not_import_gymnasium_or_tensorboard():
 
 # layer of each module (DESIGN §3); a module may import only its own layer or lower ones
 LAYERS = {
-    "errors": 0, "arguments": 0, "mdp": 0, "_truncated": 0, "_io": 0,
-    "demonstrations": 1, "rewards": 1, "solve": 1,
-    "priors": 2, "likelihoods": 2,
+    "errors": 0,
+    "arguments": 0,
+    "mdp": 0,
+    "truncated": 0,
+    "atomic": 0,
+    "demonstrations": 1,
+    "data": 1,
+    "rewards": 1,
+    "solve": 1,
+    "adjoint": 1,
+    "priors": 2,
+    "likelihoods": 2,
     "posterior": 3,
-    "map": 4, "metrics": 4, "logger": 4, "projected": 4,
-    "baselines": 5, "envs": 5,
+    "map": 4,
+    "fitting": 4,
+    "metrics": 4,
+    "logger": 4,
+    "projected": 4,
+    "baselines": 5,
+    "envs": 5,
     "experiments": 6,
 }
 CONFINED = {"gymnasium": ("envs",), "tensorboard": ("logger",), "scipy": ("mdp/linalg.py", "baselines/lp_irl.py")}
@@ -93,3 +134,36 @@ def test_import_direction_and_third_party_confinement():
                 if parts[0] == package and not any(relative.startswith(a) for a in allowed):
                     problems.append(f"{relative} imports {package}")
     assert not problems, "\n".join(problems)
+
+
+def test_no_module_imports_a_private_name_from_another():
+    """Rooms meet at public seams: no ``from x import _y`` and no ``import x._y`` inside the package."""
+    problems = []
+    for path in PACKAGE.rglob("*.py"):
+        relative = path.relative_to(PACKAGE).as_posix()
+        for node in ast.walk(ast.parse(path.read_text())):
+            if isinstance(node, ast.ImportFrom) and node.module and node.module.startswith("torch_mapirl"):
+                private = [p for p in node.module.split(".") if p.startswith("_")]
+                private += [a.name for a in node.names if a.name.startswith("_")]
+            elif isinstance(node, ast.Import):
+                private = [
+                    p
+                    for a in node.names
+                    if a.name.startswith("torch_mapirl")
+                    for p in a.name.split(".")
+                    if p.startswith("_")
+                ]
+            else:
+                continue
+            if private:
+                problems.append(f"{relative}:{node.lineno} imports private {private}")
+    assert not problems, "\n".join(problems)
+
+
+def test_no_source_file_passes_400_lines():
+    long = {
+        path.relative_to(PACKAGE).as_posix(): n
+        for path in PACKAGE.rglob("*.py")
+        if (n := len(path.read_text().splitlines())) > 400
+    }
+    assert not long, long

@@ -8,7 +8,7 @@ import pytest
 import torch
 
 import torch_mapirl as mi
-from tests.conftest import random_mdp
+from tests.helpers import random_mdp
 
 
 @pytest.fixture
@@ -58,8 +58,11 @@ def test_sampled_transitions_match_the_model(generator):
     demos = mi.Demonstrations.sample(mdp, policy, 400, 60, generator)
     pairs = torch.zeros(4, 2, 4)
     s, a = demos.states, demos.actions
-    pairs.index_put_((s[:, :-1].reshape(-1), a[:, :-1].reshape(-1), s[:, 1:].reshape(-1)),
-                     torch.ones(s[:, 1:].numel()), accumulate=True)
+    pairs.index_put_(
+        (s[:, :-1].reshape(-1), a[:, :-1].reshape(-1), s[:, 1:].reshape(-1)),
+        torch.ones(s[:, 1:].numel()),
+        accumulate=True,
+    )
     frequencies = pairs / pairs.sum(-1, keepdim=True).clamp_min(1)
     # every (s, a) is visited thousands of times: frequencies are within ~0.03 of P
     torch.testing.assert_close(frequencies, mdp.transitions, atol=0.05, rtol=0)
@@ -90,8 +93,11 @@ def test_save_load_round_trip(tmp_path, mdp):
         ([], [], "states must hold at least one trajectory; got none"),
         (torch.zeros(0, 5, dtype=torch.int64), torch.zeros(0, 5, dtype=torch.int64), "at least one trajectory"),
         ([[0, 1], []], [[0, 1], []], "states trajectory 1 is empty"),
-        (torch.zeros(2, 3), torch.zeros(2, 3, dtype=torch.int64),
-         "states must hold integer indices; trajectory 0 has dtype torch.float64"),
+        (
+            torch.zeros(2, 3),
+            torch.zeros(2, 3, dtype=torch.int64),
+            "states must hold integer indices; trajectory 0 has dtype torch.float64",
+        ),
         ([[0, 1, 2]], [[0, 1]], "trajectory 0 has 3 states but 2 actions"),
         ([[0], [1]], [[0]], "same number of trajectories; got 2 and 1"),
         ([[0, -1]], [[0, 0]], re.escape("states[0, 1] = -1 is negative")),
@@ -115,11 +121,31 @@ def test_range_errors_against_an_mdp(mdp):
 
 def test_sample_argument_errors(mdp):
     policy = torch.zeros(4, dtype=torch.int64)
-    with pytest.raises(mi.DemonstrationError, match="num_trajectories must be a positive int; got 0"):
+    with pytest.raises(mi.DemonstrationError, match="num_trajectories must be an int >= 1; got 0"):
         mi.Demonstrations.sample(mdp, policy, 0, 5, 0)
-    with pytest.raises(mi.DemonstrationError, match="horizon must be a positive int"):
+    with pytest.raises(mi.DemonstrationError, match="horizon must be an int >= 1; got 2.5"):
         mi.Demonstrations.sample(mdp, policy, 2, 2.5, 0)
     with pytest.raises(mi.DemonstrationError, match="generator must be a torch.Generator or an int seed"):
         mi.Demonstrations.sample(mdp, policy, 2, 5, None)
     with pytest.raises(mi.ArgumentError, match="not an action"):
         mi.Demonstrations.sample(mdp, torch.full((4,), 5), 2, 5, 0)
+
+
+def test_padded_tensors_with_lengths_and_to():
+    demos = mi.Demonstrations([[0, 1, 1], [2]], [[1, 0, 1], [0]])
+    padded = mi.Demonstrations(
+        torch.tensor([[0, 1, 1], [2, -5, 9]]), torch.tensor([[1, 0, 1], [0, 7, 7]]), lengths=[3, 1]
+    )
+    for name in ("states", "actions", "lengths", "mask"):
+        assert torch.equal(getattr(padded, name), getattr(demos, name))
+    moved = demos.to("cpu")
+    assert type(moved) is mi.Demonstrations and moved is not demos
+    for name in ("states", "actions", "lengths", "mask"):
+        assert torch.equal(getattr(moved, name), getattr(demos, name))
+    zeros = torch.zeros(2, 3, dtype=torch.int64)
+    with pytest.raises(mi.DemonstrationError, match=re.escape("lengths[1] = 4 is outside [1, 3], the width of states")):
+        mi.Demonstrations(zeros, zeros, lengths=[3, 4])
+    with pytest.raises(mi.DemonstrationError, match="lengths must be 2 integers"):
+        mi.Demonstrations(zeros, zeros, lengths=[3])
+    with pytest.raises(mi.DemonstrationError, match="lengths needs states as a padded 2-D tensor"):
+        mi.Demonstrations([[0]], [[0]], lengths=[1])

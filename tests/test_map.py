@@ -124,8 +124,9 @@ def test_resumed_fit_equals_uninterrupted_fit_bit_for_bit(tmp_path):
             raise Interrupt
 
     with pytest.raises(Interrupt):
-        mi.fit_map(posterior, max_steps=30, rtol=None, gtol=None, checkpoint=path, checkpoint_every=5,
-                   callback=crash_at_17)
+        mi.fit_map(
+            posterior, max_steps=30, rtol=None, gtol=None, checkpoint=path, checkpoint_every=5, callback=crash_at_17
+        )
     _, _, posterior = _grid_problem(seed=1)  # a fresh process: nothing kept but the file
     resumed = mi.fit_map(posterior, max_steps=30, rtol=None, gtol=None, checkpoint=path, checkpoint_every=5)
     assert torch.equal(resumed.weight, full.weight)
@@ -147,8 +148,12 @@ def test_adam_resume_also_matches(tmp_path):
 def test_callback_can_stop_and_sees_every_step():
     _, posterior = _chain_posterior()
     seen = []
-    result = mi.fit_map(posterior, functools.partial(torch.optim.SGD, lr=0.01), max_steps=50,
-                        callback=lambda info: seen.append(info.step) or info.step == 4)
+    result = mi.fit_map(
+        posterior,
+        functools.partial(torch.optim.SGD, lr=0.01),
+        max_steps=50,
+        callback=lambda info: seen.append(info.step) or info.step == 4,
+    )
     assert seen == [0, 1, 2, 3, 4] and result.status == mi.MAPStatus.STOPPED_BY_CALLBACK and result.steps == 4
 
 
@@ -192,9 +197,17 @@ def test_tensorboard_scalars_read_back(tmp_path):
     events = EventAccumulator(str(tmp_path))
     events.Reload()
     tags = set(events.Tags()["scalars"])
-    expected = {"train/log_posterior", "train/log_likelihood", "train/log_prior", "train/grad_norm",
-                "solver/cache_hit_rate", "solver/solves", "eval/reward_error", "eval/value_loss",
-                "eval/policy_disagreement"}
+    expected = {
+        "train/log_posterior",
+        "train/log_likelihood",
+        "train/log_prior",
+        "train/grad_norm",
+        "solver/cache_hit_rate",
+        "solver/solves",
+        "eval/reward_error",
+        "eval/value_loss",
+        "eval/policy_disagreement",
+    }
     assert expected <= tags
     posterior_values = events.Scalars("train/log_posterior")
     assert [e.step for e in posterior_values] == list(range(13))

@@ -16,6 +16,7 @@ def _quadratic(parameter, target):
         loss = ((parameter - target) ** 2).sum()
         loss.backward()
         return loss.detach()
+
     return closure
 
 

@@ -6,7 +6,7 @@ import pytest
 import torch
 
 import torch_mapirl as mi
-from tests.conftest import random_mdp
+from tests.helpers import random_mdp
 from torch_mapirl import envs
 
 

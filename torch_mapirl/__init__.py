@@ -1,7 +1,10 @@
 """torch_mapirl: MAP inference for Bayesian inverse reinforcement learning (Choi & Kim, NIPS 2011).
 
-The public API. ``torch_mapirl.envs`` (gymnasium domains) is a separate import so that the
-core library does not load gymnasium::
+The public API: the names users need to build an MDP, a posterior and a fit. Building blocks
+behind them (the linear-solve backends, the policy-evaluation seam, the checked-reward value)
+are reachable from their subpackages, e.g. ``torch_mapirl.mdp.SparseLU``.
+``torch_mapirl.envs`` (gymnasium domains) is a separate import so that the core library does
+not load gymnasium::
 
     import torch_mapirl as mi
     from torch_mapirl import envs
@@ -10,7 +13,7 @@ core library does not load gymnasium::
     result = mi.policy_iteration(mdp, mdp.linear_reward(weight))
 """
 
-from torch_mapirl import metrics
+from torch_mapirl import mdp, metrics
 from torch_mapirl.demonstrations import Demonstrations
 from torch_mapirl.errors import (
     ArgumentError,
@@ -32,20 +35,15 @@ from torch_mapirl.likelihoods import (
 )
 from torch_mapirl.map import MAPResult, MAPStatus, StepInfo, default_optimizer, fit_map
 from torch_mapirl.mdp import (
-    DenseLU,
     Factorization,
-    IterativeSolver,
-    PermutedFactorization,
     SoftSolveResult,
     SolveResult,
-    SparseLU,
     TabularMDP,
     factorize,
     factorize_policy,
     greedy_policy,
     policy_evaluation,
     policy_iteration,
-    policy_system,
     q_from_values,
     soft_value_iteration,
     state_action_occupancy,
@@ -68,6 +66,7 @@ def __getattr__(name: str):
         return TensorBoardLogger
     raise AttributeError(f"module 'torch_mapirl' has no attribute {name!r}")
 
+
 __all__ = [
     "__version__",
     "TabularMDP",
@@ -79,15 +78,10 @@ __all__ = [
     "soft_value_iteration",
     "greedy_policy",
     "q_from_values",
-    "policy_system",
     "factorize_policy",
     "state_occupancy",
     "state_action_occupancy",
     "Factorization",
-    "DenseLU",
-    "SparseLU",
-    "IterativeSolver",
-    "PermutedFactorization",
     "factorize",
     "Demonstrations",
     "OptimalQ",
@@ -112,6 +106,7 @@ __all__ = [
     "StepInfo",
     "default_optimizer",
     "TensorBoardLogger",
+    "mdp",
     "metrics",
     "MapIRLError",
     "MDPValidationError",

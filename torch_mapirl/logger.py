@@ -15,7 +15,7 @@ import torch
 from torch import Tensor
 
 from torch_mapirl import metrics
-from torch_mapirl.errors import ArgumentError
+from torch_mapirl.arguments import check_int
 from torch_mapirl.map import MAPResult, StepInfo
 from torch_mapirl.mdp.solvers import policy_iteration
 
@@ -47,9 +47,8 @@ class TensorBoardLogger:
     ) -> None:
         from torch.utils.tensorboard import SummaryWriter
 
-        for name, value in (("every", every), ("eval_every", eval_every)):
-            if isinstance(value, bool) or not isinstance(value, int) or value < 1:
-                raise ArgumentError(f"{name} must be an int >= 1; got {value!r}")
+        check_int(every, "every")
+        check_int(eval_every, "eval_every")
         self.log_dir = os.fspath(log_dir)
         self.writer = SummaryWriter(self.log_dir)
         self.true_weight = None if true_weight is None else torch.as_tensor(true_weight).detach()
@@ -83,6 +82,11 @@ class TensorBoardLogger:
         return out
 
     def __call__(self, info: StepInfo) -> bool:
+        """Log the training tags every ``every`` steps and the ``eval/`` tags every ``eval_every``.
+
+        Returns:
+            ``False``: the logger never stops the fit.
+        """
         self._last = info
         if info.step % self.every == 0:
             self._write_training(info)
@@ -125,8 +129,9 @@ class TensorBoardLogger:
         self.writer.close()
 
 
-def write_series(log_dir: str | os.PathLike, series: dict[str, list[float]], *, final: dict[str, float],
-                 hparams: dict | None = None) -> None:
+def write_series(
+    log_dir: str | os.PathLike, series: dict[str, list[float]], *, final: dict[str, float], hparams: dict | None = None
+) -> None:
     """Write a finished run that is not a ``fit_map`` fit (a baseline) as TensorBoard scalars.
 
     Args:

@@ -2,101 +2,39 @@ r"""MAP estimation by (projected) gradient ascent with standard torch optimizers
 
 ``fit_map`` minimizes ``−log P(R_θ | X)`` with any ``torch.optim`` optimizer (SGD, Adam, LBFGS,
 …), projects θ onto the prior's box after every step (exact for a box, SPEC §4), and stops on a
-step limit, on the relative change of the objective, or on the projected-gradient norm. The
+step limit, on the relative change of the objective, on the projected-gradient norm, on a time
+limit, or on any stopping criterion of :mod:`torch_mapirl.fitting.stopping`. The
 region cache lives in the likelihood's :class:`~torch_mapirl.OptimalQ`, so Algorithm 1 is this
 loop: every evaluation inside a known optimality region skips the MDP solve.
 
 Long fits checkpoint atomically and resume; because every computation is deterministic on CPU,
 an interrupted-and-resumed fit ends bit for bit where the uninterrupted one does.
+
+The parts live in :mod:`torch_mapirl.fitting`: the records (:class:`MAPStatus`,
+:class:`StepInfo`, :class:`MAPResult`), the stopping criteria, checkpoints, the memoized
+objective and the read-only callbacks; this module puts them together.
 """
 
 from __future__ import annotations
 
-import enum
-import math
 import os
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, field
 
 import torch
-from torch import Tensor
 
-from torch_mapirl._io import atomic_torch_save
-from torch_mapirl.errors import ArgumentError, MapIRLError, NonFiniteError
+from torch_mapirl.arguments import check_int
+from torch_mapirl.errors import ArgumentError
+from torch_mapirl.fitting.callbacks import ReadOnlyCallbacks
+from torch_mapirl.fitting.checkpoint import FitState, load_checkpoint, save_checkpoint
+from torch_mapirl.fitting.objective import Objective, evaluate, take_step
+from torch_mapirl.fitting.optimizers import make_optimizer, parameter_bounds, project, trainable_parameters
+from torch_mapirl.fitting.records import MAPResult, MAPStatus, StepInfo
+from torch_mapirl.fitting.stopping import AnyOf, stopping_rules
 from torch_mapirl.posterior import LogPosterior, flat_parameters
 from torch_mapirl.projected import BoundedLBFGS
-from torch_mapirl.solve import CacheInfo
 
 __all__ = ["fit_map", "MAPResult", "MAPStatus", "StepInfo", "default_optimizer"]
-
-_FORMAT = "torch_mapirl.fit_map.checkpoint"
-_VERSION = 1
-
-
-class MAPStatus(str, enum.Enum):
-    """Why a fit stopped."""
-
-    CONVERGED_RTOL = "converged_rtol"
-    CONVERGED_GTOL = "converged_gtol"
-    MAX_STEPS = "max_steps"
-    STOPPED_BY_CALLBACK = "stopped_by_callback"
-
-
-@dataclass(frozen=True)
-class StepInfo:
-    """What a callback sees after each step (step 0 is the starting point).
-
-    Attributes:
-        step: Steps taken so far.
-        log_posterior: Objective at the current θ.
-        log_likelihood: Its likelihood term.
-        log_prior: Its prior term.
-        grad_norm: Norm of the projected gradient of the log posterior.
-        posterior: The :class:`LogPosterior` being fitted (read-only use, please).
-        elapsed: Seconds of fitting so far (across resumes).
-    """
-
-    step: int
-    log_posterior: float
-    log_likelihood: float
-    log_prior: float
-    grad_norm: float
-    posterior: LogPosterior
-    elapsed: float
-
-    @property
-    def cache_info(self) -> CacheInfo | None:
-        """Region-cache counters of the likelihood, if it uses ``Q*``."""
-        return self.posterior.likelihood.cache_info()
-
-
-@dataclass
-class MAPResult:
-    """The outcome of :func:`fit_map`.
-
-    Attributes:
-        weight: θ at the end (the reward model's parameters, flattened; ``w`` for a
-            :class:`~torch_mapirl.LinearReward`).
-        log_posterior: Final objective.
-        log_likelihood: Its likelihood term.
-        log_prior: Its prior term.
-        steps: Optimizer steps taken.
-        status: Why it stopped.
-        runtime: Seconds spent fitting (across resumes).
-        solver: Region-cache counters at the end (``None`` if the likelihood needs no ``Q*``).
-        history: Log posterior after every step, starting with the initial point.
-    """
-
-    weight: Tensor
-    log_posterior: float
-    log_likelihood: float
-    log_prior: float
-    steps: int
-    status: MAPStatus
-    runtime: float
-    solver: CacheInfo | None
-    history: list[float] = field(default_factory=list)
 
 
 def default_optimizer(parameters, bounds=None) -> torch.optim.Optimizer:
@@ -108,40 +46,19 @@ def default_optimizer(parameters, bounds=None) -> torch.optim.Optimizer:
 
     ``max_eval`` must be set explicitly: torch derives it from ``max_iter`` (1.25·max_iter),
     which for one iteration per step would leave the line search a single evaluation.
+
+    Args:
+        parameters: The parameters to optimize.
+        bounds: One ``(low, high)`` pair per parameter, or ``None`` without a box.
+
+    Returns:
+        The optimizer.
     """
     if bounds is not None:
         return BoundedLBFGS(parameters, bounds)
     return torch.optim.LBFGS(
         parameters, lr=1.0, max_iter=1, max_eval=25, history_size=20, line_search_fn="strong_wolfe"
     )
-
-
-class _Objective:
-    """``−log posterior`` with gradient, memoized on the exact parameter values.
-
-    ``fit_map`` evaluates the new point after each step for its stopping rule and callback;
-    the optimizer's first closure call of the next step then costs nothing.
-    """
-
-    def __init__(self, posterior: LogPosterior, parameters: list[Tensor]) -> None:
-        self.posterior, self.parameters = posterior, parameters
-        self._key: list[Tensor] | None = None
-        self._loss: Tensor | None = None
-        self._grads: list[Tensor | None] = []
-
-    def __call__(self) -> Tensor:
-        if self._key is not None and all(torch.equal(k, p) for k, p in zip(self._key, self.parameters, strict=True)):
-            for p, g in zip(self.parameters, self._grads, strict=True):
-                p.grad = None if g is None else g.clone()
-            return self._loss
-        for p in self.parameters:
-            p.grad = None
-        loss = -self.posterior()
-        loss.backward()
-        self._key = [p.detach().clone() for p in self.parameters]
-        self._grads = [None if p.grad is None else p.grad.detach().clone() for p in self.parameters]
-        self._loss = loss.detach()
-        return self._loss
 
 
 def fit_map(
@@ -155,6 +72,8 @@ def fit_map(
     checkpoint: str | os.PathLike | None = None,
     checkpoint_every: int = 25,
     project: bool = True,
+    stopping: Callable[[StepInfo], MAPStatus | bool | None] | list | tuple | None = None,
+    timeout_sec: float | None = None,
 ) -> MAPResult:
     r"""Maximize the log posterior; returns a :class:`MAPResult`.
 
@@ -170,210 +89,123 @@ def fit_map(
         callback: Called with a :class:`StepInfo` at step 0 and after every step; returning
             ``True`` stops the fit. An object with an ``on_end(result)`` method also gets the
             result (as :class:`~torch_mapirl.TensorBoardLogger` does). A list or tuple of
-            callbacks is called in order.
+            callbacks is called in order. Callbacks run under ``torch.no_grad()`` and must not
+            change θ (``StepInfo.theta`` is a copy they may use).
         checkpoint: Path of a checkpoint file. If it exists, the fit resumes from it (a fit
             that had converged is only reloaded; one stopped by ``max_steps`` continues when
-            ``max_steps`` is now larger); it is rewritten atomically every ``checkpoint_every``
-            steps and at the end.
+            ``max_steps`` is now larger, one stopped by ``timeout_sec`` continues); it is
+            rewritten atomically every ``checkpoint_every`` steps and at the end.
         checkpoint_every: Steps between checkpoints.
         project: Clamp θ into the prior's box after every step.
+        stopping: A stopping criterion (see :mod:`torch_mapirl.fitting.stopping`), or a list or
+            tuple of them, asked after the ``rtol``, ``max_steps`` and ``gtol`` rules at every
+            point: it returns the :class:`MAPStatus` to stop with, ``True``
+            (``STOPPED_BY_CRITERION``), or ``None``/``False`` to go on.
+        timeout_sec: Stop with ``MAPStatus.TIMEOUT`` after this many seconds of this call,
+            checked after every evaluation; ``None`` disables.
 
     Returns:
         The :class:`MAPResult`.
 
     Raises:
         NonFiniteError: The objective or its gradient is not finite; names the step.
-        ArgumentError: Bad arguments or an incompatible checkpoint.
+        ArgumentError: Bad arguments, an incompatible checkpoint, or a callback changed θ.
+
+    Any other error raised while evaluating the objective or inside ``optimizer.step`` keeps its
+    type and message, with a note naming the step.
     """
     if not isinstance(posterior, LogPosterior):
         raise ArgumentError(f"posterior must be a LogPosterior; got {type(posterior).__name__}")
-    if isinstance(max_steps, bool) or not isinstance(max_steps, int) or max_steps < 0:
-        raise ArgumentError(f"max_steps must be an int >= 0; got {max_steps!r}")
-    if isinstance(checkpoint_every, bool) or not isinstance(checkpoint_every, int) or checkpoint_every < 1:
-        raise ArgumentError(f"checkpoint_every must be an int >= 1; got {checkpoint_every!r}")
-    if isinstance(callback, (list, tuple)):
-        callback = _Callbacks(callback)
-    parameters = [p for p in posterior.reward_model.parameters() if p.requires_grad]
-    bounds = _parameter_bounds(posterior, parameters) if project else None
-    optimizer = default_optimizer(parameters, bounds) if optimizer is None else _make_optimizer(optimizer, parameters)
-    objective = _Objective(posterior, parameters)
-
-    step, history, elapsed, status = 0, [], 0.0, None
-    if checkpoint is not None and os.path.exists(checkpoint):
-        step, history, elapsed, status = _load_checkpoint(checkpoint, posterior, optimizer, parameters)
-        if status == MAPStatus.MAX_STEPS.value and step < max_steps:
-            status = None  # a step-limited fit asked to go further: continue it
-    if status is not None:  # the checkpointed fit had finished
-        _project(parameters, bounds)
-        info = _evaluate(objective, posterior, parameters, bounds, step, elapsed)
-        return _finish(info, step, MAPStatus(status), elapsed, history, callback)
-
-    started = time.perf_counter() - elapsed
-    if step == 0:
-        _project(parameters, bounds)
-    info = _evaluate(objective, posterior, parameters, bounds, step, elapsed)
-    if not history:
-        history.append(info.log_posterior)
-    stop = bool(callback(info)) if callback is not None and step == 0 else False
-    status = MAPStatus.STOPPED_BY_CALLBACK if stop else None
-    while status is None:
-        if step >= max_steps:
-            status = MAPStatus.MAX_STEPS
-            break
-        if gtol is not None and info.grad_norm <= gtol:
-            status = MAPStatus.CONVERGED_GTOL
-            break
-        previous = info.log_posterior
-        optimizer.step(objective)
-        _project(parameters, bounds)
-        step += 1
-        info = _evaluate(objective, posterior, parameters, bounds, step, time.perf_counter() - started)
-        history.append(info.log_posterior)
-        if callback is not None and callback(info):
-            status = MAPStatus.STOPPED_BY_CALLBACK
-        elif rtol is not None and abs(info.log_posterior - previous) <= rtol * max(1.0, abs(info.log_posterior)):
-            status = MAPStatus.CONVERGED_RTOL
-        if checkpoint is not None and (step % checkpoint_every == 0 or status is not None):
-            _save_checkpoint(checkpoint, posterior, optimizer, step, history, info.elapsed,
-                             None if status is None else status.value)
-    elapsed = time.perf_counter() - started
-    if checkpoint is not None:
-        _save_checkpoint(checkpoint, posterior, optimizer, step, history, elapsed, status.value)
-    return _finish(info, step, status, elapsed, history, callback)
+    max_steps = check_int(max_steps, "max_steps", minimum=0)
+    checkpoint_every = check_int(checkpoint_every, "checkpoint_every")
+    criteria = stopping_rules(max_steps=max_steps, rtol=rtol, gtol=gtol, stopping=stopping, timeout_sec=timeout_sec)
+    criteria.reset()
+    parameters = trainable_parameters(posterior)
+    bounds = parameter_bounds(posterior, parameters) if project else None
+    optimizer = default_optimizer(parameters, bounds) if optimizer is None else make_optimizer(optimizer, parameters)
+    fit = _Fit(posterior, parameters, bounds, optimizer, callback)
+    state = fit.resume(checkpoint, max_steps)
+    if state.status is not None:  # the checkpointed fit had finished
+        return fit.reload(state)
+    return fit.run(state, criteria, checkpoint, checkpoint_every)
 
 
-def _finish(info, step, status, elapsed, history, callback) -> MAPResult:
-    result = MAPResult(
-        weight=flat_parameters(info.posterior.reward_model).detach().clone(),
-        log_posterior=info.log_posterior,
-        log_likelihood=info.log_likelihood,
-        log_prior=info.log_prior,
-        steps=step,
-        status=status,
-        runtime=elapsed,
-        solver=info.cache_info,
-        history=list(history),
-    )
-    on_end = getattr(callback, "on_end", None)
-    if callable(on_end):
-        on_end(result)
-    return result
+class _Fit:
+    """The parts of one ``fit_map`` call and its loop."""
 
+    def __init__(self, posterior: LogPosterior, parameters, bounds, optimizer, callback) -> None:
+        self.posterior, self.parameters, self.bounds, self.optimizer = posterior, parameters, bounds, optimizer
+        self.objective = Objective(posterior, parameters)
+        self.callbacks = ReadOnlyCallbacks.from_argument(callback, self.objective.is_current)
 
-class _Callbacks:
-    """Several callbacks as one: all are called; any of them may stop the fit."""
+    def resume(self, checkpoint, max_steps: int) -> FitState:
+        """The checkpointed state (loaded into the model and optimizer), or a fresh one."""
+        if checkpoint is None or not os.path.exists(checkpoint):
+            return FitState()
+        state = load_checkpoint(checkpoint, self.posterior, self.optimizer)
+        timed_out = state.status == MAPStatus.TIMEOUT.value
+        stepped_out = state.status == MAPStatus.MAX_STEPS.value and state.step < max_steps
+        if timed_out or stepped_out:
+            state.status = None  # a step- or time-limited fit asked to go further: continue it
+        return state
 
-    def __init__(self, callbacks) -> None:
-        self.callbacks = list(callbacks)
+    def reload(self, state: FitState) -> MAPResult:
+        """The result of a finished checkpointed fit, evaluated again."""
+        project(self.parameters, self.bounds)
+        info = evaluate(self.objective, self.bounds, state.step, state.elapsed)
+        return self._finish(info, state, MAPStatus(state.status))
 
-    def __call__(self, info: StepInfo) -> bool:
-        return any([bool(callback(info)) for callback in self.callbacks])
+    def run(self, state: FitState, criteria: AnyOf, checkpoint, checkpoint_every: int) -> MAPResult:
+        """Step until a callback or a criterion stops the fit; checkpoint on the way and at the end."""
+        started = time.perf_counter() - state.elapsed
+        if state.step == 0:
+            project(self.parameters, self.bounds)
+        info = evaluate(self.objective, self.bounds, state.step, state.elapsed)
+        if not state.history:
+            state.history.append(info.log_posterior)
+        status = self._notify(info) if state.step == 0 else None
+        if status is None:
+            status = criteria(info)
+        while status is None:
+            info = self._step(state, started)
+            status = self._notify(info)
+            if status is None:
+                status = criteria(info)
+            if status is None and checkpoint is not None and state.step % checkpoint_every == 0:
+                state.elapsed = info.elapsed
+                save_checkpoint(checkpoint, self.posterior, self.optimizer, state)
+        state.elapsed, state.status = time.perf_counter() - started, status.value
+        if checkpoint is not None:
+            save_checkpoint(checkpoint, self.posterior, self.optimizer, state)
+        return self._finish(info, state, status)
 
-    def on_end(self, result: MAPResult) -> None:
-        for callback in self.callbacks:
-            on_end = getattr(callback, "on_end", None)
-            if callable(on_end):
-                on_end(result)
+    def _step(self, state: FitState, started: float) -> StepInfo:
+        """One optimizer step, the projection, and the evaluation of the new point."""
+        take_step(self.optimizer, self.objective, state.step + 1)
+        project(self.parameters, self.bounds)
+        state.step += 1
+        info = evaluate(self.objective, self.bounds, state.step, time.perf_counter() - started)
+        state.history.append(info.log_posterior)
+        return info
 
-
-def _make_optimizer(optimizer, parameters) -> torch.optim.Optimizer:
-    if isinstance(optimizer, torch.optim.Optimizer):
-        given = {id(p) for group in optimizer.param_groups for p in group["params"]}
-        if given != {id(p) for p in parameters}:
-            raise ArgumentError("optimizer must hold exactly the reward model's trainable parameters")
-        return optimizer
-    if callable(optimizer):
-        made = optimizer(parameters)
-        if not isinstance(made, torch.optim.Optimizer):
-            raise ArgumentError(f"optimizer factory returned {type(made).__name__}, not a torch Optimizer")
-        return made
-    raise ArgumentError(f"optimizer must be a torch Optimizer, a factory or None; got {type(optimizer).__name__}")
-
-
-def _parameter_bounds(posterior: LogPosterior, parameters: list[Tensor]):
-    """Per-parameter ``(low, high)`` slices of the prior's box, or ``None`` without a box."""
-    prior = posterior.prior
-    if prior is None or prior.bounds is None:
+    def _notify(self, info: StepInfo) -> MAPStatus | None:
+        """Call the callbacks; ``STOPPED_BY_CALLBACK`` if one asked to stop."""
+        if self.callbacks is not None and self.callbacks(info):
+            return MAPStatus.STOPPED_BY_CALLBACK
         return None
-    total = sum(p.numel() for p in parameters)
-    low, high = (b.to(parameters[0].dtype).expand(total).reshape(-1) for b in prior.bounds)
-    out, offset = [], 0
-    for p in parameters:
-        n = p.numel()
-        out.append((low[offset:offset + n].reshape(p.shape), high[offset:offset + n].reshape(p.shape)))
-        offset += n
-    return out
 
-
-@torch.no_grad()
-def _project(parameters, bounds) -> None:
-    if bounds is None:
-        return
-    for p, (low, high) in zip(parameters, bounds, strict=True):
-        p.copy_(torch.maximum(low, torch.minimum(high, p)))
-
-
-def _evaluate(objective, posterior, parameters, bounds, step, elapsed) -> StepInfo:
-    try:
-        loss = objective()
-    except NonFiniteError as error:
-        raise NonFiniteError(f"the log posterior is not finite at step {step}: {error}") from error
-    except MapIRLError as error:
-        raise type(error)(f"evaluating the log posterior failed at step {step}: {error}") from error
-    grads = [torch.zeros_like(p) if p.grad is None else p.grad for p in parameters]
-    if not torch.isfinite(loss) or not all(bool(torch.isfinite(g).all()) for g in grads):
-        bad = "objective" if not torch.isfinite(loss) else "gradient"
-        raise NonFiniteError(
-            f"the {bad} of the log posterior is not finite at step {step} "
-            f"(log posterior {-float(loss)}, θ finite: {all(bool(torch.isfinite(p).all()) for p in parameters)})"
+    def _finish(self, info: StepInfo, state: FitState, status: MAPStatus) -> MAPResult:
+        result = MAPResult(
+            weight=flat_parameters(self.posterior.reward_model).detach().clone(),
+            log_posterior=info.log_posterior,
+            log_likelihood=info.log_likelihood,
+            log_prior=info.log_prior,
+            steps=state.step,
+            status=status,
+            runtime=state.elapsed,
+            solver=info.cache_info,
+            history=list(state.history),
         )
-    return StepInfo(
-        step=step,
-        log_posterior=-float(loss),
-        log_likelihood=float(posterior.last_log_likelihood),
-        log_prior=float(posterior.last_log_prior),
-        grad_norm=_projected_gradient_norm(parameters, grads, bounds),
-        posterior=posterior,
-        elapsed=elapsed,
-    )
-
-
-def _projected_gradient_norm(parameters, grads, bounds) -> float:
-    """Norm of the ascent direction ``−∇loss`` with components pushing out of the box removed."""
-    total = 0.0
-    for index, (p, g) in enumerate(zip(parameters, grads, strict=True)):
-        ascent = -g
-        if bounds is not None:
-            low, high = bounds[index]
-            blocked = ((p <= low) & (ascent < 0)) | ((p >= high) & (ascent > 0))
-            ascent = torch.where(blocked, torch.zeros_like(ascent), ascent)
-        total += float((ascent * ascent).sum())
-    return math.sqrt(total)
-
-
-def _save_checkpoint(path, posterior, optimizer, step, history, elapsed, status) -> None:
-    payload = {
-        "format": _FORMAT,
-        "version": _VERSION,
-        "step": step,
-        "history": list(history),
-        "elapsed": elapsed,
-        "status": status,
-        "reward_model": posterior.reward_model.state_dict(),
-        "optimizer": optimizer.state_dict(),
-    }
-    atomic_torch_save(payload, path)
-
-
-def _load_checkpoint(path, posterior, optimizer, parameters):
-    payload = torch.load(path, weights_only=True)
-    if not isinstance(payload, dict) or payload.get("format") != _FORMAT:
-        raise ArgumentError(f"{path} is not a fit_map checkpoint")
-    if payload.get("version") != _VERSION:
-        raise ArgumentError(f"{path} has checkpoint version {payload.get('version')}, expected {_VERSION}")
-    posterior.reward_model.load_state_dict(payload["reward_model"])
-    try:
-        optimizer.load_state_dict(payload["optimizer"])
-    except (ValueError, KeyError) as error:
-        raise ArgumentError(f"{path} was written by a different optimizer: {error}") from error
-    return payload["step"], payload["history"], payload["elapsed"], payload["status"]
+        if self.callbacks is not None:
+            self.callbacks.on_end(result)
+        return result

@@ -12,9 +12,14 @@ import torch
 from torch import Tensor
 
 from torch_mapirl.errors import ArgumentError
-from torch_mapirl.mdp._checks import check_reward
-from torch_mapirl.mdp.solvers import greedy_policy, near_best, policy_evaluation, policy_iteration
-from torch_mapirl.mdp.tabular import TabularMDP
+from torch_mapirl.mdp import (
+    TabularMDP,
+    check_reward,
+    greedy_policy,
+    near_best,
+    policy_evaluation,
+    policy_iteration,
+)
 
 __all__ = ["reward_error", "value_loss", "policy_disagreement", "optimal_policy"]
 
@@ -38,8 +43,8 @@ def reward_error(true_weight: Tensor, learned_weight: Tensor) -> float:
 
 def optimal_policy(mdp: TabularMDP, reward: Tensor) -> Tensor:
     """π*(R) with ties broken by the lowest action index (SPEC §7.2), ``(S,)`` int64."""
-    reward, _ = check_reward(mdp, reward.detach())
-    return greedy_policy(policy_iteration(mdp, reward).q)
+    checked = check_reward(mdp, reward.detach())
+    return greedy_policy(policy_iteration(mdp, checked.tensor).q)
 
 
 def value_loss(
@@ -61,7 +66,7 @@ def value_loss(
     Returns:
         A non-negative float (up to rounding).
     """
-    true_reward, _ = check_reward(mdp, true_reward.detach(), "true_reward")
+    true_reward = check_reward(mdp, true_reward.detach(), "true_reward").tensor
     if true_value is None:
         true_value = float(mdp.initial @ policy_iteration(mdp, true_reward).values)
     learned = optimal_policy(mdp, learned_reward)
@@ -72,6 +77,6 @@ def policy_disagreement(mdp: TabularMDP, true_reward: Tensor, learned_reward: Te
     """Fraction of states whose sets of optimal actions differ between the two rewards."""
     sets = []
     for name, reward in (("true_reward", true_reward), ("learned_reward", learned_reward)):
-        reward, _ = check_reward(mdp, reward.detach(), name)
-        sets.append(near_best(policy_iteration(mdp, reward).q))
+        checked = check_reward(mdp, reward.detach(), name)
+        sets.append(near_best(policy_iteration(mdp, checked.tensor).q))
     return float((sets[0] != sets[1]).any(-1).to(torch.float64).mean())

@@ -66,6 +66,12 @@ class LogPosterior(nn.Module):
         self.last_log_prior: Tensor | None = None
         self.last_log_likelihood: Tensor | None = None
 
+    def _apply(self, fn, recurse=True):
+        # Refuse a dtype the MDP cannot take before any submodule moves, so that a failed
+        # .half() leaves the reward model, prior and likelihood where they were.
+        self.likelihood.mdp.move_target(fn)
+        return super()._apply(fn, recurse)
+
     def theta(self) -> Tensor:
         """The prior's argument: the reward model's parameters as one vector."""
         return flat_parameters(self.reward_model)

@@ -18,8 +18,8 @@ import math
 import torch
 from torch import Tensor, nn
 
-from torch_mapirl._truncated import TRUNCATION_MODES, sample_truncated_normal, truncate
 from torch_mapirl.errors import ArgumentError
+from torch_mapirl.truncated import TRUNCATION_MODES, sample_truncated_normal, truncate
 
 __all__ = ["Prior", "UniformPrior", "GaussianPrior", "LaplacePrior"]
 
@@ -124,8 +124,7 @@ class Prior(nn.Module):
                 torch.broadcast_shapes(value.shape, theta.shape)
             except RuntimeError as error:
                 raise ArgumentError(
-                    f"theta of shape {tuple(theta.shape)} does not match prior {name} of shape "
-                    f"{tuple(value.shape)}"
+                    f"theta of shape {tuple(theta.shape)} does not match prior {name} of shape {tuple(value.shape)}"
                 ) from error
 
     def log_density(self, theta: Tensor) -> Tensor:
@@ -157,17 +156,27 @@ class UniformPrior(Prior):
         super().__init__(low, high)
 
     def log_density(self, theta: Tensor) -> Tensor:
+        """Zeros like ``theta``: the density is constant on the box."""
         return torch.zeros_like(theta)
 
     def log_normalizer(self, theta: Tensor) -> Tensor:
+        """``Σ log(high − low)`` over the coordinates of ``theta`` (a 0-dim constant)."""
         return torch.log(self.high - self.low).expand_as(theta).sum().to(theta.dtype)
 
     def sample(self, shape, generator=None, *, truncation: str = "reject") -> Tensor:
+        """Draw θ of ``shape`` uniformly on the box (no truncation is needed).
+
+        Args:
+            shape: Sample shape.
+            generator: Source of randomness.
+            truncation: Validated only: ``"reject"`` or ``"clip"``.
+        """
         self._check_truncation(truncation)
         u = torch.rand(shape, generator=generator, dtype=self.low.dtype, device=self.low.device)
         return self.low + (self.high - self.low) * u
 
     def extra_repr(self) -> str:
+        """The box."""
         return f"low={self.low.tolist()}, high={self.high.tolist()}"
 
 
@@ -201,24 +210,38 @@ class GaussianPrior(_LocationScalePrior):
         super().__init__(loc, scale, low, high)
 
     def log_density(self, theta: Tensor) -> Tensor:
+        """Per-coordinate ``log N(θ; loc, scale²)``."""
         z = (theta - self.loc) / self.scale
         return -0.5 * z * z - torch.log(self.scale) - 0.5 * math.log(2 * math.pi)
 
     def log_normalizer(self, theta: Tensor) -> Tensor:
+        """``Σ log P(low ≤ x ≤ high)`` for ``x ~ N(loc, scale²)`` (a 0-dim constant)."""
         normal = torch.distributions.Normal(self.loc, self.scale)
         mass = normal.cdf(self.high) - normal.cdf(self.low)
         return torch.log(mass).expand_as(theta).sum().to(theta.dtype)
 
     def sample(self, shape, generator=None, *, truncation: str = "reject") -> Tensor:
+        """Draw θ of ``shape``, truncated to the box when there is one.
+
+        Args:
+            shape: Sample shape.
+            generator: Source of randomness.
+            truncation: ``"reject"`` (redraw outside the box) or ``"clip"``.
+        """
         self._check_truncation(truncation)
         if self.low is None:
             noise = torch.randn(shape, generator=generator, dtype=self.loc.dtype, device=self.loc.device)
             return self.loc + self.scale * noise
         return sample_truncated_normal(
-            tuple(shape), self.loc, self.scale, self.low, self.high,
-            generator=generator, mode=truncation, dtype=self.loc.dtype,
+            tuple(shape),
+            self.loc,
+            self.scale,
+            self.low,
+            self.high,
+            generator=generator,
+            mode=truncation,
+            dtype=self.loc.dtype,
         )
-
 
 
 class LaplacePrior(_LocationScalePrior):
@@ -237,17 +260,30 @@ class LaplacePrior(_LocationScalePrior):
         super().__init__(loc, scale, low, high)
 
     def log_density(self, theta: Tensor) -> Tensor:
+        """Per-coordinate ``−|θ − μ|/b − log 2b`` (subgradient 0 at ``θ = μ``)."""
         # torch's abs has subgradient 0 at 0, as SPEC §4 asks
         return -(theta - self.loc).abs() / self.scale - torch.log(2 * self.scale)
 
     def log_normalizer(self, theta: Tensor) -> Tensor:
+        """``Σ log P(low ≤ x ≤ high)`` for ``x ~ Laplace(loc, scale)`` (a 0-dim constant)."""
         laplace = torch.distributions.Laplace(self.loc, self.scale)
         mass = laplace.cdf(self.high) - laplace.cdf(self.low)
         return torch.log(mass).expand_as(theta).sum().to(theta.dtype)
 
     def sample(self, shape, generator=None, *, truncation: str = "reject", max_rounds: int = 1000) -> Tensor:
+        """Draw θ of ``shape`` by inverse CDF, truncated to the box when there is one.
+
+        Args:
+            shape: Sample shape.
+            generator: Source of randomness.
+            truncation: ``"reject"`` (redraw outside the box) or ``"clip"``.
+            max_rounds: Rejection rounds before giving up.
+        """
         self._check_truncation(truncation)
-        draw = lambda: self.loc + self.scale * _standard_laplace(shape, generator, self.loc)
+
+        def draw() -> Tensor:
+            return self.loc + self.scale * _standard_laplace(shape, generator, self.loc)
+
         if self.low is None:
             return draw()
         return truncate(draw, self.low, self.high, mode=truncation, max_rounds=max_rounds)

@@ -30,8 +30,17 @@ class ProjectedGradient(torch.optim.Optimizer):
         max_backtracks: Trials per step before giving up (the parameters are then unchanged).
     """
 
-    def __init__(self, params, lr: float = 1.0, *, bounds=None, shrink: float = 0.5, grow: float = 2.0,
-                 armijo: float = 1e-4, max_backtracks: int = 40) -> None:
+    def __init__(
+        self,
+        params,
+        lr: float = 1.0,
+        *,
+        bounds=None,
+        shrink: float = 0.5,
+        grow: float = 2.0,
+        armijo: float = 1e-4,
+        max_backtracks: int = 40,
+    ) -> None:
         if not (math.isfinite(lr) and lr > 0):
             raise ArgumentError(f"lr must be a finite number > 0; got {lr}")
         if not 0 < shrink < 1 or grow < 1:
@@ -105,8 +114,9 @@ class BoundedLBFGS(torch.optim.Optimizer):
         super().__init__(params, {})
         parameters = [p for group in self.param_groups for p in group["params"]]
         self.bounds = bounds
-        self.lbfgs = torch.optim.LBFGS(parameters, lr=1.0, max_iter=1, max_eval=25, history_size=history_size,
-                                       line_search_fn="strong_wolfe")
+        self.lbfgs = torch.optim.LBFGS(
+            parameters, lr=1.0, max_iter=1, max_eval=25, history_size=history_size, line_search_fn="strong_wolfe"
+        )
         self.projected = ProjectedGradient(parameters, lr=1.0, bounds=bounds)
         self.switched = False
 

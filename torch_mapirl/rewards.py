@@ -12,7 +12,7 @@ import torch
 from torch import Tensor, nn
 
 from torch_mapirl.errors import ArgumentError
-from torch_mapirl.mdp import _sparse
+from torch_mapirl.mdp import csr
 from torch_mapirl.mdp.tabular import TabularMDP
 
 __all__ = ["LinearReward", "TabularReward"]
@@ -47,7 +47,7 @@ class LinearReward(nn.Module):
             raise ArgumentError("sparse features must be 2-D (S, K)")
         if features.layout == torch.sparse_coo:
             coo = features.coalesce()
-            features = _sparse.csr_from_coo(coo.indices()[0], coo.indices()[1], coo.values(), tuple(coo.shape))
+            features = csr.csr_from_coo(coo.indices()[0], coo.indices()[1], coo.values(), tuple(coo.shape))
         self.features = features
         self.num_features = int(features.shape[-1])
         if weight is None:
@@ -78,12 +78,13 @@ class LinearReward(nn.Module):
         super()._apply(fn, recurse)
         if self.features.layout == torch.sparse_csr:
             probe = fn(torch.zeros((), dtype=self.features.dtype, device=self.features.device))
-            self.features = _sparse.to_device(self.features, probe.device, probe.dtype)
+            self.features = csr.to_device(self.features, probe.device, probe.dtype)
         else:
             self.features = fn(self.features)
         return self
 
     def extra_repr(self) -> str:
+        """The number of features and the shape of the feature matrix."""
         return f"num_features={self.num_features}, features={tuple(self.features.shape)}"
 
 
@@ -100,8 +101,14 @@ class TabularReward(nn.Module):
         weight: ``nn.Parameter`` holding the reward.
     """
 
-    def __init__(self, num_states: int, num_actions: int | None = None, *, init: Tensor | None = None,
-                 dtype: torch.dtype = torch.float64) -> None:
+    def __init__(
+        self,
+        num_states: int,
+        num_actions: int | None = None,
+        *,
+        init: Tensor | None = None,
+        dtype: torch.dtype = torch.float64,
+    ) -> None:
         super().__init__()
         shape = (num_states,) if num_actions is None else (num_states, num_actions)
         if init is None:

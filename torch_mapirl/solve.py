@@ -28,11 +28,18 @@ import torch
 from torch import Tensor, nn
 from torch.autograd.function import once_differentiable
 
+from torch_mapirl.arguments import check_int
 from torch_mapirl.errors import ArgumentError
-from torch_mapirl.mdp._checks import check_reward, tie_tolerance
-from torch_mapirl.mdp.linalg import Factorization
-from torch_mapirl.mdp.solvers import _policy_reward, _q, greedy_policy, policy_iteration
-from torch_mapirl.mdp.tabular import TabularMDP
+from torch_mapirl.mdp import (
+    CheckedReward,
+    Factorization,
+    TabularMDP,
+    check_reward,
+    evaluate_policy,
+    greedy_policy,
+    policy_iteration,
+    tie_tolerance,
+)
 
 __all__ = ["OptimalQ", "optimal_q", "RegionCache", "Region", "CacheInfo", "CACHE_MODES"]
 
@@ -116,6 +123,7 @@ class RegionCache:
         return region
 
     def clear(self) -> None:
+        """Drop every region."""
         self._entries.clear()
 
 
@@ -153,9 +161,8 @@ class OptimalQ(nn.Module):
         super().__init__()
         if mode not in CACHE_MODES:
             raise ArgumentError(f"mode must be one of {CACHE_MODES}; got {mode!r}")
-        for name, value, minimum in (("cache_size", cache_size, 1), ("scan_limit", scan_limit, 1)):
-            if isinstance(value, bool) or not isinstance(value, int) or value < minimum:
-                raise ArgumentError(f"{name} must be an int >= {minimum}; got {value!r}")
+        check_int(cache_size, "cache_size")
+        check_int(scan_limit, "scan_limit")
         self.mdp = mdp
         self.mode = mode
         self.scan_limit = scan_limit
@@ -180,12 +187,12 @@ class OptimalQ(nn.Module):
     def policy(self, reward: Tensor) -> Tensor:
         """The optimal policy ``(..., S)`` of ``reward`` (a cache hit or a solve, counted as usual)."""
         with torch.no_grad():
-            return self._solve_all(reward)[2]
+            return self._solve_all(reward).policies
 
     def region(self, reward: Tensor) -> Region:
         """The :class:`Region` (policy and factorization) of one reward ``(S,)`` or ``(S, A)``."""
         with torch.no_grad():
-            regions = self._solve_all(reward)[3]
+            regions = self._solve_all(reward).regions
         if len(regions) != 1:
             raise ArgumentError(f"region() takes one reward, not a batch of {len(regions)}")
         return regions[0]
@@ -200,36 +207,48 @@ class OptimalQ(nn.Module):
         self._previous = None
         self._counts = dict.fromkeys(self._counts, 0)
 
+    def _apply(self, fn, recurse=True):
+        # Moving the module moves its MDP; cached factorizations belong to the old device and
+        # dtype, so the regions are dropped (the counters are kept).
+        moved = self.mdp.moved_by(fn)
+        super()._apply(fn, recurse)
+        if moved is not self.mdp:
+            self.mdp = moved
+            self.cache.clear()
+            self._previous = None
+        return self
+
     def extra_repr(self) -> str:
+        """Mode, cache capacity and scan limit."""
         return f"mode={self.mode!r}, cache_size={self.cache.capacity}, scan_limit={self.scan_limit}"
 
     # ------------------------------------------------------------------ the solve
-    def _solve_all(self, reward: Tensor):
-        """Solve every batch element; returns (q, values, policies, regions, state_only)."""
-        reward, state_only = check_reward(self.mdp, reward.detach())
-        batch = reward.shape[:-1] if state_only else reward.shape[:-2]
-        flat = reward.reshape(-1, *reward.shape[len(batch):])
-        outputs = [self._solve_one(r, state_only) for r in flat]
+    def _solve_all(self, reward: Tensor) -> _BatchSolution:
+        """Solve every batch element of ``reward``."""
+        checked = check_reward(self.mdp, reward.detach())
+        outputs = [self._solve_one(r) for r in checked.unbatched()]
         S, A = self.mdp.num_states, self.mdp.num_actions
-        q = torch.stack([o[0] for o in outputs]).reshape(*batch, S, A)
-        values = torch.stack([o[1] for o in outputs]).reshape(*batch, S)
-        policies = torch.stack([o[2].policy for o in outputs]).reshape(*batch, S)
-        return q, values, policies, [o[2] for o in outputs], state_only
+        batch = checked.batch
+        q = torch.stack([o.q for o in outputs]).reshape(*batch, S, A)
+        values = torch.stack([o.values for o in outputs]).reshape(*batch, S)
+        policies = torch.stack([o.region.policy for o in outputs]).reshape(*batch, S)
+        return _BatchSolution(q, values, policies, [o.region for o in outputs], checked.state_only)
 
-    def _solve_one(self, reward: Tensor, state_only: bool) -> tuple[Tensor, Tensor, Region]:
+    def _solve_one(self, reward: CheckedReward) -> _Solved:
         rtol = tie_tolerance(self.mdp.dtype)
         start = None
         if self.mode == "cached":
             best_violation = None
             for region in self.cache.most_recent(self.scan_limit):
                 self._counts["tests"] += 1
-                q, values = _evaluate(self.mdp, region, reward, state_only)
+                evaluated = evaluate_policy(self.mdp, reward, region.policy, region.factorization)
+                q, values = evaluated.q, evaluated.values
                 scale = max(1.0, float(q.abs().max()))
                 violation = float((q - values[:, None]).max())
                 if violation <= rtol * scale:
                     self._counts["hits"] += 1
                     self.cache.touch(region)
-                    return q, values, region
+                    return _Solved(q, values, region)
                 if best_violation is None or violation < best_violation:
                     # the greedy step from this region is the first policy-iteration step
                     best_violation, start = violation, greedy_policy(q, current=region.policy)
@@ -237,21 +256,36 @@ class OptimalQ(nn.Module):
             start = self._previous
         self._counts["misses"] += 1
         self._counts["solves"] += 1
-        result = policy_iteration(self.mdp, reward, initial_policy=start, backend=self.backend)
+        result = policy_iteration(self.mdp, reward.tensor, initial_policy=start, backend=self.backend)
         self._counts["factorizations"] += result.iterations
         region = Region(result.policy, result.factorization, _key(result.policy))
         if self.mode == "cached":
             held = self.cache.insert(region)
             if held is not region:  # an equal region was held but not scanned: reuse its factors
-                return (*_evaluate(self.mdp, held, reward, state_only), held)
+                evaluated = evaluate_policy(self.mdp, reward, held.policy, held.factorization)
+                return _Solved(evaluated.q, evaluated.values, held)
         self._previous = result.policy
-        return result.q, result.values, region
+        return _Solved(result.q, result.values, region)
 
 
-def _evaluate(mdp: TabularMDP, region: Region, reward: Tensor, state_only: bool) -> tuple[Tensor, Tensor]:
-    """``(Q^π(R), V^π(R))`` with the region's factorization (exactly as policy iteration does)."""
-    values = region.factorization.solve(_policy_reward(reward, state_only, region.policy, True))
-    return _q(mdp, reward, state_only, values), values
+@dataclass(frozen=True)
+class _BatchSolution:
+    """``Q*``, ``V*``, policies and regions of a batch of rewards."""
+
+    q: Tensor
+    values: Tensor
+    policies: Tensor
+    regions: list[Region]
+    state_only: bool
+
+
+@dataclass(frozen=True)
+class _Solved:
+    """``Q*``, ``V*`` and the optimality region of one reward."""
+
+    q: Tensor
+    values: Tensor
+    region: Region
 
 
 class _OptimalQ(torch.autograd.Function):
@@ -259,10 +293,10 @@ class _OptimalQ(torch.autograd.Function):
 
     @staticmethod
     def forward(ctx, reward: Tensor, solver: OptimalQ):
-        q, values, _, regions, state_only = solver._solve_all(reward)
-        ctx.solver, ctx.regions, ctx.state_only = solver, regions, state_only
+        solution = solver._solve_all(reward)
+        ctx.solver, ctx.regions, ctx.state_only = solver, solution.regions, solution.state_only
         ctx.reward_dtype = reward.dtype
-        return q, values
+        return solution.q, solution.values
 
     @staticmethod
     @once_differentiable

@@ -31,11 +31,17 @@ def _zero_losses(problems):
     return _losses(problems, lambda p: torch.zeros(p.mdp.num_features))
 
 
-@pytest.mark.parametrize("name, fit", [
-    ("MMP with Hamming loss", lambda p: mmp(p.mdp, p.demonstrations, loss="hamming", lam=1.0, step_size=0.01).weight),
-    ("PlainPM", lambda p: natpm(p.mdp, p.demonstrations, policy_beta=10.0, steps=50, natural=False).weight),
-    ("LP-IRL", lambda p: lp_irl(p.mdp, p.demonstrations, iterations=15).weight),
-])
+@pytest.mark.parametrize(
+    "name, fit",
+    [
+        (
+            "MMP with Hamming loss",
+            lambda p: mmp(p.mdp, p.demonstrations, loss="hamming", lam=1.0, step_size=0.01).weight,
+        ),
+        ("PlainPM", lambda p: natpm(p.mdp, p.demonstrations, policy_beta=10.0, steps=50, natural=False).weight),
+        ("LP-IRL", lambda p: lp_irl(p.mdp, p.demonstrations, iterations=15).weight),
+    ],
+)
 def test_baseline_policies_are_near_the_expert(problems, name, fit):
     losses = _losses(problems, fit)
     assert max(losses) < 0.2, (name, losses)

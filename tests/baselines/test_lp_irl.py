@@ -22,7 +22,10 @@ def test_lp_optimum_beats_random_feasible_points():
     rng = np.random.default_rng(0)
     gaps = rng.normal(size=(5, 3))
     weight, objective = _solve_lp(gaps, 1.0)
-    value = lambda w: float(np.minimum(gaps @ w, 2 * gaps @ w).sum())  # noqa: E731
+
+    def value(w):
+        return float(np.minimum(gaps @ w, 2 * gaps @ w).sum())
+
     assert abs(value(weight) - objective) < 1e-7 and bool((np.abs(weight) <= 1 + 1e-9).all())
     assert all(value(rng.uniform(-1, 1, 3)) <= objective + 1e-9 for _ in range(2000))
 

@@ -32,8 +32,16 @@ def test_mmp_with_hamming_loss_decreases_its_objective(problem, power):
 def test_mmp_subgradient_matches_the_value_likelihood(problem):
     # without loss and with λ = 0 the objective is the slack ξ = −f_V of ValueLikelihood
     weight = problem.true_weight.clone()
-    result = mmp(problem.mdp, problem.demonstrations, lam=0.0, steps=2, step_size=1e-3, initial=weight,
-                 bounds=None, horizon="infinite")
+    result = mmp(
+        problem.mdp,
+        problem.demonstrations,
+        lam=0.0,
+        steps=2,
+        step_size=1e-3,
+        initial=weight,
+        bounds=None,
+        horizon="infinite",
+    )
     likelihood = mi.ValueLikelihood(problem.mdp, problem.demonstrations)
     gap = float(likelihood.value_gap(problem.mdp.linear_reward(weight)).detach())
     assert abs(result.history[0] + gap) < 1e-9  # the slack ξ is −f_V

@@ -32,7 +32,7 @@ def test_chain_posterior_mean_matches_lattice_quadrature(prior):
     result = walk.run()
     exact = _lattice_mean(walk)
     # Monte-Carlo standard error by batch means over the kept samples
-    kept = result.samples[result.burn_in:]
+    kept = result.samples[result.burn_in :]
     batches = kept[: kept.shape[0] // 20 * 20].reshape(20, -1, 2).mean(1)
     standard_error = batches.std(0) / math.sqrt(20)
     assert bool((standard_error < 0.05).all())  # the comparison is not vacuous

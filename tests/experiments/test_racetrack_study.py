@@ -39,8 +39,9 @@ def test_sign_flip_test_is_exact():
 
 
 def test_tables_are_well_formed(tmp_path):
-    tasks = racetrack_tasks(str(tmp_path / "racetrack"), experts=("fast",), seeds=range(2),
-                            overrides={"birl_samples": 30, "map_steps": 20})
+    tasks = racetrack_tasks(
+        str(tmp_path / "racetrack"), experts=("fast",), seeds=range(2), overrides={"birl_samples": 30, "map_steps": 20}
+    )
     run_tasks(tasks, processes=1)
     rows, tests = write_racetrack(tasks, str(tmp_path))
     with open(tmp_path / "racetrack.csv") as handle:

@@ -14,17 +14,42 @@ ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__)
 
 
 def _run(script, *args, cwd):
-    out = subprocess.run([sys.executable, os.path.join(ROOT, "scripts", script), *args], cwd=cwd,
-                         capture_output=True, text=True, check=True, timeout=600)
+    out = subprocess.run(
+        [sys.executable, os.path.join(ROOT, "scripts", script), *args],
+        cwd=cwd,
+        capture_output=True,
+        text=True,
+        check=True,
+        timeout=600,
+    )
     return out.stdout
 
 
 def test_train_writes_the_run_directory_and_json(tmp_path):
-    stdout = _run("train.py", "--size", "8", "--block", "4", "--steps", "30", "--json", "--no-progress",
-                  "--log-dir", str(tmp_path / "runs"), cwd=tmp_path)
+    stdout = _run(
+        "train.py",
+        "--size",
+        "8",
+        "--block",
+        "4",
+        "--steps",
+        "30",
+        "--json",
+        "--no-progress",
+        "--log-dir",
+        str(tmp_path / "runs"),
+        cwd=tmp_path,
+    )
     summary = json.loads(stdout.strip().splitlines()[-1])
-    for key in ("reward_error", "value_loss", "policy_disagreement", "cache_hits", "cache_misses", "seconds",
-                "log_dir"):
+    for key in (
+        "reward_error",
+        "value_loss",
+        "policy_disagreement",
+        "cache_hits",
+        "cache_misses",
+        "seconds",
+        "log_dir",
+    ):
         assert key in summary
     run = summary["log_dir"]
     assert run.endswith(os.path.join("train", "gridworld8x8-d4", "MAP-B-G", "seed0"))
@@ -39,25 +64,54 @@ def test_train_writes_the_run_directory_and_json(tmp_path):
     assert "reward error" in stdout and "cache hit rate" in stdout
 
 
-@pytest.mark.parametrize("likelihood, prior, name", [("maxent", "uniform", "MAP-E-U"),
-                                                      ("policy_matching", "laplace", "MAP-J-L")])
+@pytest.mark.parametrize(
+    "likelihood, prior, name", [("maxent", "uniform", "MAP-E-U"), ("policy_matching", "laplace", "MAP-J-L")]
+)
 def test_train_other_configurations(tmp_path, likelihood, prior, name):
-    stdout = _run("train.py", "--size", "8", "--block", "4", "--steps", "10", "--json", "--no-progress",
-                  "--likelihood", likelihood, "--prior", prior, "--optimizer", "adam", "--beta", "1",
-                  "--log-dir", str(tmp_path), cwd=tmp_path)
+    stdout = _run(
+        "train.py",
+        "--size",
+        "8",
+        "--block",
+        "4",
+        "--steps",
+        "10",
+        "--json",
+        "--no-progress",
+        "--likelihood",
+        likelihood,
+        "--prior",
+        prior,
+        "--optimizer",
+        "adam",
+        "--beta",
+        "1",
+        "--log-dir",
+        str(tmp_path),
+        cwd=tmp_path,
+    )
     assert json.loads(stdout.strip().splitlines()[-1])["algorithm"] == name
 
 
 def test_train_on_the_chain(tmp_path):
-    stdout = _run("train.py", "--env", "chain", "--beta", "1.1", "--json", "--no-progress",
-                  "--log-dir", str(tmp_path), cwd=tmp_path)
+    stdout = _run(
+        "train.py",
+        "--env",
+        "chain",
+        "--beta",
+        "1.1",
+        "--json",
+        "--no-progress",
+        "--log-dir",
+        str(tmp_path),
+        cwd=tmp_path,
+    )
     summary = json.loads(stdout.strip().splitlines()[-1])
     assert summary["policy_disagreement"] == 0.0 and summary["value_loss"] < 1e-9
 
 
 def test_reproduce_chain_matches_the_papers_claims(tmp_path):
-    stdout = _run("reproduce_chain.py", "--points", "41", "--json", "--out", str(tmp_path / "fig.png"),
-                  cwd=tmp_path)
+    stdout = _run("reproduce_chain.py", "--points", "41", "--json", "--out", str(tmp_path / "fig.png"), cwd=tmp_path)
     result = json.loads(stdout.strip().splitlines()[-1])
     for prior in ("gaussian", "uniform"):
         assert result[prior]["map"] == pytest.approx([0.0, 1.0], abs=1e-3)
@@ -96,8 +150,17 @@ def test_reproduce_timing_writes_curves_and_cache_speedups(tmp_path):
 
 
 def test_reproduce_racetrack_quick(tmp_path):
-    stdout = _run("reproduce_racetrack.py", "--quick", "--experts", "fast", "--processes", "1", "--out", str(tmp_path),
-                  cwd=tmp_path)
+    stdout = _run(
+        "reproduce_racetrack.py",
+        "--quick",
+        "--experts",
+        "fast",
+        "--processes",
+        "1",
+        "--out",
+        str(tmp_path),
+        cwd=tmp_path,
+    )
     with open(tmp_path / "racetrack.csv") as stream:
         rows = list(csv.DictReader(stream))
     assert len(rows) == 33 and {r["n"] for r in rows if r["method"] != "expert"} == {"2"}

@@ -44,7 +44,7 @@ def test_interrupted_study_resumes_without_redoing_or_losing_fits(tmp_path, proc
     written = run_tasks(again, processes=processes)
     assert sorted(written) == sorted(t.path for t in tasks if t.path not in finished)
     assert all(_read(path) == text for path, text in finished.items())
-    after = _read(marker).split()[len(before):]
+    after = _read(marker).split()[len(before) :]
     assert sorted(int(v) for v in after) == sorted(int(t.arguments["value"]) for t in tasks if t.path not in finished)
     assert [json.loads(_read(t.path))["square"] for t in tasks] == [v * v for v in range(6)]
     assert run_tasks(again, processes=processes) == []  # nothing left to do
@@ -63,8 +63,9 @@ def test_study_argument_errors(tmp_path):
 
 def test_every_method_fits_a_small_gridworld_and_the_table_is_well_formed(tmp_path):
     # the real methods on an 8×8 grid with 4 features, two sets each, in-process
-    tasks = table2_tasks(str(tmp_path), columns=[(8, 4, 4)], seeds=range(2), runs_root=str(tmp_path / "runs"),
-                         overrides=TINY)
+    tasks = table2_tasks(
+        str(tmp_path), columns=[(8, 4, 4)], seeds=range(2), runs_root=str(tmp_path / "runs"), overrides=TINY
+    )
     run_tasks(tasks, processes=1)
     rows = write_table2(tasks, str(tmp_path))
     with open(tmp_path / "table2.csv") as handle:
@@ -88,8 +89,12 @@ def test_claims_are_checked_on_ours_and_on_the_papers_numbers():
     def row(method, metric, mean, paper):
         return {"method": method, "grid": "24x24", "features": 36, "metric": metric, "mean": mean, "paper": paper}
 
-    rows = [row("MAP-B-G", "value_loss", "0.2", "0.16"), row("MMP", "value_loss", "0.1", "10.74"),
-            row("MAP-B-G", "reward_error", "0.7", "0.83"), row("BIRL-G", "reward_error", "", "0.86")]
+    rows = [
+        row("MAP-B-G", "value_loss", "0.2", "0.16"),
+        row("MMP", "value_loss", "0.1", "10.74"),
+        row("MAP-B-G", "reward_error", "0.7", "0.83"),
+        row("BIRL-G", "reward_error", "", "0.86"),
+    ]
     claims = {c["claim"]: c for c in check_claims(rows)}
     mmp = claims["MMP has a poor V gap (worse than MAP-B-G)"]
     assert mmp["holds"] is False and mmp["paper_holds"] is True
@@ -105,9 +110,25 @@ def test_missing_cells_have_an_empty_mean(tmp_path):
 
 
 def test_quick_mode_writes_the_paper_column_beside_ours(tmp_path):
-    out = subprocess.run([sys.executable, os.path.join(ROOT, "scripts", "reproduce_table2.py"), "--quick",
-                          "--out", str(tmp_path), "--runs", str(tmp_path / "runs"), "--processes", "2",
-                          "--no-progress"], cwd=tmp_path, capture_output=True, text=True, check=True, timeout=600)
+    out = subprocess.run(
+        [
+            sys.executable,
+            os.path.join(ROOT, "scripts", "reproduce_table2.py"),
+            "--quick",
+            "--out",
+            str(tmp_path),
+            "--runs",
+            str(tmp_path / "runs"),
+            "--processes",
+            "2",
+            "--no-progress",
+        ],
+        cwd=tmp_path,
+        capture_output=True,
+        text=True,
+        check=True,
+        timeout=600,
+    )
     with open(tmp_path / "table2.csv") as handle:
         read = list(csv.DictReader(handle))
     assert len(read) == 20 and all(r["grid"] == "24x24" and r["features"] == "36" and r["n"] == "2" for r in read)

@@ -34,21 +34,21 @@ def test_backends_match_dense_solve(generator, backend, layout):
 
 def test_auto_picks_dense_for_dense_and_superlu_for_sparse_cpu(generator):
     matrix = _system(generator)
-    assert isinstance(mi.factorize(matrix), mi.DenseLU)
-    assert isinstance(mi.factorize(matrix.to_sparse_csr()), mi.SparseLU)
+    assert isinstance(mi.factorize(matrix), mi.mdp.DenseLU)
+    assert isinstance(mi.factorize(matrix.to_sparse_csr()), mi.mdp.SparseLU)
 
 
 def test_pivoting_sparse_lu_handles_a_non_dominant_matrix(generator):
     matrix = torch.tensor([[0.0, 2.0, 0.0], [1.0, 0.0, 3.0], [0.0, 1.0, 1.0]])
     rhs = torch.tensor([1.0, 2.0, 3.0])
-    lu = mi.SparseLU(matrix.to_sparse_csr(), pivot=True)
+    lu = mi.mdp.SparseLU(matrix.to_sparse_csr(), pivot=True)
     torch.testing.assert_close(lu.solve(rhs), torch.linalg.solve(matrix, rhs))
 
 
 def test_iterative_warm_start_uses_fewer_iterations(generator):
     matrix = _system(generator)
     rhs = torch.randn(30, generator=generator)
-    solver = mi.IterativeSolver(matrix.to_sparse_csr())
+    solver = mi.mdp.IterativeSolver(matrix.to_sparse_csr())
     exact = solver.solve(rhs)
     cold = solver.last_iterations
     solver.solve(rhs, initial=exact + 1e-9)
@@ -56,31 +56,31 @@ def test_iterative_warm_start_uses_fewer_iterations(generator):
 
 
 def test_iterative_warns_when_capped(generator):
-    solver = mi.IterativeSolver(_system(generator).to_sparse_csr(), max_iterations=1)
+    solver = mi.mdp.IterativeSolver(_system(generator).to_sparse_csr(), max_iterations=1)
     with pytest.warns(mi.ConvergenceWarning, match="BiCGSTAB"):
         solver.solve(torch.randn(30, generator=generator))
 
 
 def test_singular_and_bad_rhs_errors(generator):
     with pytest.raises(mi.SolverError, match="exactly zero"):
-        mi.DenseLU(torch.zeros(3, 3))
+        mi.mdp.DenseLU(torch.zeros(3, 3))
     with pytest.raises(mi.SolverError):
-        mi.SparseLU(torch.tensor([[1.0, 1.0], [1.0, 1.0]]).to_sparse_csr()).solve(torch.ones(2))
+        mi.mdp.SparseLU(torch.tensor([[1.0, 1.0], [1.0, 1.0]]).to_sparse_csr()).solve(torch.ones(2))
     lu = mi.factorize(_system(generator))
     with pytest.raises(mi.ArgumentError, match=r"rhs must have shape \(30,\) or \(30, k\); got \(29,\)"):
         lu.solve(torch.ones(29))
     with pytest.raises(mi.ArgumentError, match="backend must be one of"):
         mi.factorize(_system(generator), "cholesky")
     with pytest.raises(mi.SolverError, match="zero-free diagonal"):
-        mi.IterativeSolver(torch.tensor([[0.0, 1.0], [1.0, 0.0]]))
+        mi.mdp.IterativeSolver(torch.tensor([[0.0, 1.0], [1.0, 0.0]]))
 
 
 def test_shared_ordering_is_used_and_exact_for_gridworld(generator):
     mdp = gridworld_mdp(6, 2)
     policy = torch.randint(0, 4, (36,), generator=generator)
     factorization = mi.factorize_policy(mdp, policy)
-    assert isinstance(factorization, mi.PermutedFactorization)
-    dense = mi.policy_system(mdp, policy).to_dense()
+    assert isinstance(factorization, mi.mdp.PermutedFactorization)
+    dense = mi.mdp.policy_system(mdp, policy).to_dense()
     rhs = torch.randn(36, 2, generator=generator)
     torch.testing.assert_close(factorization.solve(rhs), torch.linalg.solve(dense, rhs))
     torch.testing.assert_close(factorization.solve(rhs, transpose=True), torch.linalg.solve(dense.t(), rhs))
@@ -94,12 +94,12 @@ def test_shared_ordering_is_skipped_when_patterns_differ(generator):
     transitions[:, 1] = 1.0 / S
     mdp = mi.TabularMDP(transitions.to_sparse(), 0.9)
     assert systems._shared_ordering(mdp) is None
-    assert isinstance(mi.factorize_policy(mdp, torch.zeros(S, dtype=torch.int64)), mi.SparseLU)
+    assert isinstance(mi.factorize_policy(mdp, torch.zeros(S, dtype=torch.int64)), mi.mdp.SparseLU)
 
 
 def test_policy_system_is_i_minus_gamma_t_pi(small_mdp, generator):
     policy = torch.randint(0, 3, (6,), generator=generator)
     expected = torch.eye(6) - 0.9 * small_mdp.transitions[torch.arange(6), policy]
-    torch.testing.assert_close(mi.policy_system(small_mdp, policy), expected)
+    torch.testing.assert_close(mi.mdp.policy_system(small_mdp, policy), expected)
     sparse = mi.TabularMDP(small_mdp.transitions.to_sparse(), 0.9)
-    torch.testing.assert_close(mi.policy_system(sparse, policy).to_dense(), expected)
+    torch.testing.assert_close(mi.mdp.policy_system(sparse, policy).to_dense(), expected)

@@ -5,7 +5,7 @@ from __future__ import annotations
 import torch
 
 import torch_mapirl as mi
-from tests.conftest import random_mdp
+from tests.helpers import random_mdp
 
 
 def test_occupancy_sums_and_structure(generator):

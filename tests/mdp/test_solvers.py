@@ -10,7 +10,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 import torch_mapirl as mi
-from tests.conftest import random_mdp
+from tests.helpers import random_mdp
 
 
 def _assert_bellman_optimal(mdp, reward, result, atol=1e-8):
@@ -39,8 +39,7 @@ def test_value_and_policy_iteration_agree_on_random_mdps(
     num_states, num_actions, discount, density, seed, state_only, sparse
 ):
     generator = torch.Generator().manual_seed(seed)
-    mdp = random_mdp(num_states, num_actions, discount=discount, generator=generator, sparse=sparse,
-                     density=density)
+    mdp = random_mdp(num_states, num_actions, discount=discount, generator=generator, sparse=sparse, density=density)
     shape = (num_states,) if state_only else (num_states, num_actions)
     reward = torch.randn(shape, generator=generator)
     vi = mi.value_iteration(mdp, reward)
@@ -203,7 +202,7 @@ def test_soft_finite_horizon_recursion(small_mdp, generator):
 def test_soft_argument_errors(small_mdp):
     with pytest.raises(mi.ArgumentError, match="temperature must be > 0"):
         mi.soft_value_iteration(small_mdp, torch.ones(6), temperature=0.0)
-    with pytest.raises(mi.ArgumentError, match="horizon must be a positive int"):
+    with pytest.raises(mi.ArgumentError, match="horizon must be an int >= 1 or None"):
         mi.soft_value_iteration(small_mdp, torch.ones(6), horizon=0)
     with pytest.raises(mi.ArgumentError, match="method must be"):
         mi.soft_value_iteration(small_mdp, torch.ones(6), method="magic")

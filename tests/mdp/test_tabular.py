@@ -9,7 +9,7 @@ import pytest
 import torch
 
 import torch_mapirl as mi
-from tests.conftest import random_mdp, random_transitions
+from tests.helpers import random_mdp, random_transitions
 
 
 def _csr(transitions: torch.Tensor) -> torch.Tensor:
@@ -87,9 +87,7 @@ def test_features_state_and_state_action(generator):
         assert mdp.feature_kind == "state_action"
         torch.testing.assert_close(mdp.linear_reward(weight), phi_sa @ weight)
         occupancy = torch.rand(4, 2, generator=generator)
-        torch.testing.assert_close(
-            mdp.feature_expectations(occupancy), torch.einsum("sak,sa->k", phi_sa, occupancy)
-        )
+        torch.testing.assert_close(mdp.feature_expectations(occupancy), torch.einsum("sak,sa->k", phi_sa, occupancy))
     boolean = mi.TabularMDP(transitions, 0.9, None, torch.eye(4, dtype=torch.bool))
     assert boolean.features.dtype == torch.float64
 

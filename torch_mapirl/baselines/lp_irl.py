@@ -28,8 +28,10 @@ import numpy as np
 import torch
 from torch import Tensor
 
+from torch_mapirl.arguments import check_int
 from torch_mapirl.demonstrations import Demonstrations
 from torch_mapirl.errors import ArgumentError, SolverError
+from torch_mapirl.likelihoods.horizon import horizon_steps
 from torch_mapirl.mdp.occupancy import state_action_occupancy
 from torch_mapirl.mdp.solvers import policy_iteration
 from torch_mapirl.mdp.tabular import TabularMDP
@@ -106,15 +108,14 @@ def lp_irl(
     """
     if mdp.features is None:
         raise ArgumentError("lp_irl needs an MDP with features")
-    if isinstance(iterations, bool) or not isinstance(iterations, int) or iterations < 1:
-        raise ArgumentError(f"iterations must be an int >= 1; got {iterations!r}")
+    check_int(iterations, "iterations")
     if not (isinstance(bound, (int, float)) and math.isfinite(bound) and bound > 0):
         raise ArgumentError(f"bound must be a finite number > 0; got {bound!r}")
     if isinstance(generator, int) and not isinstance(generator, bool):
         generator = torch.Generator().manual_seed(generator)
     if not isinstance(generator, torch.Generator):
         raise ArgumentError(f"generator must be a torch.Generator or an int seed; got {type(generator).__name__}")
-    steps = demonstrations.horizon_steps(horizon)
+    steps = horizon_steps(demonstrations, horizon)
     demonstrations.check_mdp(mdp)
     start_time = time.perf_counter()
     expert = demonstrations.feature_expectations(mdp)
@@ -128,5 +129,6 @@ def lp_irl(
         weight = torch.as_tensor(found, dtype=mdp.dtype)
         history.append(objective)
         policies.append(policy_iteration(mdp, mdp.linear_reward(weight), initial_policy=policies[-1]).policy)
-    return LPIRLResult(weight, objective, torch.stack(policies[:-1]), history, iterations,
-                       time.perf_counter() - start_time)
+    return LPIRLResult(
+        weight, objective, torch.stack(policies[:-1]), history, iterations, time.perf_counter() - start_time
+    )

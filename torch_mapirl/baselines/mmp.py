@@ -17,9 +17,12 @@ from dataclasses import dataclass, field
 import torch
 from torch import Tensor
 
+from torch_mapirl.arguments import check_int
 from torch_mapirl.demonstrations import Demonstrations
 from torch_mapirl.errors import ArgumentError
+from torch_mapirl.likelihoods.horizon import horizon_steps
 from torch_mapirl.mdp.occupancy import state_action_occupancy
+from torch_mapirl.mdp.results import SolveResult
 from torch_mapirl.mdp.solvers import policy_iteration
 from torch_mapirl.mdp.tabular import TabularMDP
 
@@ -45,6 +48,42 @@ class MMPResult:
     steps: int = 0
     solves: int = 0
     runtime: float = 0.0
+
+
+def _check_arguments(mdp: TabularMDP, power: int, loss: str | None, lam: float, step_size: float, steps: int) -> None:
+    """Validate :func:`mmp`'s arguments.
+
+    Raises:
+        ArgumentError: The MDP has no features or an argument is out of range.
+    """
+    if mdp.features is None:
+        raise ArgumentError("mmp needs an MDP with features")
+    if power not in (1, 2) or isinstance(power, bool):
+        raise ArgumentError(f"power must be 1 or 2; got {power!r}")
+    if loss not in (None, "hamming"):
+        raise ArgumentError(f"loss must be None or 'hamming'; got {loss!r}")
+    for name, value in (("lam", lam), ("step_size", step_size)):
+        if not (isinstance(value, (int, float)) and math.isfinite(value) and value >= 0):
+            raise ArgumentError(f"{name} must be a finite number >= 0; got {value!r}")
+    check_int(steps, "steps")
+
+
+def _planned(
+    mdp: TabularMDP, solution: SolveResult, augmented: Tensor, count_steps: int | None
+) -> tuple[Tensor, float]:
+    """The planner's ``(S, A)`` occupancy and its loss-augmented return ``(Φw + l)ᵀρ^π̂``.
+
+    Args:
+        mdp: The MDP.
+        solution: Policy iteration's solution for the loss-augmented reward.
+        augmented: ``(S, A)`` loss-augmented reward.
+        count_steps: Horizon of the counts, or ``None`` for the infinite horizon.
+    """
+    if count_steps is None:
+        occupancy = state_action_occupancy(mdp, solution.policy, factorization=solution.factorization)
+        return occupancy, float(mdp.initial @ solution.values)
+    occupancy = state_action_occupancy(mdp, solution.policy, horizon=count_steps)
+    return occupancy, float((occupancy * augmented).sum())
 
 
 def mmp(
@@ -84,18 +123,8 @@ def mmp(
     Returns:
         An :class:`MMPResult`.
     """
-    if mdp.features is None:
-        raise ArgumentError("mmp needs an MDP with features")
-    if power not in (1, 2) or isinstance(power, bool):
-        raise ArgumentError(f"power must be 1 or 2; got {power!r}")
-    if loss not in (None, "hamming"):
-        raise ArgumentError(f"loss must be None or 'hamming'; got {loss!r}")
-    for name, value in (("lam", lam), ("step_size", step_size)):
-        if not (isinstance(value, (int, float)) and math.isfinite(value) and value >= 0):
-            raise ArgumentError(f"{name} must be a finite number >= 0; got {value!r}")
-    if isinstance(steps, bool) or not isinstance(steps, int) or steps < 1:
-        raise ArgumentError(f"steps must be an int >= 1; got {steps!r}")
-    count_steps = demonstrations.horizon_steps(horizon)
+    _check_arguments(mdp, power, loss, lam, step_size, steps)
+    count_steps = horizon_steps(demonstrations, horizon)
     start_time = time.perf_counter()
     S, A = mdp.num_states, mdp.num_actions
     demonstrations.check_mdp(mdp)
@@ -111,12 +140,7 @@ def mmp(
         augmented = (reward[:, None] if reward.dim() == 1 else reward) + augment
         solution = policy_iteration(mdp, augmented, initial_policy=policy)
         policy = solution.policy
-        if count_steps is None:
-            occupancy = state_action_occupancy(mdp, policy, factorization=solution.factorization)
-            planned = float(mdp.initial @ solution.values)
-        else:
-            occupancy = state_action_occupancy(mdp, policy, horizon=count_steps)
-            planned = float((occupancy * augmented).sum())
+        occupancy, planned = _planned(mdp, solution, augmented, count_steps)
         slack = max(0.0, planned - float(weight @ expert))
         objective = 0.5 * lam * float(weight @ weight) + slack**power
         history.append(objective)

@@ -16,8 +16,10 @@ from dataclasses import dataclass, field
 import torch
 from torch import Tensor
 
+from torch_mapirl.arguments import check_int
 from torch_mapirl.demonstrations import Demonstrations
 from torch_mapirl.errors import ArgumentError
+from torch_mapirl.likelihoods.horizon import horizon_steps
 from torch_mapirl.mdp.occupancy import state_action_occupancy
 from torch_mapirl.mdp.solvers import policy_iteration
 from torch_mapirl.mdp.tabular import TabularMDP
@@ -54,8 +56,9 @@ class MWALResult:
         return float((values @ mdp.initial).mean())
 
 
-def mwal(mdp: TabularMDP, demonstrations: Demonstrations, *, iterations: int = 100,
-         horizon: str | int = "match_data") -> MWALResult:
+def mwal(
+    mdp: TabularMDP, demonstrations: Demonstrations, *, iterations: int = 100, horizon: str | int = "match_data"
+) -> MWALResult:
     """Run MWAL for ``iterations`` rounds (one MDP solve each, warm-started).
 
     Args:
@@ -72,9 +75,8 @@ def mwal(mdp: TabularMDP, demonstrations: Demonstrations, *, iterations: int = 1
     """
     if mdp.features is None or mdp.feature_kind != "state":
         raise ArgumentError("mwal needs an MDP with state features")
-    if isinstance(iterations, bool) or not isinstance(iterations, int) or iterations < 1:
-        raise ArgumentError(f"iterations must be an int >= 1; got {iterations!r}")
-    steps = demonstrations.horizon_steps(horizon)
+    check_int(iterations, "iterations")
+    steps = horizon_steps(demonstrations, horizon)
     start_time = time.perf_counter()
     demonstrations.check_mdp(mdp)
     expert = demonstrations.feature_expectations(mdp)
@@ -86,7 +88,7 @@ def mwal(mdp: TabularMDP, demonstrations: Demonstrations, *, iterations: int = 1
     policy = None
     for _ in range(iterations):
         w = torch.softmax(log_weights, 0)  # W / ΣW, computed in log space
-        signed = w[: k // 2] - w[k // 2:]  # reward weight of (φ, −φ)
+        signed = w[: k // 2] - w[k // 2 :]  # reward weight of (φ, −φ)
         solution = policy_iteration(mdp, mdp.linear_reward(signed), initial_policy=policy)
         policy = solution.policy
         if steps is None:
@@ -104,5 +106,12 @@ def mwal(mdp: TabularMDP, demonstrations: Demonstrations, *, iterations: int = 1
     occupancy = torch.stack(occupancies).mean(0)
     features = mdp.feature_expectations(occupancy)
     game = float((torch.cat([features, -features]) - signed_expert).min())
-    return MWALResult(torch.stack(policies), torch.stack(weights), occupancy, features, game,
-                      time.perf_counter() - start_time, history)
+    return MWALResult(
+        torch.stack(policies),
+        torch.stack(weights),
+        occupancy,
+        features,
+        game,
+        time.perf_counter() - start_time,
+        history,
+    )

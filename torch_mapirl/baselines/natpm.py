@@ -21,6 +21,7 @@ from dataclasses import dataclass, field
 import torch
 from torch import Tensor
 
+from torch_mapirl.arguments import check_int
 from torch_mapirl.demonstrations import Demonstrations
 from torch_mapirl.errors import ArgumentError
 from torch_mapirl.mdp.solvers import policy_iteration
@@ -55,8 +56,14 @@ def _dense_state_features(mdp: TabularMDP) -> Tensor:
     return features.to_dense() if features.layout != torch.strided else features
 
 
-def policy_matching_step(mdp: TabularMDP, demonstrations: Demonstrations, weight: Tensor, *,
-                         policy_beta: float = 1.0, policy: Tensor | None = None):
+def policy_matching_step(
+    mdp: TabularMDP,
+    demonstrations: Demonstrations,
+    weight: Tensor,
+    *,
+    policy_beta: float = 1.0,
+    policy: Tensor | None = None,
+):
     """``f_J``, its gradient and the natural direction at ``weight``.
 
     Returns:
@@ -109,8 +116,7 @@ def natpm(
     Returns:
         A :class:`NatPMResult`.
     """
-    if isinstance(steps, bool) or not isinstance(steps, int) or steps < 1:
-        raise ArgumentError(f"steps must be an int >= 1; got {steps!r}")
+    check_int(steps, "steps")
     if not (isinstance(policy_beta, (int, float)) and math.isfinite(policy_beta) and policy_beta > 0):
         raise ArgumentError(f"policy_beta must be a finite number > 0; got {policy_beta!r}")
     start_time = time.perf_counter()
@@ -118,8 +124,7 @@ def natpm(
     weight = torch.zeros(mdp.num_features, dtype=mdp.dtype) if initial is None else initial.to(mdp.dtype).clone()
     project = (lambda w: w.clamp(bounds[0], bounds[1])) if bounds is not None else (lambda w: w)
     weight = project(weight)
-    objective, gradient, direction, policy = policy_matching_step(mdp, demonstrations, weight,
-                                                                  policy_beta=policy_beta)
+    objective, gradient, direction, policy = policy_matching_step(mdp, demonstrations, weight, policy_beta=policy_beta)
     history, trial = [objective], initial_step
     for _ in range(steps):
         move = direction if natural else gradient

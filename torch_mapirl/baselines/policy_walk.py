@@ -21,6 +21,7 @@ from dataclasses import dataclass
 import torch
 from torch import Tensor
 
+from torch_mapirl.arguments import check_int
 from torch_mapirl.errors import ArgumentError
 from torch_mapirl.posterior import LogPosterior
 from torch_mapirl.solve import CacheInfo
@@ -52,6 +53,34 @@ class PolicyWalkResult:
     runtime: float
     solver: CacheInfo | None
     elapsed: Tensor | None = None
+
+
+def _burn_in_count(burn_in: float | int, num_samples: int) -> int:
+    """The number of burn-in samples for a fraction or a count.
+
+    Raises:
+        ArgumentError: A fraction outside [0, 1) or a count outside [0, num_samples).
+    """
+    if isinstance(burn_in, float):
+        if not 0.0 <= burn_in < 1.0:
+            raise ArgumentError(f"burn_in as a fraction must lie in [0, 1); got {burn_in}")
+        burn_in = int(burn_in * num_samples)
+    if isinstance(burn_in, bool) or not isinstance(burn_in, int) or not 0 <= burn_in < num_samples:
+        raise ArgumentError(f"burn_in must be a fraction in [0, 1) or an int in [0, num_samples); got {burn_in!r}")
+    return burn_in
+
+
+def _as_generator(generator: torch.Generator | int) -> torch.Generator:
+    """A generator, or a new one seeded with an int.
+
+    Raises:
+        ArgumentError: ``generator`` is neither.
+    """
+    if isinstance(generator, int) and not isinstance(generator, bool):
+        generator = torch.Generator().manual_seed(generator)
+    if not isinstance(generator, torch.Generator):
+        raise ArgumentError(f"generator must be a torch.Generator or an int seed; got {type(generator).__name__}")
+    return generator
 
 
 class PolicyWalk:
@@ -87,8 +116,7 @@ class PolicyWalk:
             raise ArgumentError("PolicyWalk needs a prior with a box (low, high) to define its grid")
         if not callable(getattr(posterior.reward_model, "reward_at", None)):
             raise ArgumentError("PolicyWalk needs a reward model with reward_at(weight), e.g. LinearReward")
-        if isinstance(num_samples, bool) or not isinstance(num_samples, int) or num_samples < 1:
-            raise ArgumentError(f"num_samples must be an int >= 1; got {num_samples!r}")
+        check_int(num_samples, "num_samples")
         self.posterior = posterior
         theta = posterior.theta().detach()
         self.dimension, self.dtype = theta.numel(), theta.dtype
@@ -101,18 +129,8 @@ class PolicyWalk:
         self.step_size = float(step_size)
         # lattice coordinates k ∈ {0, …, K_i}: w_i = low_i + k_i δ
         self.levels = torch.floor((high - low) / self.step_size + 1e-9).to(torch.int64)
-        if isinstance(burn_in, float):
-            if not 0.0 <= burn_in < 1.0:
-                raise ArgumentError(f"burn_in as a fraction must lie in [0, 1); got {burn_in}")
-            burn_in = int(burn_in * num_samples)
-        if isinstance(burn_in, bool) or not isinstance(burn_in, int) or not 0 <= burn_in < num_samples:
-            raise ArgumentError(f"burn_in must be a fraction in [0, 1) or an int in [0, num_samples); got {burn_in!r}")
-        self.num_samples, self.burn_in = num_samples, burn_in
-        if isinstance(generator, int) and not isinstance(generator, bool):
-            generator = torch.Generator().manual_seed(generator)
-        if not isinstance(generator, torch.Generator):
-            raise ArgumentError(f"generator must be a torch.Generator or an int seed; got {type(generator).__name__}")
-        self.generator = generator
+        self.num_samples, self.burn_in = num_samples, _burn_in_count(burn_in, num_samples)
+        self.generator = _as_generator(generator)
         self.initial = initial
 
     def weight_of(self, lattice: Tensor) -> Tensor:
@@ -165,7 +183,7 @@ class PolicyWalk:
             log_posteriors[step] = current
             elapsed[step] = time.perf_counter() - start_time
         return PolicyWalkResult(
-            mean=samples[self.burn_in:].mean(0),
+            mean=samples[self.burn_in :].mean(0),
             samples=samples,
             log_posterior=log_posteriors,
             burn_in=self.burn_in,

@@ -14,7 +14,7 @@ import torch
 from gymnasium import spaces
 from gymnasium.envs.toy_text.utils import categorical_sample
 
-from torch_mapirl.envs import _render
+from torch_mapirl.envs import render
 from torch_mapirl.errors import ArgumentError
 from torch_mapirl.mdp.tabular import TabularMDP
 
@@ -61,12 +61,27 @@ class TabularEnv(gym.Env):
         self.lastaction: int | None = None
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):
+        """Reset to a state drawn from ``initial_state_distrib``.
+
+        Args:
+            seed: Seed of ``np_random``.
+            options: Unused.
+
+        Returns:
+            ``(state, {"prob": p})`` with ``p`` the start probability of ``state``.
+        """
         super().reset(seed=seed)
         self.s = int(categorical_sample(self.initial_state_distrib, self.np_random))
         self.lastaction = None
         return self.s, {"prob": float(self.initial_state_distrib[self.s])}
 
     def step(self, action):
+        """Take ``action`` from the current state, sampling the next one from ``P``.
+
+        Returns:
+            ``(next_state, reward, terminated, False, {"prob": p})`` with ``p`` the probability of
+            the sampled transition.
+        """
         transitions = self.P[self.s][int(action)]
         index = categorical_sample([t[0] for t in transitions], self.np_random)
         prob, next_state, reward, terminated = transitions[index]
@@ -74,6 +89,7 @@ class TabularEnv(gym.Env):
         return next_state, reward, terminated, False, {"prob": prob}
 
     def render(self):
+        """The frame of ``render_mode``: a string (``"ansi"``), an RGB array (``"rgb_array"``) or ``None``."""
         if self.render_mode == "ansi":
             return self._render_ansi()
         if self.render_mode == "rgb_array":
@@ -90,10 +106,10 @@ class TabularEnv(gym.Env):
         """States as a row of cells shaded by mean reward, the agent as a dark square."""
         S = self.mdp.num_states
         cell = max(4, min(48, 960 // S))
-        colors = _render.reward_colors(self.reward.mean(1))
+        colors = render.reward_colors(self.reward.mean(1))
         image = np.repeat(np.repeat(colors[None, :, :], cell, axis=0), cell, axis=1)
-        image[:, ::cell] = _render.GRID_LINE
-        _render.draw_agent(image, 0, self.s * cell, cell)
+        image[:, ::cell] = render.GRID_LINE
+        render.draw_agent(image, 0, self.s * cell, cell)
         return np.ascontiguousarray(image)
 
 
@@ -105,7 +121,7 @@ def _transition_lists(mdp: TabularMDP, reward: np.ndarray) -> dict[int, dict[int
         crow = matrix.crow_indices().numpy()
         col = matrix.col_indices().numpy()
         val = matrix.values().numpy()
-        rows = [(col[crow[r]:crow[r + 1]], val[crow[r]:crow[r + 1]]) for r in range(A * S)]
+        rows = [(col[crow[r] : crow[r + 1]], val[crow[r] : crow[r + 1]]) for r in range(A * S)]
     else:
         dense = matrix.numpy()
         rows = []

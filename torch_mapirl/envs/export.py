@@ -17,7 +17,7 @@ import torch
 from gymnasium import spaces
 
 from torch_mapirl.errors import ArgumentError
-from torch_mapirl.mdp import _sparse
+from torch_mapirl.mdp import csr
 from torch_mapirl.mdp.tabular import TabularMDP
 
 __all__ = ["to_tabular_mdp", "TabularModel"]
@@ -97,16 +97,12 @@ def to_tabular_mdp(
     cols = np.concatenate([cols[keep], np.tile(absorbing, A)])
     probs = np.concatenate([probs[keep], np.ones(A * absorbing.size)])
     reward[absorbing] = 0.0
-    matrix = _sparse.csr_from_coo(
-        torch.from_numpy(rows), torch.from_numpy(cols), torch.from_numpy(probs), (A * S, S)
-    )
+    matrix = csr.csr_from_coo(torch.from_numpy(rows), torch.from_numpy(cols), torch.from_numpy(probs), (A * S, S))
     if sparse is None:
         sparse = S * A * S > _DENSE_LIMIT
     transitions = matrix if sparse else matrix.to_dense().view(A, S, S).transpose(0, 1)
     mdp = TabularMDP(transitions, discount, torch.as_tensor(np.asarray(initial, dtype=np.float64)), features)
-    return TabularModel(
-        mdp.to(dtype=dtype), torch.from_numpy(reward).to(dtype), torch.from_numpy(terminal)
-    )
+    return TabularModel(mdp.to(dtype=dtype), torch.from_numpy(reward).to(dtype), torch.from_numpy(terminal))
 
 
 def _read_model(model: dict, S: int, A: int):

@@ -13,11 +13,12 @@ from __future__ import annotations
 import numpy as np
 import torch
 
-from torch_mapirl import _truncated
-from torch_mapirl.envs import _render
+from torch_mapirl import truncated
+from torch_mapirl.arguments import check_int
+from torch_mapirl.envs import render
 from torch_mapirl.envs.base import TabularEnv
 from torch_mapirl.errors import ArgumentError
-from torch_mapirl.mdp import _sparse
+from torch_mapirl.mdp import csr
 from torch_mapirl.mdp.tabular import TabularMDP
 
 __all__ = ["gridworld_mdp", "GridWorldEnv", "sample_gridworld_weights", "ACTION_NAMES", "MOVES"]
@@ -25,12 +26,6 @@ __all__ = ["gridworld_mdp", "GridWorldEnv", "sample_gridworld_weights", "ACTION_
 ACTION_NAMES = ("north", "south", "west", "east")
 #: (row, col) displacement of each action.
 MOVES = ((-1, 0), (1, 0), (0, -1), (0, 1))
-
-
-def _check_int(name: str, value, minimum: int) -> int:
-    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < minimum:
-        raise ArgumentError(f"{name} must be an int >= {minimum}; got {value!r}")
-    return int(value)
 
 
 def gridworld_mdp(
@@ -57,18 +52,17 @@ def gridworld_mdp(
     Returns:
         The MDP; ``mdp.features`` is a CSR ``(N², ⌈N/M⌉²)`` block-indicator matrix.
     """
-    size = _check_int("size", size, 1)
-    block = _check_int("block", block, 1)
+    size = check_int(size, "size")
+    block = check_int(block, "block")
     if block > size:
         raise ArgumentError(f"block must be <= size; got block={block}, size={size}")
     if isinstance(slip, bool) or not (0.0 <= float(slip) <= 1.0):
         raise ArgumentError(f"slip must lie in [0, 1]; got {slip!r}")
     S, A = size * size, len(MOVES)
     rows_of_cell, cols_of_cell = torch.div(torch.arange(S), size, rounding_mode="floor"), torch.arange(S) % size
-    destination = torch.stack([
-        (rows_of_cell + dr).clamp(0, size - 1) * size + (cols_of_cell + dc).clamp(0, size - 1)
-        for dr, dc in MOVES
-    ])  # (direction, S)
+    destination = torch.stack(
+        [(rows_of_cell + dr).clamp(0, size - 1) * size + (cols_of_cell + dc).clamp(0, size - 1) for dr, dc in MOVES]
+    )  # (direction, S)
     states = torch.arange(S)
     rows, cols, vals = [], [], []
     for action in range(A):
@@ -78,14 +72,12 @@ def gridworld_mdp(
                 rows.append(action * S + states)
                 cols.append(destination[direction])
                 vals.append(torch.full((S,), p, dtype=torch.float64))
-    matrix = _sparse.csr_from_coo(torch.cat(rows), torch.cat(cols), torch.cat(vals), (A * S, S))
+    matrix = csr.csr_from_coo(torch.cat(rows), torch.cat(cols), torch.cat(vals), (A * S, S))
     per_side = -(-size // block)
     feature_of = torch.div(rows_of_cell, block, rounding_mode="floor") * per_side + torch.div(
         cols_of_cell, block, rounding_mode="floor"
     )
-    features = _sparse.csr_from_coo(
-        states, feature_of, torch.ones(S, dtype=torch.float64), (S, per_side * per_side)
-    )
+    features = csr.csr_from_coo(states, feature_of, torch.ones(S, dtype=torch.float64), (S, per_side * per_side))
     transitions = matrix if sparse else matrix.to_dense().view(A, S, S).transpose(0, 1)
     return TabularMDP(transitions, discount, None, features).to(device=device, dtype=dtype)
 
@@ -104,7 +96,7 @@ def sample_gridworld_weights(
     ``std = 0.1`` is a standard deviation: Table 2's error scale ≈ 0.1·√d supports it over the
     paper's literal "variance 0.1" (SPEC §4).
     """
-    return _truncated.sample_truncated_normal(
+    return truncated.sample_truncated_normal(
         (num_features,), 0.0, std, -bound, bound, generator=generator, mode=mode, dtype=dtype
     )
 
@@ -151,10 +143,10 @@ class GridWorldEnv(TabularEnv):
     def _render_rgb(self) -> np.ndarray:
         n = self.size
         cell = max(4, min(24, 768 // n))
-        colors = _render.reward_colors(self.reward[:, 0]).reshape(n, n, 3)
+        colors = render.reward_colors(self.reward[:, 0]).reshape(n, n, 3)
         image = np.repeat(np.repeat(colors, cell, axis=0), cell, axis=1)
-        image[:: cell * self.block, :] = _render.GRID_LINE
-        image[:, :: cell * self.block] = _render.GRID_LINE
+        image[:: cell * self.block, :] = render.GRID_LINE
+        image[:, :: cell * self.block] = render.GRID_LINE
         row, col = divmod(self.s, n)
-        _render.draw_agent(image, row * cell, col * cell, cell)
+        render.draw_agent(image, row * cell, col * cell, cell)
         return np.ascontiguousarray(image)

@@ -25,14 +25,28 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
-from torch_mapirl.envs import _render
+from torch_mapirl.envs import render
 from torch_mapirl.envs.base import TabularEnv
+from torch_mapirl.envs.racetrack_episodes import STATISTICS, episode_statistics, sample_episodes
 from torch_mapirl.errors import ArgumentError
-from torch_mapirl.mdp import _sparse
+from torch_mapirl.mdp import csr
 from torch_mapirl.mdp.tabular import TabularMDP
 
-__all__ = ["racetrack_mdp", "RaceTrack", "RaceTrackEnv", "load_track", "episode_statistics", "sample_episodes",
-           "render_track", "ACTION_NAMES", "FEATURE_NAMES", "STATISTICS", "SLOW_EXPERT", "FAST_EXPERT", "DEFAULT_MAP"]
+__all__ = [
+    "racetrack_mdp",
+    "RaceTrack",
+    "RaceTrackEnv",
+    "load_track",
+    "episode_statistics",
+    "sample_episodes",
+    "render_track",
+    "ACTION_NAMES",
+    "FEATURE_NAMES",
+    "STATISTICS",
+    "SLOW_EXPERT",
+    "FAST_EXPERT",
+    "DEFAULT_MAP",
+]
 
 ACTION_NAMES = ("increase v_x", "decrease v_x", "increase v_y", "decrease v_y", "keep")
 #: (Δv_x, Δv_y) of each action.
@@ -45,7 +59,6 @@ DEFAULT_MAP = os.path.join(os.path.dirname(__file__), "maps", "racetrack.txt")
 VELOCITIES = 3
 CELL_KINDS = {".": "track", "S": "start", "G": "goal", "#": "off"}
 #: Table 4's per-episode statistics, in its column order.
-STATISTICS = ("steps_to_goal", "steps_offtrack", "steps_ontrack", "steps_zero", "steps_low", "steps_high")
 
 
 @dataclass(frozen=True)
@@ -68,6 +81,7 @@ class RaceTrack:
 
     @property
     def num_locations(self) -> int:
+        """Number of locations ``L``."""
         return len(self.cells)
 
 
@@ -95,8 +109,9 @@ def load_track(source: str | os.PathLike | None = None) -> RaceTrack:
             raise ArgumentError(f"racetrack map row {number} has {len(line)} cells, expected {width}")
         bad = sorted(set(line) - set(CELL_KINDS) - {"x"})
         if bad:
-            raise ArgumentError(f"racetrack map row {number} has unknown cell {bad[0]!r}; "
-                                f"allowed: '.', 'S', 'G', '#', 'x'")
+            raise ArgumentError(
+                f"racetrack map row {number} has unknown cell {bad[0]!r}; allowed: '.', 'S', 'G', '#', 'x'"
+            )
     grid = np.array([list(line) for line in lines])
     index = -np.ones(grid.shape, dtype=np.int64)
     located = np.argwhere(grid != "x")
@@ -110,6 +125,94 @@ def load_track(source: str | os.PathLike | None = None) -> RaceTrack:
 
 def _net(vx: int, vy: int) -> int:
     return vx * vx + vy * vy
+
+
+def _check_options(goal: str, low_success: float, high_success: float) -> None:
+    """Validate the goal handling and the two control success probabilities.
+
+    Raises:
+        ArgumentError: ``goal`` is unknown or a probability lies outside [0, 1].
+    """
+    if goal not in ("absorbing", "reset"):
+        raise ArgumentError(f"goal must be 'absorbing' or 'reset'; got {goal!r}")
+    for name, p in (("low_success", low_success), ("high_success", high_success)):
+        if isinstance(p, bool) or not 0.0 <= float(p) <= 1.0:
+            raise ArgumentError(f"{name} must lie in [0, 1]; got {p!r}")
+
+
+def _goal_outcomes(s: int, initial: np.ndarray, goal: str) -> list[tuple[int, float]]:
+    """``(next state, probability)`` pairs from goal state ``s`` (any action)."""
+    if goal == "absorbing":
+        return [(s, 1.0)]
+    return [(int(start), float(initial[start])) for start in np.flatnonzero(initial)]
+
+
+def _control_outcomes(
+    track: RaceTrack, loc: int, velocity: tuple[int, int], delta: tuple[int, int], p: float
+) -> dict[int, float]:
+    """``{next state: probability}`` of one control from a non-goal state.
+
+    Args:
+        track: The track.
+        loc: Current location.
+        velocity: Current ``(v_x, v_y)``.
+        delta: The action's ``(Δv_x, Δv_y)``.
+        p: Probability that the control succeeds.
+    """
+    V = VELOCITIES
+    vx, vy = velocity
+    r, c = track.cells[loc]
+    tried = (min(max(vx + delta[0], 0), V - 1), min(max(vy + delta[1], 0), V - 1))
+    outcomes = {}
+    for (nvx, nvy), q in ((tried, p), ((vx, vy), 1.0 - p)):
+        if q == 0:
+            continue
+        nr, nc = r + nvy, c + nvx
+        inside = 0 <= nr < track.rows and 0 <= nc < track.cols and track.index[nr, nc] >= 0
+        target = track.index[nr, nc] * V * V + nvx * V + nvy if inside else loc * V * V
+        outcomes[int(target)] = outcomes.get(int(target), 0.0) + q
+    return outcomes
+
+
+def _transition_entries(
+    track: RaceTrack, initial: np.ndarray, goal: str, low_success: float, high_success: float
+) -> tuple[list[int], list[int], list[float]]:
+    """COO entries ``(rows, cols, vals)`` of the ``(A·S, S)`` transition matrix (row ``a·S + s``)."""
+    V = VELOCITIES
+    S = track.num_locations * V * V
+    rows, cols, vals = [], [], []
+    for loc in range(track.num_locations):
+        for vx in range(V):
+            for vy in range(V):
+                s = loc * V * V + vx * V + vy
+                p = float(high_success if _net(vx, vy) > 2 else low_success)
+                for a, delta in enumerate(ACTION_DELTAS):
+                    if track.kinds[loc] == "G":
+                        outcomes = _goal_outcomes(s, initial, goal)
+                    else:
+                        outcomes = _control_outcomes(track, loc, (vx, vy), delta, p).items()
+                    for target, q in outcomes:
+                        rows.append(a * S + s), cols.append(target), vals.append(q)
+    return rows, cols, vals
+
+
+def _state_features(track: RaceTrack) -> torch.Tensor:
+    """The ``(S, 5)`` one-hot state features in :data:`FEATURE_NAMES` order."""
+    V = VELOCITIES
+    features = torch.zeros(track.num_locations * V * V, len(FEATURE_NAMES), dtype=torch.float64)
+    for loc in range(track.num_locations):
+        for vx in range(V):
+            for vy in range(V):
+                s = loc * V * V + vx * V + vy
+                kind = track.kinds[loc]
+                if kind == "G":
+                    features[s, 0] = 1.0
+                elif kind == "#":
+                    features[s, 1] = 1.0
+                else:
+                    net = _net(vx, vy)
+                    features[s, 2 if net == 0 else 3 if net <= 2 else 4] = 1.0
+    return features
 
 
 def racetrack_mdp(
@@ -138,57 +241,17 @@ def racetrack_mdp(
     """
     if not isinstance(track, RaceTrack):
         track = load_track(track)
-    if goal not in ("absorbing", "reset"):
-        raise ArgumentError(f"goal must be 'absorbing' or 'reset'; got {goal!r}")
-    for name, p in (("low_success", low_success), ("high_success", high_success)):
-        if isinstance(p, bool) or not 0.0 <= float(p) <= 1.0:
-            raise ArgumentError(f"{name} must lie in [0, 1]; got {p!r}")
+    _check_options(goal, low_success, high_success)
     L, V, A = track.num_locations, VELOCITIES, len(ACTION_DELTAS)
     S = L * V * V
     initial = np.zeros(S)
     starts = np.flatnonzero(track.kinds == "S")
     initial[starts * V * V] = 1.0 / len(starts)
-    rows, cols, vals = [], [], []
-    for loc in range(L):
-        r, c = track.cells[loc]
-        for vx in range(V):
-            for vy in range(V):
-                s = loc * V * V + vx * V + vy
-                for a, (dx, dy) in enumerate(ACTION_DELTAS):
-                    if track.kinds[loc] == "G":
-                        if goal == "absorbing":
-                            rows.append(a * S + s), cols.append(s), vals.append(1.0)
-                        else:
-                            for start in np.flatnonzero(initial):
-                                rows.append(a * S + s), cols.append(int(start)), vals.append(float(initial[start]))
-                        continue
-                    p = float(high_success if _net(vx, vy) > 2 else low_success)
-                    tried = (min(max(vx + dx, 0), V - 1), min(max(vy + dy, 0), V - 1))
-                    outcomes = {}
-                    for (nvx, nvy), q in ((tried, p), ((vx, vy), 1.0 - p)):
-                        if q == 0:
-                            continue
-                        nr, nc = r + nvy, c + nvx
-                        inside = 0 <= nr < track.rows and 0 <= nc < track.cols and track.index[nr, nc] >= 0
-                        target = track.index[nr, nc] * V * V + nvx * V + nvy if inside else loc * V * V
-                        outcomes[int(target)] = outcomes.get(int(target), 0.0) + q
-                    for target, q in outcomes.items():
-                        rows.append(a * S + s), cols.append(target), vals.append(q)
-    matrix = _sparse.csr_from_coo(torch.tensor(rows), torch.tensor(cols), torch.tensor(vals, dtype=torch.float64),
-                                  (A * S, S))
-    features = torch.zeros(S, len(FEATURE_NAMES), dtype=torch.float64)
-    for loc in range(L):
-        for vx in range(V):
-            for vy in range(V):
-                s = loc * V * V + vx * V + vy
-                kind = track.kinds[loc]
-                if kind == "G":
-                    features[s, 0] = 1.0
-                elif kind == "#":
-                    features[s, 1] = 1.0
-                else:
-                    net = _net(vx, vy)
-                    features[s, 2 if net == 0 else 3 if net <= 2 else 4] = 1.0
+    rows, cols, vals = _transition_entries(track, initial, goal, low_success, high_success)
+    matrix = csr.csr_from_coo(
+        torch.tensor(rows), torch.tensor(cols), torch.tensor(vals, dtype=torch.float64), (A * S, S)
+    )
+    features = _state_features(track)
     return TabularMDP(matrix, discount, torch.tensor(initial), features).to(dtype=dtype)
 
 
@@ -251,82 +314,12 @@ def render_track(track: RaceTrack, path: list[tuple[int, int]], cell: int = 16) 
         for c in range(track.cols):
             loc = track.index[r, c]
             color = _COLORS["x" if loc < 0 else track.kinds[loc]]
-            image[r * cell:(r + 1) * cell, c * cell:(c + 1) * cell] = color
-    image[::cell, :] = _render.GRID_LINE
-    image[:, ::cell] = _render.GRID_LINE
+            image[r * cell : (r + 1) * cell, c * cell : (c + 1) * cell] = color
+    image[::cell, :] = render.GRID_LINE
+    image[:, ::cell] = render.GRID_LINE
     inset = max(1, cell // 3)
     for r, c in path[:-1]:
-        image[r * cell + inset:(r + 1) * cell - inset, c * cell + inset:(c + 1) * cell - inset] = (200, 60, 60)
+        image[r * cell + inset : (r + 1) * cell - inset, c * cell + inset : (c + 1) * cell - inset] = (200, 60, 60)
     if path:
-        _render.draw_agent(image, path[-1][0] * cell, path[-1][1] * cell, cell)
+        render.draw_agent(image, path[-1][0] * cell, path[-1][1] * cell, cell)
     return np.ascontiguousarray(image)
-
-
-def _goal_mask(mdp: TabularMDP) -> torch.Tensor:
-    return mdp.features[:, 0] > 0
-
-
-def episode_statistics(mdp: TabularMDP, policy: torch.Tensor, *, max_steps: int = 500) -> dict[str, float]:
-    r"""Expected per-episode counts of Table 4 for a policy, exactly (no sampling).
-
-    An episode starts from ``mdp.initial`` and ends on its first goal state, which counts as
-    one step: ``steps_to_goal = steps_offtrack + steps_ontrack + 1`` and
-    ``steps_zero + steps_low + steps_high = steps_ontrack`` (SPEC §7.3). The state distribution
-    is propagated with the goal mass removed, for at most ``max_steps`` steps; an episode that
-    has not arrived by then is counted as ``max_steps`` long (``reach_probability`` says how
-    many arrive).
-
-    Args:
-        mdp: A racetrack MDP (features in :data:`FEATURE_NAMES` order).
-        policy: ``(S,)`` deterministic or ``(S, A)`` stochastic.
-        max_steps: Episode cap.
-
-    Returns:
-        ``{name: expected count}`` for :data:`STATISTICS` plus ``reach_probability``.
-    """
-    transition = mdp.policy_matrix(policy).to(torch.float64)
-    # one step is D ← (T^π)ᵀ D: transpose once (CSR stays CSR), not at every step
-    forward = _sparse.transpose(transition) if transition.is_sparse else transition.t()
-    features = mdp.features.to_dense().to(torch.float64) if mdp.features.is_sparse else mdp.features.to(torch.float64)
-    goal = _goal_mask(mdp)
-    distribution = mdp.initial.to(torch.float64).clone()
-    counts = torch.zeros(features.shape[1], dtype=torch.float64)
-    for _ in range(max_steps):
-        counts += distribution @ features
-        distribution = distribution.masked_fill(goal, 0.0)
-        if float(distribution.sum()) < 1e-12:
-            break
-        distribution = forward @ distribution
-    reached = float(counts[0])
-    on = float(counts[2:].sum())
-    return {"steps_to_goal": float(counts.sum()), "steps_offtrack": float(counts[1]),
-            "steps_ontrack": on, "steps_zero": float(counts[2]), "steps_low": float(counts[3]),
-            "steps_high": float(counts[4]), "reach_probability": reached}
-
-
-def sample_episodes(mdp: TabularMDP, policy: torch.Tensor, count: int, generator: torch.Generator, *,
-                    max_steps: int = 100) -> tuple[list[list[int]], list[list[int]]]:
-    """Roll out ``count`` episodes of a deterministic policy from start to goal (or ``max_steps``).
-
-    The goal state is included with the policy's action there, so an episode's length is its
-    steps to goal. Returns ragged ``(states, actions)`` lists for :class:`~torch_mapirl.Demonstrations`.
-    """
-    S = mdp.num_states
-    matrix = mdp.transition_matrix
-    crow, col, val = matrix.crow_indices(), matrix.col_indices(), matrix.values()
-    goal = _goal_mask(mdp)
-    all_states, all_actions = [], []
-    for _ in range(count):
-        state = int(torch.multinomial(mdp.initial.to(torch.float64), 1, generator=generator))
-        states, actions = [], []
-        for _ in range(max_steps):
-            action = int(policy[state])
-            states.append(state), actions.append(action)
-            if bool(goal[state]):
-                break
-            row = action * S + state
-            lo, hi = int(crow[row]), int(crow[row + 1])
-            pick = int(torch.multinomial(val[lo:hi].to(torch.float64), 1, generator=generator))
-            state = int(col[lo + pick])
-        all_states.append(states), all_actions.append(actions)
-    return all_states, all_actions

@@ -83,7 +83,10 @@ def chain_figure(prior: str, *, beta: float = DEFAULT_BETA, points: int = 101) -
         posterior.reward_model.weight.copy_(torch.tensor([0.5, 0.5]))
     result = fit_map(posterior, max_steps=200)
     map_fit = result.weight.tolist()
-    policy = lambda w: optimal_policy(problem.mdp, problem.mdp.linear_reward(torch.tensor(w))).tolist()
+
+    def policy(weight: list[float]) -> list[int]:
+        return optimal_policy(problem.mdp, problem.mdp.linear_reward(torch.tensor(weight))).tolist()
+
     return ChainFigure(prior, grid, normalized, map_fit, map_grid, mean, policy(map_fit), policy(mean), result.steps)
 
 

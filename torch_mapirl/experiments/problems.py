@@ -86,9 +86,17 @@ RACETRACK_EXPERTS = {"slow": SLOW_EXPERT, "fast": FAST_EXPERT}
 RACETRACK_BOX = 2.0
 
 
-def make_problem(env: str = "gridworld", *, size: int = 24, block: int = 4, seed: int = 0,
-                 trajectories: int | None = None, horizon: int | None = None, weight_std: float = 0.1,
-                 expert: str = "fast") -> Problem:
+def make_problem(
+    env: str = "gridworld",
+    *,
+    size: int = 24,
+    block: int = 4,
+    seed: int = 0,
+    trajectories: int | None = None,
+    horizon: int | None = None,
+    weight_std: float = 0.1,
+    expert: str = "fast",
+) -> Problem:
     """Build the chain, a gridworld or a racetrack problem from one seed (SPEC §7.1–§7.3).
 
     Args:
@@ -111,8 +119,9 @@ def make_problem(env: str = "gridworld", *, size: int = 24, block: int = 4, seed
         reward = mdp.linear_reward(weight)
         policy = policy_iteration(mdp, reward).policy
         states, actions = sample_episodes(mdp, policy, trajectories or 5, generator, max_steps=horizon or 100)
-        return Problem("racetrack", f"racetrack-{expert}", mdp, weight, reward, Demonstrations(states, actions),
-                       seed, generator)
+        return Problem(
+            "racetrack", f"racetrack-{expert}", mdp, weight, reward, Demonstrations(states, actions), seed, generator
+        )
     trajectories, horizon = trajectories or 10, horizon or 50
     if env == "chain":
         mdp = chain_mdp()
@@ -130,6 +139,15 @@ def make_problem(env: str = "gridworld", *, size: int = 24, block: int = 4, seed
     return Problem("gridworld", name, mdp, weight, reward, demos, seed, generator)
 
 
+def _prior_setting(env: str) -> tuple[torch.Tensor | float, float, float, float]:
+    """``(loc, default std, low, high)`` of the priors of a domain (gridworld for unknown names)."""
+    if env == "racetrack":
+        return torch.tensor([1.0, 0.0, 0.0, 0.0, 0.0]), 1.0, -RACETRACK_BOX, RACETRACK_BOX
+    if env == "chain":
+        return torch.tensor([0.1, 1.0]), 1.0, 0.0, 1.0
+    return 0.0, 0.1, -1.0, 1.0
+
+
 def make_prior(problem: Problem, prior: str, *, std: float | None = None) -> Prior:
     """The prior of a configuration: the "true" one of each domain for ``gaussian``.
 
@@ -138,29 +156,14 @@ def make_prior(problem: Problem, prior: str, *, std: float | None = None) -> Pri
     racetrack: ``N(1, 1)`` on the goal weight and ``N(0, 1)`` on the rest, or uniform, on
     ``[−2, 2]^5`` (SPEC §7.3).
     """
-    if problem.env == "racetrack":
-        loc = torch.tensor([1.0, 0.0, 0.0, 0.0, 0.0])
-        if prior == "gaussian":
-            return GaussianPrior(loc, 1.0 if std is None else std, -RACETRACK_BOX, RACETRACK_BOX)
-        if prior == "uniform":
-            return UniformPrior(-RACETRACK_BOX, RACETRACK_BOX)
-        if prior == "laplace":
-            return LaplacePrior(loc, 1.0 if std is None else std, -RACETRACK_BOX, RACETRACK_BOX)
-    elif problem.env == "chain":
-        if prior == "gaussian":
-            return GaussianPrior(torch.tensor([0.1, 1.0]), 1.0 if std is None else std, 0.0, 1.0)
-        if prior == "uniform":
-            return UniformPrior(0.0, 1.0)
-        if prior == "laplace":
-            return LaplacePrior(torch.tensor([0.1, 1.0]), 1.0 if std is None else std, 0.0, 1.0)
-    else:
-        scale = 0.1 if std is None else std
-        if prior == "gaussian":
-            return GaussianPrior(0.0, scale, -1.0, 1.0)
-        if prior == "uniform":
-            return UniformPrior(-1.0, 1.0)
-        if prior == "laplace":
-            return LaplacePrior(0.0, scale, -1.0, 1.0)
+    loc, default_std, low, high = _prior_setting(problem.env)
+    scale = default_std if std is None else std
+    if prior == "gaussian":
+        return GaussianPrior(loc, scale, low, high)
+    if prior == "uniform":
+        return UniformPrior(low, high)
+    if prior == "laplace":
+        return LaplacePrior(loc, scale, low, high)
     raise ArgumentError(f"prior must be one of {sorted(ALGORITHM_LETTERS['prior'])}; got {prior!r}")
 
 
@@ -172,8 +175,15 @@ def algorithm_name(likelihood: str, prior: str) -> str:
         raise ArgumentError(f"unknown likelihood or prior: {error}") from error
 
 
-def build_posterior(problem: Problem, likelihood: str = "boltzmann", prior: str = "gaussian", *,
-                    beta: float = 1.0, cache: str = "cached", **likelihood_options) -> LogPosterior:
+def build_posterior(
+    problem: Problem,
+    likelihood: str = "boltzmann",
+    prior: str = "gaussian",
+    *,
+    beta: float = 1.0,
+    cache: str = "cached",
+    **likelihood_options,
+) -> LogPosterior:
     """The log posterior of a configuration, started at a draw from its prior (Algorithm 1, step 1)."""
     if likelihood not in LIKELIHOODS:
         raise ArgumentError(f"likelihood must be one of {sorted(LIKELIHOODS)}; got {likelihood!r}")

@@ -16,7 +16,7 @@ import statistics
 
 import torch
 
-from torch_mapirl._io import atomic_write_csv, atomic_write_text
+from torch_mapirl.atomic import atomic_write_csv, atomic_write_text
 from torch_mapirl.baselines import PolicyWalk
 from torch_mapirl.envs import episode_statistics
 from torch_mapirl.envs.racetrack import FEATURE_NAMES, STATISTICS
@@ -27,16 +27,23 @@ from torch_mapirl.experiments.study import Task, read_results
 from torch_mapirl.map import fit_map
 from torch_mapirl.metrics import optimal_policy
 
-__all__ = ["RACETRACK_HYPERPARAMETERS", "WEIGHT_QUANTITIES", "fit_racetrack", "racetrack_tasks", "write_racetrack",
-           "sign_flip_test", "CSV_COLUMNS"]
+__all__ = [
+    "RACETRACK_HYPERPARAMETERS",
+    "WEIGHT_QUANTITIES",
+    "fit_racetrack",
+    "racetrack_tasks",
+    "write_racetrack",
+    "sign_flip_test",
+    "CSV_COLUMNS",
+]
 
 #: Open choices, fixed once (reasons in docs/results.md).
 RACETRACK_HYPERPARAMETERS = {
-    "beta": 100.0,          # the gridworld study's β: the paper gives none for either domain
+    "beta": 100.0,  # the gridworld study's β: the paper gives none for either domain
     "map_steps": 500,
     "birl_samples": 10_000,  # as in Table 2 (SPEC §6.1's default): ≈1.5–2 min per set at 9–12 ms per sample
     "birl_burn_in": 0.2,
-    "birl_step": 0.1,       # SPEC §6.1 default 0.05·(high − low)/2 on [−2, 2]
+    "birl_step": 0.1,  # SPEC §6.1 default 0.05·(high − low)/2 on [−2, 2]
 }
 WEIGHT_QUANTITIES = ("w_goal", "w_offtrack", "w_zero", "w_low", "w_high")
 CSV_COLUMNS = ("expert", "method", "quantity", "mean", "std", "n", "paper")
@@ -57,30 +64,52 @@ def fit_racetrack(expert: str, method: str, seed: int, overrides: dict | None = 
     posterior = build_posterior(problem, "boltzmann", "gaussian", beta=hp["beta"])
     if method == "MAP-B":
         result = fit_map(posterior, max_steps=hp["map_steps"])
-        weight, seconds, extra = result.weight.detach(), result.runtime, {"steps": result.steps,
-                                                                          "status": result.status.value}
+        weight, seconds, extra = (
+            result.weight.detach(),
+            result.runtime,
+            {"steps": result.steps, "status": result.status.value},
+        )
     elif method == "BIRL":
-        walk = PolicyWalk(posterior, step_size=hp["birl_step"], num_samples=hp["birl_samples"],
-                          burn_in=hp["birl_burn_in"], generator=problem.generator, initial=posterior.theta().detach())
+        walk = PolicyWalk(
+            posterior,
+            step_size=hp["birl_step"],
+            num_samples=hp["birl_samples"],
+            burn_in=hp["birl_burn_in"],
+            generator=problem.generator,
+            initial=posterior.theta().detach(),
+        )
         result = walk.run()
         weight, seconds = result.mean, result.runtime
         extra = {"acceptance_rate": result.acceptance_rate, "seconds_per_sample": result.runtime / walk.num_samples}
     else:
         raise ArgumentError(f"method must be one of {list(METHODS)}; got {method!r}")
     stats = episode_statistics(problem.mdp, optimal_policy(problem.mdp, problem.mdp.linear_reward(weight)))
-    return {"expert": expert, "method": method, "seed": seed, "weight": weight.tolist(), "statistics": stats,
-            "seconds": seconds, "demonstration_lengths": problem.demonstrations.lengths.tolist(),
-            "overrides": overrides or {}, **extra}
+    return {
+        "expert": expert,
+        "method": method,
+        "seed": seed,
+        "weight": weight.tolist(),
+        "statistics": stats,
+        "seconds": seconds,
+        "demonstration_lengths": problem.demonstrations.lengths.tolist(),
+        "overrides": overrides or {},
+        **extra,
+    }
 
 
-def racetrack_tasks(out_dir: str, *, experts=("slow", "fast"), methods=METHODS, seeds=range(10),
-                    overrides: dict | None = None) -> list[Task]:
+def racetrack_tasks(
+    out_dir: str, *, experts=("slow", "fast"), methods=METHODS, seeds=range(10), overrides: dict | None = None
+) -> list[Task]:
     """One task per (expert, method, training set)."""
-    return [Task(os.path.join(out_dir, "fits", expert, method, f"seed{seed}.json"),
-                 "torch_mapirl.experiments.racetrack:fit_racetrack",
-                 {"expert": expert, "method": method, "seed": seed, "overrides": overrides},
-                 10.0 if method == "BIRL" else 1.0)
-            for expert, method, seed in itertools.product(experts, methods, seeds)]
+    return [
+        Task(
+            os.path.join(out_dir, "fits", expert, method, f"seed{seed}.json"),
+            "torch_mapirl.experiments.racetrack:fit_racetrack",
+            {"expert": expert, "method": method, "seed": seed, "overrides": overrides},
+            10.0 if method == "BIRL" else 1.0,
+        )
+        for expert, method, seed in itertools.product(experts, methods, seeds)
+    ]
 
 
 def sign_flip_test(differences: list[float], *, atol: float = 1e-6) -> float:
@@ -135,8 +164,9 @@ def write_racetrack(tasks: list[Task], out_dir: str) -> tuple[list[dict], dict]:
             rows.append(_row(expert, "expert", quantity, [truth[quantity]]))
         by_method = {}
         for method in METHODS:
-            found = sorted((r for r in records if r["expert"] == expert and r["method"] == method),
-                           key=lambda r: r["seed"])
+            found = sorted(
+                (r for r in records if r["expert"] == expert and r["method"] == method), key=lambda r: r["seed"]
+            )
             by_method[method] = {r["seed"]: r for r in found}
             for i, quantity in enumerate(WEIGHT_QUANTITIES):
                 rows.append(_row(expert, method, quantity, [r["weight"][i] for r in found]))
@@ -164,9 +194,15 @@ def _row(expert, method, quantity, values) -> dict:
     mean = statistics.fmean(values) if values else None
     std = (statistics.stdev(values) if len(values) > 1 else 0.0) if values else None
     paper = _paper(expert, method, quantity)
-    return {"expert": expert, "method": method, "quantity": quantity,
-            "mean": "" if mean is None else f"{mean:.4f}", "std": "" if std is None else f"{std:.4f}",
-            "n": len(values), "paper": "" if paper is None else f"{paper:.2f}"}
+    return {
+        "expert": expert,
+        "method": method,
+        "quantity": quantity,
+        "mean": "" if mean is None else f"{mean:.4f}",
+        "std": "" if std is None else f"{std:.4f}",
+        "n": len(values),
+        "paper": "" if paper is None else f"{paper:.2f}",
+    }
 
 
 def _cell(row: dict) -> str:
@@ -180,25 +216,47 @@ def _cell(row: dict) -> str:
 
 def _markdown(rows: list[dict], tests: dict, experts: list[str]) -> str:
     by_key = {(r["expert"], r["method"], r["quantity"]): r for r in rows}
-    lines = ["# Tables 3–4 as measured (racetrack)", "",
-             "Ours: mean ± sample std over the training sets; the paper's value in brackets (fast expert only).", ""]
+    lines = [
+        "# Tables 3–4 as measured (racetrack)",
+        "",
+        "Ours: mean ± sample std over the training sets; the paper's value in brackets (fast expert only).",
+        "",
+    ]
     for expert in experts:
-        lines += [f"## {expert} expert", "", "Table 3 (learned weights):", "",
-                  "| | " + " | ".join(FEATURE_NAMES) + " |", "|---|" + "---|" * len(FEATURE_NAMES)]
+        lines += [
+            f"## {expert} expert",
+            "",
+            "Table 3 (learned weights):",
+            "",
+            "| | " + " | ".join(FEATURE_NAMES) + " |",
+            "|---|" + "---|" * len(FEATURE_NAMES),
+        ]
         for method in ("expert", *METHODS):
-            lines.append(f"| {method} | " + " | ".join(_cell(by_key[(expert, method, q)]) for q in WEIGHT_QUANTITIES)
-                         + " |")
-        lines += ["", "Table 4 (expected per-episode steps of the learned policies, exact):", "",
-                  "| | " + " | ".join(q.removeprefix("steps_").replace("_", " ") for q in STATISTICS) + " |",
-                  "|---|" + "---|" * len(STATISTICS)]
+            lines.append(
+                f"| {method} | " + " | ".join(_cell(by_key[(expert, method, q)]) for q in WEIGHT_QUANTITIES) + " |"
+            )
+        lines += [
+            "",
+            "Table 4 (expected per-episode steps of the learned policies, exact):",
+            "",
+            "| | " + " | ".join(q.removeprefix("steps_").replace("_", " ") for q in STATISTICS) + " |",
+            "|---|" + "---|" * len(STATISTICS),
+        ]
         for method in ("expert", *METHODS):
             lines.append(f"| {method} | " + " | ".join(_cell(by_key[(expert, method, q)]) for q in STATISTICS) + " |")
-        lines += ["", "Paired sign-flip tests over the sets (BIRL − MAP-B, and |BIRL − expert| − |MAP-B − expert| "
-                  "> 0 means MAP-B is closer):", "",
-                  "| statistic | n | BIRL − MAP-B | p | closer margin | p |", "|---|---|---|---|---|---|"]
+        lines += [
+            "",
+            "Paired sign-flip tests over the sets (BIRL − MAP-B, and |BIRL − expert| − |MAP-B − expert| "
+            "> 0 means MAP-B is closer):",
+            "",
+            "| statistic | n | BIRL − MAP-B | p | closer margin | p |",
+            "|---|---|---|---|---|---|",
+        ]
         for quantity, t in tests[expert].items():
             if t["n"]:
-                lines.append(f"| {quantity} | {t['n']} | {t['birl_minus_map']:+.2f} | {t['p_difference']:.3f} "
-                             f"| {t['closer_margin']:+.2f} | {t['p_closer']:.3f} |")
+                lines.append(
+                    f"| {quantity} | {t['n']} | {t['birl_minus_map']:+.2f} | {t['p_difference']:.3f} "
+                    f"| {t['closer_margin']:+.2f} | {t['p_closer']:.3f} |"
+                )
         lines.append("")
     return "\n".join(lines)

@@ -5,7 +5,7 @@ from __future__ import annotations
 import json
 import os
 
-from torch_mapirl._io import atomic_write_csv, atomic_write_text
+from torch_mapirl.atomic import atomic_write_csv, atomic_write_text
 
 __all__ = ["RunDirectory"]
 
@@ -27,9 +27,11 @@ class RunDirectory:
         self.rows: list[dict] = []
 
     def file(self, name: str) -> str:
+        """The path of ``name`` inside the run folder."""
         return os.path.join(self.path, name)
 
     def write_json(self, name: str, payload: dict) -> None:
+        """Write ``payload`` to ``name`` as indented, key-sorted JSON, atomically."""
         atomic_write_text(self.file(name), json.dumps(payload, indent=2, sort_keys=True) + "\n")
 
     def add_metrics(self, row: dict) -> None:
@@ -37,6 +39,7 @@ class RunDirectory:
         self.rows.append(row)
 
     def write_metrics(self) -> None:
+        """Write the rows added so far to ``metrics.csv``, atomically (columns in first-seen order)."""
         columns: list[str] = []
         for row in self.rows:
             columns.extend(key for key in row if key not in columns)

@@ -13,11 +13,13 @@ import importlib
 import json
 import os
 import sys
+from collections.abc import Callable
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from dataclasses import dataclass, field
 from multiprocessing import get_context
 
-from torch_mapirl._io import atomic_write_text
+from torch_mapirl.arguments import check_int
+from torch_mapirl.atomic import atomic_write_text
 from torch_mapirl.errors import ArgumentError
 
 __all__ = ["Task", "run_tasks", "read_results"]
@@ -68,8 +70,39 @@ def _progress_bar(total: int, enabled: bool | None):
     return tqdm(total=total, unit="fit")
 
 
-def run_tasks(tasks: list[Task], *, processes: int = 1, progress: bool | None = None,
-              on_done=None) -> list[str]:
+def _check_unique_paths(tasks: list[Task]) -> None:
+    """Raise :class:`ArgumentError` naming the first result file that two tasks share."""
+    paths = [task.path for task in tasks]
+    if len(set(paths)) != len(paths):
+        duplicate = next(p for p in paths if paths.count(p) > 1)
+        raise ArgumentError(f"two tasks write the same result file {duplicate!r}")
+
+
+def _run_in_pool(todo: list[Task], processes: int, finished: Callable[[str], None]) -> None:
+    """Run ``todo`` in a spawn pool, calling ``finished`` with each path written.
+
+    On the first failure the queued tasks are cancelled, the running ones finish (their
+    results are kept), and then the failure is raised.
+    """
+    with ProcessPoolExecutor(processes, mp_context=get_context("spawn"), initializer=_init_worker) as pool:
+        pending = {pool.submit(_execute, t.path, t.worker, t.arguments) for t in todo}
+        error = None
+        while pending:
+            done, pending = wait(pending, return_when=FIRST_COMPLETED)
+            for future in done:
+                if future.exception() is not None:
+                    if error is None:
+                        error = future.exception()
+                        for other in pending:  # stop queued tasks; running ones finish
+                            other.cancel()
+                else:
+                    finished(future.result())
+            pending = {f for f in pending if not f.cancelled()}
+        if error is not None:
+            raise error
+
+
+def run_tasks(tasks: list[Task], *, processes: int = 1, progress: bool | None = None, on_done=None) -> list[str]:
     """Run the unfinished tasks, longest first, in ``processes`` worker processes.
 
     Args:
@@ -86,12 +119,8 @@ def run_tasks(tasks: list[Task], *, processes: int = 1, progress: bool | None = 
         Exception: The first failing task's error (after the running tasks finish; their
             results are kept).
     """
-    if isinstance(processes, bool) or not isinstance(processes, int) or processes < 1:
-        raise ArgumentError(f"processes must be an int >= 1; got {processes!r}")
-    paths = [task.path for task in tasks]
-    if len(set(paths)) != len(paths):
-        duplicate = next(p for p in paths if paths.count(p) > 1)
-        raise ArgumentError(f"two tasks write the same result file {duplicate!r}")
+    check_int(processes, "processes")
+    _check_unique_paths(tasks)
     todo = sorted((t for t in tasks if not os.path.exists(t.path)), key=lambda t: -t.cost)
     bar = _progress_bar(len(todo), progress)
     written: list[str] = []
@@ -108,22 +137,7 @@ def run_tasks(tasks: list[Task], *, processes: int = 1, progress: bool | None = 
             for task in todo:
                 finished(_execute(task.path, task.worker, task.arguments))
             return written
-        with ProcessPoolExecutor(processes, mp_context=get_context("spawn"), initializer=_init_worker) as pool:
-            pending = {pool.submit(_execute, t.path, t.worker, t.arguments) for t in todo}
-            error = None
-            while pending:
-                done, pending = wait(pending, return_when=FIRST_COMPLETED)
-                for future in done:
-                    if future.exception() is not None:
-                        if error is None:
-                            error = future.exception()
-                            for other in pending:  # stop queued tasks; running ones finish
-                                other.cancel()
-                    else:
-                        finished(future.result())
-                pending = {f for f in pending if not f.cancelled()}
-            if error is not None:
-                raise error
+        _run_in_pool(todo, processes, finished)
         return written
     finally:
         if bar is not None:

@@ -75,44 +75,71 @@ class Fit:
 
 
 def _map(problem: Problem, likelihood: str, prior: str, log_dir: str | None, hp: dict, **options) -> Fit:
-    beta = {"boltzmann": hp["boltzmann_beta"], "maxent": hp["maxent_beta"],
-            "policy_matching": hp["policy_matching_beta"]}[likelihood]
+    beta = {
+        "boltzmann": hp["boltzmann_beta"],
+        "maxent": hp["maxent_beta"],
+        "policy_matching": hp["policy_matching_beta"],
+    }[likelihood]
     if likelihood == "policy_matching":
         options["policy_beta"] = hp["policy_beta"]
     posterior = build_posterior(problem, likelihood, prior, beta=beta, **options)
     callbacks = []
     if log_dir is not None:
-        callbacks.append(TensorBoardLogger(log_dir, true_weight=problem.true_weight, eval_every=25,
-                                           hparams={"likelihood": likelihood, "prior": prior, "beta": beta}))
+        callbacks.append(
+            TensorBoardLogger(
+                log_dir,
+                true_weight=problem.true_weight,
+                eval_every=25,
+                hparams={"likelihood": likelihood, "prior": prior, "beta": beta},
+            )
+        )
     result = fit_map(posterior, max_steps=hp["map_steps"], callback=callbacks or None)
     cache = result.solver
     extra = {} if cache is None else {"cache_hits": cache.hits, "cache_misses": cache.misses}
-    return Fit(result.weight.detach(), result.runtime, result.steps, None if cache is None else cache.solves,
-               result.history, {**extra, "status": result.status.value})
+    return Fit(
+        result.weight.detach(),
+        result.runtime,
+        result.steps,
+        None if cache is None else cache.solves,
+        result.history,
+        {**extra, "status": result.status.value},
+    )
 
 
 def _birl(problem: Problem, prior: str, hp: dict) -> Fit:
     posterior = build_posterior(problem, "boltzmann", prior, beta=hp["boltzmann_beta"])
-    walk = PolicyWalk(posterior, step_size=hp["birl_step"], num_samples=hp["birl_samples"],
-                      burn_in=hp["birl_burn_in"], generator=problem.generator,
-                      initial=posterior.theta().detach())
+    walk = PolicyWalk(
+        posterior,
+        step_size=hp["birl_step"],
+        num_samples=hp["birl_samples"],
+        burn_in=hp["birl_burn_in"],
+        generator=problem.generator,
+        initial=posterior.theta().detach(),
+    )
     result = walk.run()
     solves = None if result.solver is None else result.solver.solves
-    return Fit(result.mean, result.runtime, walk.num_samples, solves, result.log_posterior.tolist(),
-               {"acceptance_rate": result.acceptance_rate,
-                "seconds_per_sample": result.runtime / walk.num_samples})
+    return Fit(
+        result.mean,
+        result.runtime,
+        walk.num_samples,
+        solves,
+        result.log_posterior.tolist(),
+        {"acceptance_rate": result.acceptance_rate, "seconds_per_sample": result.runtime / walk.num_samples},
+    )
 
 
 def _natpm(problem: Problem, hp: dict) -> Fit:
     start = make_prior(problem, "uniform").sample((problem.mdp.num_features,), problem.generator)
-    result = natpm(problem.mdp, problem.demonstrations, policy_beta=hp["policy_beta"], steps=hp["natpm_steps"],
-                   initial=start)
+    result = natpm(
+        problem.mdp, problem.demonstrations, policy_beta=hp["policy_beta"], steps=hp["natpm_steps"], initial=start
+    )
     return Fit(result.weight, result.runtime, result.steps, None, result.history)
 
 
 def _mmp(problem: Problem, hp: dict) -> Fit:
-    result = mmp(problem.mdp, problem.demonstrations, lam=hp["mmp_lambda"], steps=hp["mmp_steps"],
-                 step_size=hp["mmp_step_size"])
+    result = mmp(
+        problem.mdp, problem.demonstrations, lam=hp["mmp_lambda"], steps=hp["mmp_steps"], step_size=hp["mmp_step_size"]
+    )
     return Fit(result.weight, result.runtime, result.steps, result.solves, result.history)
 
 
@@ -145,9 +172,12 @@ def fit_method(method: str, problem: Problem, *, log_dir: str | None = None, ove
         fit = _birl(problem, "uniform" if method.endswith("U") else "gaussian", hp)
     elif method in ("PlainPM", "MaxEnt") or method.startswith("MAP-"):
         likelihood, prior = {
-            "PlainPM": ("policy_matching", "uniform"), "MaxEnt": ("maxent", "uniform"),
-            "MAP-B-U": ("boltzmann", "uniform"), "MAP-B-G": ("boltzmann", "gaussian"),
-            "MAP-E-G": ("maxent", "gaussian"), "MAP-J-G": ("policy_matching", "gaussian"),
+            "PlainPM": ("policy_matching", "uniform"),
+            "MaxEnt": ("maxent", "uniform"),
+            "MAP-B-U": ("boltzmann", "uniform"),
+            "MAP-B-G": ("boltzmann", "gaussian"),
+            "MAP-E-G": ("maxent", "gaussian"),
+            "MAP-J-G": ("policy_matching", "gaussian"),
         }.get(method, (None, None))
         if likelihood is None:
             raise ArgumentError(f"method must be one of {list(METHODS)}; got {method!r}")

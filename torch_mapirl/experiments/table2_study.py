@@ -14,7 +14,7 @@ import os
 import statistics
 
 from torch_mapirl import metrics
-from torch_mapirl._io import atomic_write_csv, atomic_write_text
+from torch_mapirl.atomic import atomic_write_csv, atomic_write_text
 from torch_mapirl.experiments.paper import TABLE2, TABLE2_COLUMNS
 from torch_mapirl.experiments.problems import make_problem
 from torch_mapirl.experiments.runs import RunDirectory
@@ -32,8 +32,9 @@ def _cell_name(size: int, features: int) -> str:
     return f"{size}x{size}-d{features}"
 
 
-def fit_cell(method: str, size: int, block: int, seed: int, runs_root: str | None = None,
-             overrides: dict | None = None) -> dict:
+def fit_cell(
+    method: str, size: int, block: int, seed: int, runs_root: str | None = None, overrides: dict | None = None
+) -> dict:
     """Fit ``method`` to training set ``seed`` of a gridworld column; returns its result record.
 
     The record holds the metrics (``reward_error``, ``value_loss``, ``policy_disagreement``),
@@ -45,17 +46,23 @@ def fit_cell(method: str, size: int, block: int, seed: int, runs_root: str | Non
     if runs_root is not None:
         run = RunDirectory(runs_root, "table2", problem.name, method, seed)
     is_map = method in ("PlainPM", "MaxEnt") or method.startswith("MAP-")
-    fit = fit_method(method, problem, log_dir=run.path if (run is not None and is_map) else None,
-                     overrides=overrides)
+    fit = fit_method(method, problem, log_dir=run.path if (run is not None and is_map) else None, overrides=overrides)
     learned = problem.mdp.linear_reward(fit.weight)
     record = {
-        "method": method, "grid": f"{size}x{size}", "features": problem.mdp.num_features, "seed": seed,
+        "method": method,
+        "grid": f"{size}x{size}",
+        "features": problem.mdp.num_features,
+        "seed": seed,
         "reward_error": metrics.reward_error(problem.true_weight, fit.weight),
         "value_loss": metrics.value_loss(problem.mdp, problem.true_reward, learned),
         "policy_disagreement": metrics.policy_disagreement(problem.mdp, problem.true_reward, learned),
-        "seconds": fit.seconds, "steps": fit.steps, "solves": fit.solves, "extra": fit.extra,
+        "seconds": fit.seconds,
+        "steps": fit.steps,
+        "solves": fit.solves,
+        "extra": fit.extra,
         "overrides": overrides or {},
-        "weight": fit.weight.tolist(), "true_weight": problem.true_weight.tolist(),
+        "weight": fit.weight.tolist(),
+        "true_weight": problem.true_weight.tolist(),
     }
     if run is not None:
         if not is_map:
@@ -66,16 +73,29 @@ def fit_cell(method: str, size: int, block: int, seed: int, runs_root: str | Non
     return record
 
 
-def table2_tasks(out_dir: str, *, methods=METHODS, columns=TABLE2_COLUMNS, seeds=range(10),
-                 runs_root: str | None = "runs", overrides: dict | None = None) -> list[Task]:
+def table2_tasks(
+    out_dir: str,
+    *,
+    methods=METHODS,
+    columns=TABLE2_COLUMNS,
+    seeds=range(10),
+    runs_root: str | None = "runs",
+    overrides: dict | None = None,
+) -> list[Task]:
     """The study's tasks; ``columns`` are ``(N, M, d)`` triples as in Table 2."""
     tasks = []
     for method in methods:
         for size, block, features in columns:
             for seed in seeds:
                 path = os.path.join(out_dir, "fits", method, _cell_name(size, features), f"seed{seed}.json")
-                arguments = {"method": method, "size": size, "block": block, "seed": seed,
-                             "runs_root": runs_root, "overrides": overrides}
+                arguments = {
+                    "method": method,
+                    "size": size,
+                    "block": block,
+                    "seed": seed,
+                    "runs_root": runs_root,
+                    "overrides": overrides,
+                }
                 cost = method_seconds_hint(method, features, size * size)
                 tasks.append(Task(path, "torch_mapirl.experiments.table2_study:fit_cell", arguments, cost))
     return tasks
@@ -120,9 +140,18 @@ def write_table2(tasks: list[Task], out_dir: str) -> list[dict]:
         for metric in METRICS:
             mean, std = _summarize([r[metric] for r in found])
             paper = _paper_value(method, metric, grid, features)
-            rows.append({"method": method, "grid": grid, "features": features, "metric": metric,
-                         "mean": "" if mean is None else f"{mean:.4f}", "std": "" if std is None else f"{std:.4f}",
-                         "n": len(found), "paper": "" if paper is None else f"{paper:.2f}"})
+            rows.append(
+                {
+                    "method": method,
+                    "grid": grid,
+                    "features": features,
+                    "metric": metric,
+                    "mean": "" if mean is None else f"{mean:.4f}",
+                    "std": "" if std is None else f"{std:.4f}",
+                    "n": len(found),
+                    "paper": "" if paper is None else f"{paper:.2f}",
+                }
+            )
     atomic_write_csv(os.path.join(out_dir, "table2.csv"), rows, CSV_COLUMNS)
     atomic_write_text(os.path.join(out_dir, "table2.md"), _markdown(rows, cells, order))
     return rows
@@ -133,12 +162,19 @@ def _markdown(rows: list[dict], cells: dict, order: list[tuple]) -> str:
     methods = list(dict.fromkeys(method for method, _, _ in order))
     by_key = {(r["method"], r["grid"], r["features"], r["metric"]): r for r in rows}
     titles = {"reward_error": "‖w* − w^L‖₂", "value_loss": "V* − V^L"}
-    lines = ["# Table 2 as measured", "",
-             "Each cell: ours, mean ± sample std over the training sets (n), then the paper's value in brackets.", ""]
+    lines = [
+        "# Table 2 as measured",
+        "",
+        "Each cell: ours, mean ± sample std over the training sets (n), then the paper's value in brackets.",
+        "",
+    ]
     for metric in METRICS:
-        lines += [f"## {titles[metric]}", "",
-                  "| method | " + " | ".join(f"{g}, d={d}" for g, d in columns) + " |",
-                  "|---|" + "---|" * len(columns)]
+        lines += [
+            f"## {titles[metric]}",
+            "",
+            "| method | " + " | ".join(f"{g}, d={d}" for g, d in columns) + " |",
+            "|---|" + "---|" * len(columns),
+        ]
         for method in methods:
             entries = []
             for grid, features in columns:
@@ -155,18 +191,27 @@ def _markdown(rows: list[dict], cells: dict, order: list[tuple]) -> str:
     claims = check_claims(rows)
     if claims:
         mark = {True: "yes", False: "**no**", None: "–"}
-        lines += ["## The paper's qualitative claims (SPEC §8), per column", "",
-                  "yes = the first method's mean is lower; in brackets the same comparison on the paper's numbers.", "",
-                  "| claim | " + " | ".join(f"{g}, d={d}" for g, d in columns) + " |", "|---|" + "---|" * len(columns)]
+        lines += [
+            "## The paper's qualitative claims (SPEC §8), per column",
+            "",
+            "yes = the first method's mean is lower; in brackets the same comparison on the paper's numbers.",
+            "",
+            "| claim | " + " | ".join(f"{g}, d={d}" for g, d in columns) + " |",
+            "|---|" + "---|" * len(columns),
+        ]
         for name in dict.fromkeys(c["claim"] for c in claims):
             found = {(c["grid"], c["features"]): c for c in claims if c["claim"] == name}
-            marks = [f"{mark[found[k]['holds']]} [{mark[found[k]['paper_holds']]}]" if k in found else ""
-                     for k in columns]
+            marks = [
+                f"{mark[found[k]['holds']]} [{mark[found[k]['paper_holds']]}]" if k in found else "" for k in columns
+            ]
             lines.append(f"| {name} | " + " | ".join(marks) + " |")
         lines.append("")
-    lines += ["## Cost per fit (seconds, mean over sets)", "",
-              "| method | " + " | ".join(f"{g}, d={d}" for g, d in columns) + " |",
-              "|---|" + "---|" * len(columns)]
+    lines += [
+        "## Cost per fit (seconds, mean over sets)",
+        "",
+        "| method | " + " | ".join(f"{g}, d={d}" for g, d in columns) + " |",
+        "|---|" + "---|" * len(columns),
+    ]
     for method in methods:
         entries = []
         for grid, features in columns:
@@ -214,8 +259,17 @@ def check_claims(rows: list[dict]) -> list[dict]:
                 continue
             ours = None if "" in (a["mean"], b["mean"]) else float(a["mean"]) < float(b["mean"])
             paper = None if "" in (a["paper"], b["paper"]) else float(a["paper"]) < float(b["paper"])
-            out.append({"claim": name, "grid": grid, "features": features, "holds": ours, "paper_holds": paper,
-                        "better": a["mean"], "worse": b["mean"]})
+            out.append(
+                {
+                    "claim": name,
+                    "grid": grid,
+                    "features": features,
+                    "holds": ours,
+                    "paper_holds": paper,
+                    "better": a["mean"],
+                    "worse": b["mean"],
+                }
+            )
     return out
 
 

@@ -41,13 +41,17 @@ def _curve(problem: Problem, times: list[float], weights: list[torch.Tensor]) ->
     errors, losses = [], []
     for weight in weights:
         errors.append(metrics.reward_error(problem.true_weight, weight))
-        losses.append(metrics.value_loss(problem.mdp, problem.true_reward, problem.mdp.linear_reward(weight),
-                                         true_value=true_value))
+        losses.append(
+            metrics.value_loss(
+                problem.mdp, problem.true_reward, problem.mdp.linear_reward(weight), true_value=true_value
+            )
+        )
     return {"seconds": times, "reward_error": errors, "value_loss": losses}
 
 
-def map_trace(problem: Problem, *, prior: str = "gaussian", beta: float = 100.0, max_steps: int = 1000,
-              points: int = 40) -> dict:
+def map_trace(
+    problem: Problem, *, prior: str = "gaussian", beta: float = 100.0, max_steps: int = 1000, points: int = 40
+) -> dict:
     """MAP-B's error curve: iterates recorded at every step, metrics at ~``points`` of them."""
     posterior = build_posterior(problem, "boltzmann", prior, beta=beta)
     recorded: list[tuple[float, torch.Tensor]] = []
@@ -61,29 +65,47 @@ def map_trace(problem: Problem, *, prior: str = "gaussian", beta: float = 100.0,
     return {**curve, "total_seconds": result.runtime, "steps": result.steps, "status": result.status.value}
 
 
-def birl_trace(problem: Problem, *, prior: str = "gaussian", beta: float = 100.0, samples: int = 10_000,
-               burn_in: float = 0.2, step_size: float = 0.05, points: int = 40) -> dict:
+def birl_trace(
+    problem: Problem,
+    *,
+    prior: str = "gaussian",
+    beta: float = 100.0,
+    samples: int = 10_000,
+    burn_in: float = 0.2,
+    step_size: float = 0.05,
+    points: int = 40,
+) -> dict:
     """PolicyWalk's error curve: the running posterior mean at ~``points`` chain lengths."""
     posterior = build_posterior(problem, "boltzmann", prior, beta=beta)
-    walk = PolicyWalk(posterior, step_size=step_size, num_samples=samples, burn_in=burn_in,
-                      generator=problem.generator, initial=posterior.theta().detach())
+    walk = PolicyWalk(
+        posterior,
+        step_size=step_size,
+        num_samples=samples,
+        burn_in=burn_in,
+        generator=problem.generator,
+        initial=posterior.theta().detach(),
+    )
     result = walk.run()
     picks = _checkpoints(samples, points)
-    means = [result.samples[int(burn_in * (k + 1)):k + 1].mean(0) for k in picks]
+    means = [result.samples[int(burn_in * (k + 1)) : k + 1].mean(0) for k in picks]
     curve = _curve(problem, [float(result.elapsed[k]) for k in picks], means)
     return {**curve, "total_seconds": result.runtime, "steps": samples, "acceptance_rate": result.acceptance_rate}
 
 
 def warm_up() -> None:
-    """One short fit per mode first: torch.optim's first step imports torch._dynamo (~1 s),
-    which would otherwise be charged to whichever configuration runs first."""
+    """Run one short fit per solve mode so that first-call costs are not timed.
+
+    torch.optim's first step imports torch._dynamo (~1 s), which would otherwise be charged to
+    whichever configuration runs first.
+    """
     for mode in CACHE_MODES_TIMED:
         problem = make_problem("gridworld", size=8, block=4, seed=0)
         fit_map(build_posterior(problem, "boltzmann", "gaussian", beta=100.0, cache=mode), max_steps=3)
 
 
-def cache_timing(size: int, block: int, seed: int, *, beta: float = 100.0, prior: str = "gaussian",
-                 max_steps: int = 1000) -> dict:
+def cache_timing(
+    size: int, block: int, seed: int, *, beta: float = 100.0, prior: str = "gaussian", max_steps: int = 1000
+) -> dict:
     """One MAP-B fit to convergence per solve mode on the same training set.
 
     All modes give the same values and gradients (tested), so they follow the same path and only
@@ -100,16 +122,21 @@ def cache_timing(size: int, block: int, seed: int, *, beta: float = 100.0, prior
         info = result.solver
         learned = posterior.reward_model().detach()
         out[mode] = {
-            "seconds": seconds, "steps": result.steps, "evaluations": info.hits + info.misses,
-            "solves": info.solves, "factorizations": info.factorizations, "hits": info.hits,
+            "seconds": seconds,
+            "steps": result.steps,
+            "evaluations": info.hits + info.misses,
+            "solves": info.solves,
+            "factorizations": info.factorizations,
+            "hits": info.hits,
             "reward_error": metrics.reward_error(problem.true_weight, result.weight),
             "value_loss": metrics.value_loss(problem.mdp, problem.true_reward, learned),
         }
     return out
 
 
-def trace_task(kind: str, size: int, block: int, seed: int, prior: str = "gaussian", beta: float = 100.0,
-               samples: int = 10_000) -> dict:
+def trace_task(
+    kind: str, size: int, block: int, seed: int, prior: str = "gaussian", beta: float = 100.0, samples: int = 10_000
+) -> dict:
     """A study worker (:mod:`~torch_mapirl.experiments.study`): ``kind`` ∈ {MAP-B, BIRL, cache}."""
     if kind == "cache":
         warm_up()

@@ -17,16 +17,34 @@ from torch_mapirl.map import StepInfo, default_optimizer, fit_map
 __all__ = ["train", "OPTIMIZERS", "DEFAULTS"]
 
 OPTIMIZERS = {
-    "lbfgs": lambda lr: default_optimizer if lr is None else functools.partial(
-        torch.optim.LBFGS, lr=lr, max_iter=1, max_eval=25, history_size=20, line_search_fn="strong_wolfe"),
+    "lbfgs": lambda lr: (
+        default_optimizer
+        if lr is None
+        else functools.partial(
+            torch.optim.LBFGS, lr=lr, max_iter=1, max_eval=25, history_size=20, line_search_fn="strong_wolfe"
+        )
+    ),
     "adam": lambda lr: functools.partial(torch.optim.Adam, lr=0.01 if lr is None else lr),
     "sgd": lambda lr: functools.partial(torch.optim.SGD, lr=1e-4 if lr is None else lr),
 }
 
 DEFAULTS = {
-    "env": "gridworld", "size": 24, "block": 4, "likelihood": "boltzmann", "prior": "gaussian",
-    "beta": 100.0, "optimizer": "lbfgs", "lr": None, "steps": 500, "seed": 0, "log_dir": "runs",
-    "experiment": "train", "cache": "cached", "trajectories": 10, "horizon": 50, "eval_every": 10,
+    "env": "gridworld",
+    "size": 24,
+    "block": 4,
+    "likelihood": "boltzmann",
+    "prior": "gaussian",
+    "beta": 100.0,
+    "optimizer": "lbfgs",
+    "lr": None,
+    "steps": 500,
+    "seed": 0,
+    "log_dir": "runs",
+    "experiment": "train",
+    "cache": "cached",
+    "trajectories": 10,
+    "horizon": 50,
+    "eval_every": 10,
     "progress": None,
 }
 
@@ -39,8 +57,14 @@ class _MetricsRecorder:
 
     def __call__(self, info: StepInfo) -> bool:
         cache = info.cache_info
-        row = {"step": info.step, "log_posterior": info.log_posterior, "log_likelihood": info.log_likelihood,
-               "log_prior": info.log_prior, "grad_norm": info.grad_norm, "seconds": info.elapsed}
+        row = {
+            "step": info.step,
+            "log_posterior": info.log_posterior,
+            "log_likelihood": info.log_likelihood,
+            "log_prior": info.log_prior,
+            "grad_norm": info.grad_norm,
+            "seconds": info.elapsed,
+        }
         if cache is not None:
             row.update(cache_hits=cache.hits, cache_misses=cache.misses, solves=cache.solves)
         if info.step % self.logger.eval_every == 0:
@@ -83,19 +107,31 @@ def train(**options) -> dict:
     unknown = set(options) - set(DEFAULTS)
     if unknown:
         raise TypeError(f"unknown options: {sorted(unknown)}")
-    problem = make_problem(config["env"], size=config["size"], block=config["block"], seed=config["seed"],
-                           trajectories=config["trajectories"], horizon=config["horizon"])
+    problem = make_problem(
+        config["env"],
+        size=config["size"],
+        block=config["block"],
+        seed=config["seed"],
+        trajectories=config["trajectories"],
+        horizon=config["horizon"],
+    )
     algorithm = algorithm_name(config["likelihood"], config["prior"])
-    posterior = build_posterior(problem, config["likelihood"], config["prior"], beta=config["beta"],
-                                cache=config["cache"])
+    posterior = build_posterior(
+        problem, config["likelihood"], config["prior"], beta=config["beta"], cache=config["cache"]
+    )
     run = RunDirectory(config["log_dir"], config["experiment"], problem.name, algorithm, config["seed"])
     run.write_json("config.json", {**config, "algorithm": algorithm, "env_name": problem.name})
-    logger = TensorBoardLogger(run.path, true_weight=problem.true_weight, eval_every=config["eval_every"],
-                               hparams={k: v for k, v in config.items() if v is not None})
+    logger = TensorBoardLogger(
+        run.path,
+        true_weight=problem.true_weight,
+        eval_every=config["eval_every"],
+        hparams={k: v for k, v in config.items() if v is not None},
+    )
     callbacks = [logger, _MetricsRecorder(run, logger), _Progress(config["steps"], config["progress"])]
     start = time.perf_counter()
-    result = fit_map(posterior, OPTIMIZERS[config["optimizer"]](config["lr"]), max_steps=config["steps"],
-                     callback=callbacks)
+    result = fit_map(
+        posterior, OPTIMIZERS[config["optimizer"]](config["lr"]), max_steps=config["steps"], callback=callbacks
+    )
     seconds = time.perf_counter() - start
     learned = posterior.reward_model().detach()
     cache = result.solver

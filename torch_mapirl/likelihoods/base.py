@@ -80,7 +80,22 @@ class Likelihood(nn.Module):
         """The log-likelihood: 0-dim for a reward ``(S,)``/``(S, A)``, ``(...)`` for a batch."""
         raise NotImplementedError
 
+    def _apply(self, fn, recurse=True):
+        # Moving the module moves its MDP and data with its buffers, and keeps the MDP shared
+        # with its OptimalQ (moved by the recursion into submodules). The move is computed
+        # first so that a refused dtype leaves everything where it was.
+        shared = self.optimal_q is not None and self.optimal_q.mdp is self.mdp
+        moved = self.mdp.moved_by(fn)
+        super()._apply(fn, recurse)
+        if shared:
+            moved = self.optimal_q.mdp
+        if moved.device != self.mdp.device:
+            self.demonstrations = self.demonstrations.to(moved.device)
+        self.mdp = moved
+        return self
+
     def extra_repr(self) -> str:
+        """β and the number of trajectories."""
         return f"beta={self.beta}, trajectories={len(self.demonstrations)}"
 
 

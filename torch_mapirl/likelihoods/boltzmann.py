@@ -31,6 +31,14 @@ class BoltzmannLikelihood(Likelihood):
         self.register_buffer("counts", demonstrations.counts(mdp))
 
     def forward(self, reward: Tensor) -> Tensor:
+        """The log-likelihood ``Σ_{s,a} n(s, a) log softmax_a(β Q*(s, a))`` of the counts ``n``.
+
+        Args:
+            reward: ``(..., S)`` or ``(..., S, A)``.
+
+        Returns:
+            ``(...)``: one value per reward (0-dim for a single reward).
+        """
         q = self.optimal_q(reward)
         log_policy = torch.log_softmax(self.beta * q, dim=-1)
         return (self.counts * log_policy).sum(dim=(-2, -1))

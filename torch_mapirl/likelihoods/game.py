@@ -14,7 +14,7 @@ from torch import Tensor
 
 from torch_mapirl.errors import ArgumentError
 from torch_mapirl.likelihoods.base import Likelihood
-from torch_mapirl.mdp._checks import check_reward
+from torch_mapirl.mdp import check_reward
 from torch_mapirl.mdp.occupancy import state_action_occupancy
 
 __all__ = ["GameLikelihood"]
@@ -38,20 +38,26 @@ class GameLikelihood(Likelihood):
 
     def game_value(self, reward: Tensor) -> Tensor:
         """``f_G(R)`` for one reward or a batch, without gradient."""
-        reward, state_only = check_reward(self.mdp, reward.detach())
-        batch = reward.shape[:-1] if state_only else reward.shape[:-2]
-        flat = reward.reshape(-1, *reward.shape[len(batch):])
+        checked = check_reward(self.mdp, reward.detach())
         values = []
         with torch.no_grad():
-            for r in flat:
+            for r in checked.flat():
                 region = self.optimal_q.region(r)  # reuse its factorization for the occupancy
                 occupancy = state_action_occupancy(self.mdp, region.policy, factorization=region.factorization)
                 gap = self.mdp.feature_expectations(occupancy) - self.feature_expectations
                 values.append(gap.min())
-        return torch.stack(values).reshape(batch)
+        return torch.stack(values).reshape(checked.batch)
 
     def forward(self, reward: Tensor) -> Tensor:
+        """``β f_G(R)``, attached to ``reward`` with an exactly zero gradient.
+
+        Args:
+            reward: ``(..., S)`` or ``(..., S, A)``.
+
+        Returns:
+            ``(...)`` in ``reward``'s dtype: one value per reward (0-dim for a single reward).
+        """
         value = self.beta * self.game_value(reward)
-        _, state_only = check_reward(self.mdp, reward)
+        state_only = check_reward(self.mdp, reward).state_only
         anchor = reward.sum(dim=-1) if state_only else reward.sum(dim=(-2, -1))
         return value.to(reward.dtype) + 0.0 * anchor

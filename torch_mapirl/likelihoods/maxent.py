@@ -23,9 +23,9 @@ from torch import Tensor
 from torch.autograd.function import once_differentiable
 
 from torch_mapirl.likelihoods.base import Likelihood, state_action
-from torch_mapirl.mdp._checks import check_reward
+from torch_mapirl.likelihoods.horizon import horizon_steps
+from torch_mapirl.mdp import CheckedReward, check_reward, reward_columns, soft_backups, soft_value_iteration
 from torch_mapirl.mdp.occupancy import forward_visitation, state_action_occupancy
-from torch_mapirl.mdp.solvers import reward_columns, soft_backups, soft_value_iteration
 
 __all__ = ["MaxEntLikelihood"]
 
@@ -44,7 +44,7 @@ class MaxEntLikelihood(Likelihood):
 
     def __init__(self, mdp, demonstrations, *, beta: float = 1.0, horizon="match_data", **kwargs) -> None:
         super().__init__(mdp, demonstrations, beta=beta, **kwargs)
-        self.horizon = demonstrations.horizon_steps(horizon)
+        self.horizon = horizon_steps(demonstrations, horizon)
         self.register_buffer("occupancy", demonstrations.occupancy(mdp))
 
     def soft_value(self, reward: Tensor) -> Tensor:
@@ -53,29 +53,37 @@ class MaxEntLikelihood(Likelihood):
 
     def expected_occupancy(self, reward: Tensor) -> Tensor:
         """``D_sa``: the soft-optimal policy's discounted state-action occupancy ``(..., S, A)``."""
-        reward, state_only = check_reward(self.mdp, reward.detach())
-        batch = reward.shape[:-1] if state_only else reward.shape[:-2]
-        return _expected_occupancy(self, _soft_policy(self, reward, state_only)[1], batch)
+        checked = check_reward(self.mdp, reward.detach())
+        return _expected_occupancy(self, _soft_policy(self, checked)[1], checked.batch)
 
     def forward(self, reward: Tensor) -> Tensor:
-        _, state_only = check_reward(self.mdp, reward)
+        """``β f_E(R) = β (Σ ρ̂_E R − αᵀV_soft(R))``.
+
+        Args:
+            reward: ``(..., S)`` or ``(..., S, A)``.
+
+        Returns:
+            ``(...)``: one value per reward (0-dim for a single reward).
+        """
+        state_only = check_reward(self.mdp, reward).state_only
         sa_reward = state_action(reward, self.mdp.num_actions, state_only)
         empirical = (self.occupancy * sa_reward).sum(dim=(-2, -1))
         return self.beta * (empirical - self.soft_value(reward))
 
     def extra_repr(self) -> str:
+        """β, the number of trajectories and the horizon."""
         horizon = "infinite" if self.horizon is None else self.horizon
         return super().extra_repr() + f", horizon={horizon}"
 
 
-def _soft_policy(likelihood: MaxEntLikelihood, reward: Tensor, state_only: bool):
+def _soft_policy(likelihood: MaxEntLikelihood, reward: CheckedReward):
     """Start values ``(b, S)`` and log policies: ``(H, A, S, b)`` (finite) or ``(b, S, A)`` (infinite)."""
     mdp = likelihood.mdp
     if likelihood.horizon is None:
-        result = soft_value_iteration(mdp, reward)
+        result = soft_value_iteration(mdp, reward.tensor)
         S, A = mdp.num_states, mdp.num_actions
         return result.values.reshape(-1, S), result.log_policy.reshape(-1, S, A)
-    q, values = soft_backups(mdp, reward_columns(mdp, reward, state_only), likelihood.horizon)
+    q, values = soft_backups(mdp, reward_columns(mdp, reward), likelihood.horizon)
     return values[0].t(), q - values[:, None]
 
 
@@ -96,10 +104,10 @@ class _SoftValue(torch.autograd.Function):
 
     @staticmethod
     def forward(ctx, reward: Tensor, likelihood: MaxEntLikelihood):
-        reward_, state_only = check_reward(likelihood.mdp, reward.detach())
-        batch = reward_.shape[:-1] if state_only else reward_.shape[:-2]
-        start_values, log_policy = _soft_policy(likelihood, reward_, state_only)
-        ctx.likelihood, ctx.state_only, ctx.dtype, ctx.batch = likelihood, state_only, reward.dtype, batch
+        checked = check_reward(likelihood.mdp, reward.detach())
+        batch = checked.batch
+        start_values, log_policy = _soft_policy(likelihood, checked)
+        ctx.likelihood, ctx.state_only, ctx.dtype, ctx.batch = likelihood, checked.state_only, reward.dtype, batch
         ctx.save_for_backward(log_policy)
         return (start_values @ likelihood.mdp.initial).reshape(batch).to(reward.dtype)
 

@@ -36,8 +36,17 @@ class PolicyMatchingLikelihood(Likelihood):
         return torch.softmax(self.policy_beta * self.optimal_q(reward), dim=-1)
 
     def forward(self, reward: Tensor) -> Tensor:
+        """``β f_J(R) = −β Σ_{s,a} μ̂_E(s) (J(s, a; R) − π̂_E(s, a))²``.
+
+        Args:
+            reward: ``(..., S)`` or ``(..., S, A)``.
+
+        Returns:
+            ``(...)``: one value per reward (0-dim for a single reward).
+        """
         gap = self.boltzmann_policy(reward) - self.empirical_policy
         return -self.beta * (self.visitation[:, None] * gap * gap).sum(dim=(-2, -1))
 
     def extra_repr(self) -> str:
+        """β, the number of trajectories and β_J."""
         return super().extra_repr() + f", policy_beta={self.policy_beta}"

@@ -15,7 +15,7 @@ from torch import Tensor
 
 from torch_mapirl.errors import ArgumentError
 from torch_mapirl.likelihoods.base import Likelihood, state_action
-from torch_mapirl.mdp._checks import check_reward
+from torch_mapirl.mdp import check_reward
 
 __all__ = ["ValueLikelihood"]
 
@@ -40,14 +40,23 @@ class ValueLikelihood(Likelihood):
 
     def value_gap(self, reward: Tensor) -> Tensor:
         """``f_V(R) = Σ ρ̂_E R − αᵀV*(R)``."""
-        _, state_only = check_reward(self.mdp, reward)
+        state_only = check_reward(self.mdp, reward).state_only
         _, values = self.optimal_q(reward, return_values=True)
         empirical = (self.occupancy * state_action(reward, self.mdp.num_actions, state_only)).sum(dim=(-2, -1))
         return empirical - values @ self.mdp.initial
 
     def forward(self, reward: Tensor) -> Tensor:
+        """``−β ξ^q`` with the slack ``ξ = max(0, −f_V(R))``.
+
+        Args:
+            reward: ``(..., S)`` or ``(..., S, A)``.
+
+        Returns:
+            ``(...)``: one value per reward (0-dim for a single reward).
+        """
         slack = torch.clamp(-self.value_gap(reward), min=0.0)
         return -self.beta * slack**self.power
 
     def extra_repr(self) -> str:
+        """β, the number of trajectories and the slack power q."""
         return super().extra_repr() + f", power={self.power}"

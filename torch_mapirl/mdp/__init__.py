@@ -1,5 +1,22 @@
-"""Tabular MDPs and their exact solvers (layer 0: imports only torch, numpy and, in linalg, scipy)."""
+"""Tabular MDPs and their exact solvers (layer 0: imports only torch, numpy and, in linalg, scipy).
 
+The public seam other rooms build on: :class:`TabularMDP`; the solvers; policy evaluation with
+a given factorization (:func:`evaluate_policy`) and action values from values
+(:func:`q_values`); the checked-reward value (:func:`check_reward`); greedy policies with the
+shared tie-breaking; the action-major reward layout; and the factorizations of ``I − γT^π``.
+"""
+
+from torch_mapirl.mdp.checks import CheckedReward, check_policy, check_reward, tie_tolerance
+from torch_mapirl.mdp.columns import reward_columns
+from torch_mapirl.mdp.evaluation import (
+    PolicyValues,
+    evaluate_policy,
+    policy_evaluation,
+    policy_reward,
+    q_from_values,
+    q_values,
+)
+from torch_mapirl.mdp.greedy import greedy_policy, near_best
 from torch_mapirl.mdp.linalg import (
     DenseLU,
     Factorization,
@@ -9,18 +26,12 @@ from torch_mapirl.mdp.linalg import (
     factorize,
 )
 from torch_mapirl.mdp.occupancy import state_action_occupancy, state_occupancy
-from torch_mapirl.mdp.solvers import (
-    SoftSolveResult,
-    SolveResult,
-    greedy_policy,
-    policy_evaluation,
-    policy_iteration,
-    q_from_values,
-    soft_value_iteration,
-    value_iteration,
-)
+from torch_mapirl.mdp.policy_iteration import policy_iteration
+from torch_mapirl.mdp.results import SoftSolveResult, SolveResult
+from torch_mapirl.mdp.soft import soft_backups, soft_value_iteration
 from torch_mapirl.mdp.systems import factorize_policy, policy_system
 from torch_mapirl.mdp.tabular import TabularMDP
+from torch_mapirl.mdp.value_iteration import value_iteration
 
 __all__ = [
     "TabularMDP",
@@ -30,8 +41,19 @@ __all__ = [
     "policy_iteration",
     "policy_evaluation",
     "soft_value_iteration",
+    "soft_backups",
     "greedy_policy",
+    "near_best",
     "q_from_values",
+    "q_values",
+    "evaluate_policy",
+    "PolicyValues",
+    "policy_reward",
+    "reward_columns",
+    "CheckedReward",
+    "check_reward",
+    "check_policy",
+    "tie_tolerance",
     "policy_system",
     "factorize_policy",
     "state_occupancy",

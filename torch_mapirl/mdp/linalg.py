@@ -26,7 +26,7 @@ import torch
 from torch import Tensor
 
 from torch_mapirl.errors import ArgumentError, ConvergenceWarning, SolverError
-from torch_mapirl.mdp import _sparse
+from torch_mapirl.mdp import csr
 
 __all__ = [
     "Factorization",
@@ -68,9 +68,7 @@ class Factorization(abc.ABC):
 
     def _check_rhs(self, rhs: Tensor) -> None:
         if rhs.shape[0] != self.size or rhs.dim() not in (1, 2):
-            raise ArgumentError(
-                f"rhs must have shape ({self.size},) or ({self.size}, k); got {tuple(rhs.shape)}"
-            )
+            raise ArgumentError(f"rhs must have shape ({self.size},) or ({self.size}, k); got {tuple(rhs.shape)}")
 
 
 def _finite(x: Tensor, backend: str) -> Tensor:
@@ -92,11 +90,10 @@ class DenseLU(Factorization):
             raise SolverError(f"dense LU failed: U[{int(info) - 1}, {int(info) - 1}] is exactly zero")
 
     def solve(self, rhs: Tensor, *, transpose: bool = False) -> Tensor:
+        """Solve as :meth:`Factorization.solve`, with ``torch.linalg.lu_solve``."""
         self._check_rhs(rhs)
         column = rhs.dim() == 1
-        x = torch.linalg.lu_solve(
-            self._lu, self._pivots, rhs[:, None] if column else rhs, adjoint=transpose
-        )
+        x = torch.linalg.lu_solve(self._lu, self._pivots, rhs[:, None] if column else rhs, adjoint=transpose)
         return _finite(x[:, 0] if column else x, "dense LU")
 
 
@@ -147,6 +144,7 @@ class SparseLU(Factorization):
             raise SolverError(f"sparse LU failed: {error}") from error
 
     def solve(self, rhs: Tensor, *, transpose: bool = False) -> Tensor:
+        """Solve as :meth:`Factorization.solve`, with SuperLU on the CPU (the result keeps ``rhs``'s dtype)."""
         self._check_rhs(rhs)
         b = rhs.detach().cpu().numpy()
         x = self._lu.solve(np.ascontiguousarray(b), trans="N" if transpose else "T")
@@ -175,6 +173,7 @@ class PermutedFactorization(Factorization):
         self.size, self.dtype, self.device = inner.size, inner.dtype, inner.device
 
     def solve(self, rhs: Tensor, *, transpose: bool = False) -> Tensor:
+        """Solve as :meth:`Factorization.solve`, permuting ``rhs`` into ``B``'s order and back."""
         self._check_rhs(rhs)
         return self.inner.solve(rhs[self.order], transpose=transpose)[self.position]
 
@@ -197,7 +196,7 @@ class IterativeSolver(Factorization):
         self.max_iterations = max_iterations
         if matrix.layout == torch.sparse_csr:
             diag = torch.zeros(self.size, dtype=self.dtype, device=self.device)
-            rows = _sparse.row_indices(matrix)
+            rows = csr.row_indices(matrix)
             on_diag = rows == matrix.col_indices().to(torch.int64)
             diag.index_add_(0, rows[on_diag], matrix.values()[on_diag])
         else:
@@ -210,7 +209,7 @@ class IterativeSolver(Factorization):
     def _transposed(self) -> Tensor:
         if self._matrix_t is None:
             m = self._matrix
-            self._matrix_t = _sparse.transpose(m) if m.layout == torch.sparse_csr else m.t()
+            self._matrix_t = csr.transpose(m) if m.layout == torch.sparse_csr else m.t()
         return self._matrix_t
 
     def solve(self, rhs: Tensor, *, transpose: bool = False, initial: Tensor | None = None) -> Tensor:
@@ -294,7 +293,7 @@ def factorize(matrix: Tensor, backend: str = "auto") -> Factorization:
         return DenseLU(matrix.to_dense() if sparse else matrix)
     if backend == "sparse_lu":
         if not sparse:
-            matrix = _sparse.csr_from_coo(*_dense_triplets(matrix), tuple(matrix.shape))
+            matrix = csr.csr_from_coo(*_dense_triplets(matrix), tuple(matrix.shape))
         return SparseLU(matrix)
     return IterativeSolver(matrix)
 

@@ -12,10 +12,11 @@ from __future__ import annotations
 import torch
 from torch import Tensor
 
+from torch_mapirl.arguments import check_int
 from torch_mapirl.errors import ArgumentError
-from torch_mapirl.mdp._checks import check_policy
+from torch_mapirl.mdp.checks import check_policy
 from torch_mapirl.mdp.linalg import Factorization
-from torch_mapirl.mdp.systems import _factorize_policy
+from torch_mapirl.mdp.systems import factorize_policy
 from torch_mapirl.mdp.tabular import TabularMDP
 from torch_mapirl.mdp.validation import check_initial
 
@@ -49,7 +50,7 @@ def state_occupancy(
     if horizon is None:
         policy, _ = check_policy(mdp, policy)
         if factorization is None:
-            factorization = _factorize_policy(mdp, policy, backend)
+            factorization = factorize_policy(mdp, policy, backend, validate=False)
         return factorization.solve(start, transpose=True)
     return _finite_occupancy(mdp, policy, start, horizon).sum(-1)
 
@@ -74,7 +75,7 @@ def state_action_occupancy(
     if horizon is None:
         policy, deterministic = check_policy(mdp, policy)
         if factorization is None:
-            factorization = _factorize_policy(mdp, policy, backend)
+            factorization = factorize_policy(mdp, policy, backend, validate=False)
         d = factorization.solve(start, transpose=True)
         return d[:, None] * _as_probabilities(mdp, policy, deterministic)
     return _finite_occupancy(mdp, policy, start, horizon)
@@ -97,8 +98,7 @@ def _finite_occupancy(mdp: TabularMDP, policy: Tensor, start: Tensor, horizon: i
     with ``Tᵀ`` and no transposes. ``validate=False`` skips the policy check for callers whose
     policies are valid by construction (softmax policies of the MaxEnt forward pass).
     """
-    if isinstance(horizon, bool) or not isinstance(horizon, int) or horizon < 1:
-        raise ArgumentError(f"horizon must be a positive int or None; got {horizon!r}")
+    check_int(horizon, "horizon", allow_none=True)
     S, A = mdp.num_states, mdp.num_actions
     time_varying = (policy.dim() == 2 and policy.dtype in (torch.int32, torch.int64)) or policy.dim() == 3
     if time_varying and policy.shape[0] != horizon:

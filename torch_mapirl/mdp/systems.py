@@ -1,4 +1,4 @@
-r"""The policy-evaluation system ``I − γT^π`` and its factorization (SPEC §1, §3, §5).
+r"""The policy-evaluation system ``I − γT^π`` and its factorization.
 
 Policy iteration, the adjoint of Theorem 3 and the occupancy measure all solve with
 ``I − γT^π``. For sparse MDPs on the CPU this module reuses one fill-reducing ordering across
@@ -14,8 +14,8 @@ from __future__ import annotations
 import torch
 from torch import Tensor
 
-from torch_mapirl.mdp import _sparse
-from torch_mapirl.mdp._checks import check_policy
+from torch_mapirl.mdp import csr
+from torch_mapirl.mdp.checks import check_policy
 from torch_mapirl.mdp.linalg import DenseLU, Factorization, PermutedFactorization, SparseLU, factorize
 from torch_mapirl.mdp.tabular import TabularMDP
 
@@ -27,14 +27,20 @@ _SHARED_PATTERN_RATIO = 1.25
 _PLAN_KEY = "sparse_lu_plan"
 
 
-def policy_system(mdp: TabularMDP, policy: Tensor) -> Tensor:
+def policy_system(mdp: TabularMDP, policy: Tensor, *, validate: bool = True) -> Tensor:
     r"""The matrix ``I − γT^π`` (dense, or CSR for a sparse MDP) of policy evaluation.
 
     Args:
         mdp: The MDP.
         policy: Deterministic ``(S,)`` or stochastic ``(S, A)`` policy.
+        validate: Check ``policy`` first; solvers that validated it already pass ``False``
+            (deterministic policies must then be int64 on the MDP's device).
+
+    Returns:
+        ``(S, S)`` dense or CSR matrix.
     """
-    policy, _ = check_policy(mdp, policy)
+    if validate:
+        policy, _ = check_policy(mdp, policy)
     return _policy_system(mdp, policy)
 
 
@@ -45,10 +51,10 @@ def _policy_system(mdp: TabularMDP, policy: Tensor) -> Tensor:
         system.diagonal().add_(1.0)
         return system
     if policy.dtype == torch.int64:
-        return _sparse.gather_rows_csr(mdp.system_rows, policy * S + torch.arange(S, device=mdp.device))
+        return csr.gather_rows_csr(mdp.system_rows, policy * S + torch.arange(S, device=mdp.device))
     rows, cols, vals = mdp.policy_entries(policy)
     diagonal = torch.arange(S, device=mdp.device)
-    return _sparse.csr_from_coo(
+    return csr.csr_from_coo(
         torch.cat([rows, diagonal]),
         torch.cat([cols, diagonal]),
         torch.cat([vals * -gamma, torch.ones(S, dtype=mdp.dtype, device=mdp.device)]),
@@ -56,22 +62,21 @@ def _policy_system(mdp: TabularMDP, policy: Tensor) -> Tensor:
     )
 
 
-def factorize_policy(mdp: TabularMDP, policy: Tensor, backend: str = "auto") -> Factorization:
-    r"""Factor ``I − γT^π`` for exact evaluation and adjoint solves (SPEC §1, §3).
+def factorize_policy(mdp: TabularMDP, policy: Tensor, backend: str = "auto", *, validate: bool = True) -> Factorization:
+    r"""Factor ``I − γT^π`` for exact evaluation and adjoint solves.
 
     Args:
         mdp: The MDP.
         policy: Deterministic ``(S,)`` or stochastic ``(S, A)`` policy.
         backend: See :func:`torch_mapirl.mdp.linalg.factorize`.
+        validate: Check ``policy`` first; solvers that validated it already pass ``False``
+            (deterministic policies must then be int64 on the MDP's device).
 
     Returns:
         A :class:`~torch_mapirl.mdp.linalg.Factorization` that can be cached and reused.
     """
-    policy, _ = check_policy(mdp, policy)
-    return _factorize_policy(mdp, policy, backend)
-
-
-def _factorize_policy(mdp: TabularMDP, policy: Tensor, backend: str) -> Factorization:
+    if validate:
+        policy, _ = check_policy(mdp, policy)
     if not mdp.is_sparse:
         system = _policy_system(mdp, policy)
         return DenseLU(system) if backend in ("auto", "dense") else factorize(system, backend)
@@ -82,7 +87,7 @@ def _factorize_policy(mdp: TabularMDP, policy: Tensor, backend: str) -> Factoriz
             permuted_rows, order, position = plan
             S = mdp.num_states
             rows = policy[order] * S + torch.arange(S, device=mdp.device)
-            inner = SparseLU(_sparse.gather_rows_csr(permuted_rows, rows), ordering="natural")
+            inner = SparseLU(csr.gather_rows_csr(permuted_rows, rows), ordering="natural")
             return PermutedFactorization(inner, order, position)
     return factorize(_policy_system(mdp, policy), backend)
 
@@ -106,11 +111,9 @@ def _shared_ordering(mdp: TabularMDP) -> tuple[Tensor, Tensor, Tensor] | None:
         order = torch.argsort(permutation)
         position = torch.argsort(order)
         # Row a·S + i of the permuted rows is system row a·S + order[i], columns relabelled.
-        source = _sparse.gather_rows_csr(
-            mdp.system_rows, (torch.arange(A)[:, None] * S + order).reshape(-1)
-        )
-        permuted = _sparse.csr_from_coo(
-            _sparse.row_indices(source),
+        source = csr.gather_rows_csr(mdp.system_rows, (torch.arange(A)[:, None] * S + order).reshape(-1))
+        permuted = csr.csr_from_coo(
+            csr.row_indices(source),
             position[source.col_indices().to(torch.int64)],
             source.values(),
             (A * S, S),

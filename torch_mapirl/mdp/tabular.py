@@ -12,17 +12,9 @@ import torch
 from torch import Tensor
 
 from torch_mapirl.errors import MDPTypeError, MDPValidationError
-from torch_mapirl.mdp import _sparse
-from torch_mapirl.mdp.validation import (
-    as_tensor,
-    check_discount,
-    check_finite_nonnegative,
-    check_float_dtype,
-    check_initial,
-    check_row_sums,
-    first_true,
-    format_index,
-)
+from torch_mapirl.mdp import csr
+from torch_mapirl.mdp.components import move_tensor, validated_features, validated_transition_matrix
+from torch_mapirl.mdp.validation import check_discount, check_initial
 
 __all__ = ["TabularMDP"]
 
@@ -59,7 +51,7 @@ class TabularMDP:
     cache: dict
 
     def __init__(self, transitions, discount, initial=None, features=None) -> None:
-        matrix, num_states, num_actions = _validated_transition_matrix(transitions)
+        matrix, num_states, num_actions = validated_transition_matrix(transitions)
         self._matrix = matrix
         self._matrix_t: Tensor | None = None
         self._system_rows: Tensor | None = None
@@ -68,7 +60,7 @@ class TabularMDP:
         self.num_actions = num_actions
         self.discount = check_discount(discount)
         self.initial = check_initial(initial, num_states, matrix.dtype, matrix.device)
-        self._features, self._feature_kind = _validated_features(
+        self._features, self._feature_kind = validated_features(
             features, num_states, num_actions, matrix.dtype, matrix.device
         )
 
@@ -87,12 +79,69 @@ class TabularMDP:
         if dtype is not None and dtype not in (torch.float32, torch.float64):
             raise MDPTypeError(f"dtype must be torch.float32 or torch.float64; got {dtype}")
         return TabularMDP._from_parts(
-            _move(self._matrix, device, dtype),
+            move_tensor(self._matrix, device, dtype),
             self.num_states,
             self.num_actions,
             self.discount,
             self.initial.to(device=device, dtype=dtype),
-            None if self._features is None else _move(self._features, device, dtype),
+            None if self._features is None else move_tensor(self._features, device, dtype),
+            self._feature_kind,
+        )
+
+    def moved_by(self, fn) -> TabularMDP:
+        """The MDP moved the way ``fn`` moves a floating tensor, or ``self`` when nothing changes.
+
+        ``fn`` is the function :meth:`torch.nn.Module._apply` applies to parameters and buffers
+        (from ``.to()``, ``.cuda()``, ``.double()`` …); modules that hold an MDP call this so
+        that moving the module moves its MDP too.
+
+        Args:
+            fn: A tensor-to-tensor function.
+
+        Returns:
+            A :class:`TabularMDP` on ``fn``'s device and in its floating dtype.
+
+        Raises:
+            MDPTypeError: ``fn`` asks for a dtype other than float32 or float64.
+        """
+        device, dtype = self.move_target(fn)
+        if dtype == self.dtype and device == self.device:
+            return self
+        return self.to(device=device, dtype=dtype)
+
+    def move_target(self, fn) -> tuple[torch.device, torch.dtype]:
+        """Where ``fn`` would move this MDP, checked without copying anything.
+
+        Args:
+            fn: A tensor-to-tensor function, as in :meth:`moved_by`.
+
+        Returns:
+            The target device and dtype.
+
+        Raises:
+            MDPTypeError: The target dtype is neither float32 nor float64.
+        """
+        probe = fn(torch.zeros((), dtype=self.dtype, device=self.device))
+        if probe.dtype not in (torch.float32, torch.float64):
+            raise MDPTypeError(f"dtype must be torch.float32 or torch.float64; got {probe.dtype}")
+        return probe.device, probe.dtype
+
+    def with_discount(self, discount: float) -> TabularMDP:
+        """The same MDP (sharing its tensors) under another discount factor.
+
+        Args:
+            discount: The new γ in [0, 1).
+
+        Returns:
+            A new :class:`TabularMDP`; derived data (transposes, orderings) is recomputed lazily.
+        """
+        return TabularMDP._from_parts(
+            self._matrix,
+            self.num_states,
+            self.num_actions,
+            check_discount(discount),
+            self.initial,
+            self._features,
             self._feature_kind,
         )
 
@@ -134,7 +183,7 @@ class TabularMDP:
     def transition_matrix_t(self) -> Tensor:
         """``Tᵀ`` of shape ``(S, S·A)``, computed once and kept (used by forward passes)."""
         if self._matrix_t is None:
-            self._matrix_t = _sparse.transpose(self._matrix) if self.is_sparse else self._matrix.t()
+            self._matrix_t = csr.transpose(self._matrix) if self.is_sparse else self._matrix.t()
         return self._matrix_t
 
     @property
@@ -148,9 +197,9 @@ class TabularMDP:
             if not self.is_sparse:
                 raise MDPValidationError("system_rows is kept for sparse MDPs only")
             S, A = self.num_states, self.num_actions
-            rows = _sparse.row_indices(self._matrix)
+            rows = csr.row_indices(self._matrix)
             every_row = torch.arange(A * S, device=self.device)
-            self._system_rows = _sparse.csr_from_coo(
+            self._system_rows = csr.csr_from_coo(
                 torch.cat([rows, every_row]),
                 torch.cat([self._matrix.col_indices().to(torch.int64), every_row % S]),
                 torch.cat([self._matrix.values() * -self.discount, torch.ones_like(every_row, dtype=self.dtype)]),
@@ -160,8 +209,11 @@ class TabularMDP:
 
     @property
     def features(self) -> Tensor | None:
-        """Reward features: ``(S, K)``; ``(S, A, K)`` dense; or ``(S·A, K)`` action-major CSR
-        for sparse state-action features. ``None`` when the MDP has none."""
+        """Reward features, or ``None`` when the MDP has none.
+
+        Shapes: ``(S, K)``; ``(S, A, K)`` dense; or ``(S·A, K)`` action-major CSR for sparse
+        state-action features.
+        """
         return self._features
 
     @property
@@ -210,7 +262,7 @@ class TabularMDP:
         """
         S, A = self.num_states, self.num_actions
         if self.is_sparse:
-            return _sparse.csr_from_coo(*self.policy_entries(policy), (S, S))
+            return csr.csr_from_coo(*self.policy_entries(policy), (S, S))
         if policy.dtype in (torch.int32, torch.int64):
             return self._matrix[policy.to(torch.int64) * S + torch.arange(S, device=self.device)]
         weight = policy.to(self.dtype).t().reshape(A * S)
@@ -229,9 +281,9 @@ class TabularMDP:
         S, A = self.num_states, self.num_actions
         if policy.dtype in (torch.int32, torch.int64):
             picked = policy.to(torch.int64) * S + torch.arange(S, device=self.device)
-            return _sparse.gather_rows(self._matrix, picked)
+            return csr.gather_rows(self._matrix, picked)
         weight = policy.to(self.dtype).t().reshape(A * S)  # action-major, like the matrix rows
-        row_of_entry = _sparse.row_indices(self._matrix)
+        row_of_entry = csr.row_indices(self._matrix)
         return (
             row_of_entry % S,
             self._matrix.col_indices().to(torch.int64),
@@ -244,9 +296,7 @@ class TabularMDP:
             raise MDPValidationError("linear_reward needs features, but this MDP has none")
         K = self.num_features
         if weight.shape[-1:] != (K,):
-            raise MDPValidationError(
-                f"weight must have shape (..., {K}) to match features; got {tuple(weight.shape)}"
-            )
+            raise MDPValidationError(f"weight must have shape (..., {K}) to match features; got {tuple(weight.shape)}")
         S, A = self.num_states, self.num_actions
         batch = weight.shape[:-1]
         columns = weight.reshape(-1, K).t().to(self.dtype)
@@ -257,8 +307,11 @@ class TabularMDP:
         return (self._features.reshape(S * A, K) @ columns).t().reshape(*batch, S, A)
 
     def feature_expectations(self, occupancy: Tensor) -> Tensor:
-        r"""``Φᵀ ρ``: features weighted by an occupancy ``(..., S, A)`` (or a state measure ``(..., S)``
-        for state features); returns ``(..., K)``. This is ``V_i^π = ρ^{πT} Φ e_i`` (SPEC §1)."""
+        r"""``Φᵀ ρ``: features weighted by an occupancy; returns ``(..., K)``.
+
+        The occupancy is ``(..., S, A)`` (or a state measure ``(..., S)`` for state features).
+        This is ``V_i^π = ρ^{πT} Φ e_i`` (SPEC §1).
+        """
         if self._features is None:
             raise MDPValidationError("feature_expectations needs features, but this MDP has none")
         S, A, K = self.num_states, self.num_actions, self.num_features
@@ -274,8 +327,7 @@ class TabularMDP:
             return (self._features.t() @ occupancy.reshape(-1, S).t()).t().reshape(*batch, K)
         if occupancy.shape[-2:] != (S, A):
             raise MDPValidationError(
-                f"occupancy must have shape (..., {S}, {A}) for state-action features; "
-                f"got {tuple(occupancy.shape)}"
+                f"occupancy must have shape (..., {S}, {A}) for state-action features; got {tuple(occupancy.shape)}"
             )
         batch = occupancy.shape[:-2]
         if self._features.layout == torch.sparse_csr:  # (A·S, K) action-major
@@ -283,124 +335,3 @@ class TabularMDP:
             return (self._features.t() @ flat.t()).t().reshape(*batch, K)
         flat = occupancy.reshape(-1, S * A)
         return (flat @ self._features.reshape(S * A, K)).reshape(*batch, K)
-
-
-# ---------------------------------------------------------------------- validation helpers
-def _move(tensor: Tensor, device, dtype) -> Tensor:
-    if tensor.layout == torch.sparse_csr:
-        return _sparse.to_device(tensor, device, dtype)
-    return tensor.to(device=device, dtype=dtype)
-
-
-def _validated_transition_matrix(transitions) -> tuple[Tensor, int, int]:
-    """Check the transitions and return the action-major ``(S·A, S)`` matrix, S and A."""
-    transitions = as_tensor(transitions, "transitions")
-    check_float_dtype(transitions, "transitions")
-    if transitions.layout == torch.sparse_csr:
-        return _validated_csr(transitions)
-    if transitions.dim() != 3:
-        raise MDPValidationError(
-            "transitions must be 3-D (S, A, S), or a CSR matrix (S*A, S); "
-            f"got shape {tuple(transitions.shape)}"
-        )
-    S, A, S2 = transitions.shape
-    if S == 0 or A == 0 or S2 == 0:
-        raise MDPValidationError(f"transitions must be non-empty; got shape {tuple(transitions.shape)}")
-    if S != S2:
-        raise MDPValidationError(
-            "transitions must have shape (S, A, S) with equal first and last dims; "
-            f"got {tuple(transitions.shape)}"
-        )
-    if transitions.layout == torch.sparse_coo:
-        coo = transitions.coalesce()
-        s, a, s_next = coo.indices()
-        values = coo.values()
-        check_finite_nonnegative(values, "transitions", lambda i: (s[i[0]], a[i[0]], s_next[i[0]]))
-        matrix = _sparse.csr_from_coo(a * S + s, s_next, values, (A * S, S))
-        _check_sparse_row_sums(matrix, S, A)
-        return matrix, S, A
-    check_finite_nonnegative(transitions, "transitions", lambda index: index)
-    check_row_sums(transitions.sum(-1), "transitions", ", :")
-    return transitions.transpose(0, 1).reshape(A * S, S).contiguous(), S, A
-
-
-def _validated_csr(matrix: Tensor) -> tuple[Tensor, int, int]:
-    rows, S = matrix.shape
-    if rows == 0 or S == 0 or rows % S != 0:
-        raise MDPValidationError(
-            "a CSR transitions matrix must have shape (S*A, S) with S*A a positive multiple of S; "
-            f"got {tuple(matrix.shape)}"
-        )
-    A = rows // S
-    crow = matrix.crow_indices().to(torch.int64)
-    col = matrix.col_indices().to(torch.int64)
-    if crow.numel() != rows + 1 or int(crow[0]) != 0 or int(crow[-1]) != col.numel():
-        raise MDPValidationError("transitions CSR crow_indices are malformed")
-    bad = first_true(crow[1:] < crow[:-1])
-    if bad is not None:
-        raise MDPValidationError(f"transitions CSR crow_indices decrease at row {bad[0]}")
-    bad = first_true((col < 0) | (col >= S))
-    row_of = _sparse.row_indices(matrix)
-    if bad is not None:
-        r = int(row_of[bad[0]])
-        raise MDPValidationError(
-            f"transitions[{r % S}, {r // S}, :] has next-state index {int(col[bad[0]])} "
-            f"outside [0, {S})"
-        )
-    check_finite_nonnegative(
-        matrix.values(),
-        "transitions",
-        lambda i: (int(row_of[i[0]]) % S, int(row_of[i[0]]) // S, int(col[i[0]])),
-    )
-    dtype = _sparse.index_dtype(rows, S, col.numel())
-    clean = _sparse.csr(crow.to(dtype), col.to(dtype), matrix.values(), (rows, S))
-    _check_sparse_row_sums(clean, S, A)
-    return clean, S, A
-
-
-def _check_sparse_row_sums(matrix: Tensor, S: int, A: int) -> None:
-    sums = torch.zeros(A * S, dtype=matrix.dtype, device=matrix.device)
-    sums.index_add_(0, _sparse.row_indices(matrix), matrix.values())
-    check_row_sums(sums.view(A, S).t(), "transitions", ", :")
-
-
-def _validated_features(features, S: int, A: int, dtype, device) -> tuple[Tensor | None, str | None]:
-    if features is None:
-        return None, None
-    features = as_tensor(features, "features").to(device=device)
-    if features.is_complex() or not (features.is_floating_point() or features.dtype in (
-        torch.bool, torch.uint8, torch.int8, torch.int16, torch.int32, torch.int64
-    )):
-        raise MDPTypeError(f"features must be a real tensor; got {features.dtype}")
-    shape = tuple(features.shape)
-    expected = f"(S, K) = ({S}, K) or (S, A, K) = ({S}, {A}, K)"
-    if len(shape) not in (2, 3) or shape[0] != S or (len(shape) == 3 and shape[1] != A):
-        raise MDPValidationError(f"features must have shape {expected}; got {shape}")
-    if shape[-1] == 0:
-        raise MDPValidationError(f"features must have at least one column (K >= 1); got {shape}")
-    kind = "state" if len(shape) == 2 else "state_action"
-    if features.layout == torch.strided:
-        features = features.to(dtype)
-        bad = first_true(~torch.isfinite(features))
-        if bad is not None:
-            raise MDPValidationError(
-                f"features{format_index(bad)} = {features[bad].item()} is not finite"
-            )
-        return features, kind
-    if features.layout == torch.sparse_csr:
-        if kind != "state":
-            raise MDPValidationError("CSR features must be 2-D (S, K); use COO for (S, A, K)")
-        features = features.to_sparse_coo()
-    if features.layout != torch.sparse_coo:
-        raise MDPTypeError(f"features layout {features.layout} is not supported; use dense, COO or CSR")
-    coo = features.coalesce()
-    values, index = coo.values().to(dtype), coo.indices()
-    bad = first_true(~torch.isfinite(values))
-    if bad is not None:
-        raise MDPValidationError(
-            f"features{format_index(index[:, bad[0]])} = {values[bad].item()} is not finite"
-        )
-    if kind == "state":
-        return _sparse.csr_from_coo(index[0], index[1], values, (S, shape[1])), kind
-    rows = index[1] * S + index[0]
-    return _sparse.csr_from_coo(rows, index[2], values, (A * S, shape[2])), kind

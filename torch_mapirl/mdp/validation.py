@@ -39,9 +39,7 @@ def as_tensor(value, name: str) -> Tensor:
 def check_float_dtype(tensor: Tensor, name: str) -> None:
     """Raise unless ``tensor`` is float32 or float64."""
     if tensor.dtype not in SUPPORTED_DTYPES:
-        raise MDPTypeError(
-            f"{name} must be a floating tensor (float32 or float64); got {tensor.dtype}"
-        )
+        raise MDPTypeError(f"{name} must be a floating tensor (float32 or float64); got {tensor.dtype}")
 
 
 def format_index(index) -> str:
@@ -65,14 +63,11 @@ def check_finite_nonnegative(values: Tensor, name: str, index_of) -> None:
     """
     bad = first_true(~torch.isfinite(values))
     if bad is not None:
-        raise MDPValidationError(
-            f"{name}{format_index(index_of(bad))} = {values[bad].item()} is not finite"
-        )
+        raise MDPValidationError(f"{name}{format_index(index_of(bad))} = {values[bad].item()} is not finite")
     bad = first_true(values < 0)
     if bad is not None:
         raise MDPValidationError(
-            f"{name}{format_index(index_of(bad))} = {values[bad].item():.6g} is negative; "
-            "probabilities must be >= 0"
+            f"{name}{format_index(index_of(bad))} = {values[bad].item():.6g} is negative; probabilities must be >= 0"
         )
 
 
@@ -91,9 +86,7 @@ def check_discount(discount) -> float:
     """Return the discount as a float in [0, 1) or raise."""
     if isinstance(discount, Tensor):
         if discount.numel() != 1:
-            raise MDPValidationError(
-                f"discount must be a scalar; got a tensor of shape {tuple(discount.shape)}"
-            )
+            raise MDPValidationError(f"discount must be a scalar; got a tensor of shape {tuple(discount.shape)}")
         discount = discount.item()
     if isinstance(discount, bool) or not isinstance(discount, numbers.Real):
         raise MDPTypeError(f"discount must be a real number; got {type(discount).__name__}")

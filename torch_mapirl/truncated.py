@@ -58,7 +58,10 @@ def sample_truncated_normal(
         raise ArgumentError(f"scale must be > 0; got min {scale.min().item()}")
     if bool((low >= high).any()):
         raise ArgumentError("low must be < high in every coordinate")
-    normal = lambda: loc + scale * torch.randn(shape, generator=generator, dtype=dtype, device=device)
+
+    def normal() -> Tensor:
+        return loc + scale * torch.randn(shape, generator=generator, dtype=dtype, device=device)
+
     return truncate(normal, low, high, mode=mode, max_rounds=max_rounds)
 
 

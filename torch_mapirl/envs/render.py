@@ -26,4 +26,4 @@ def reward_colors(values: np.ndarray) -> np.ndarray:
 def draw_agent(image: np.ndarray, top: int, left: int, cell: int) -> None:
     """Fill the middle half of a cell with the agent colour."""
     inset = max(1, cell // 4)
-    image[top + inset:top + cell - inset, left + inset:left + cell - inset] = AGENT
+    image[top + inset : top + cell - inset, left + inset : left + cell - inset] = AGENT

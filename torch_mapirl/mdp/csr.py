@@ -63,9 +63,7 @@ def row_indices(matrix: Tensor) -> Tensor:
 def transpose(matrix: Tensor) -> Tensor:
     """The transpose of a CSR matrix, as a CSR matrix."""
     nrows, ncols = matrix.shape
-    return csr_from_coo(
-        matrix.col_indices(), row_indices(matrix), matrix.values(), (ncols, nrows)
-    )
+    return csr_from_coo(matrix.col_indices(), row_indices(matrix), matrix.values(), (ncols, nrows))
 
 
 def gather_rows(matrix: Tensor, rows: Tensor) -> tuple[Tensor, Tensor, Tensor]:

@@ -1,13 +1,17 @@
-"""Shape checks shared by the solvers, occupancy measures and metrics."""
+"""Shape checks shared by the solvers, occupancy measures, likelihoods and metrics."""
 
 from __future__ import annotations
+
+from dataclasses import dataclass
 
 import torch
 from torch import Tensor
 
 from torch_mapirl.errors import ArgumentError, MDPTypeError, NonFiniteError
 
-# Relative tolerance for ties between actions and for the optimality-region test (SPEC §2):
+__all__ = ["CheckedReward", "check_reward", "check_policy", "tie_tolerance"]
+
+# Relative tolerance for ties between actions and for the optimality-region test:
 # differences below rel·max(1, |values|) are rounding, not preference.
 _TIE_RTOL = {torch.float64: 1e-9, torch.float32: 1e-4}
 
@@ -17,14 +21,58 @@ def tie_tolerance(dtype: torch.dtype) -> float:
     return _TIE_RTOL[dtype]
 
 
-def check_reward(mdp, reward: Tensor, name: str = "reward") -> tuple[Tensor, bool]:
+@dataclass(frozen=True)
+class CheckedReward:
+    """A validated reward on the MDP's device and dtype, with the layout it was read as.
+
+    Attributes:
+        tensor: ``(*batch, S)`` (state-only) or ``(*batch, S, A)``.
+        state_only: Whether the trailing axes are ``(S,)`` rather than ``(S, A)``.
+        batch: The leading batch shape (``()`` for a single reward).
+    """
+
+    tensor: Tensor
+    state_only: bool
+    batch: torch.Size
+
+    @property
+    def tail(self) -> torch.Size:
+        """The per-reward shape: ``(S,)`` or ``(S, A)``."""
+        return self.tensor.shape[len(self.batch) :]
+
+    def flat(self) -> Tensor:
+        """The rewards stacked as ``(b, S)`` or ``(b, S, A)`` with ``b = prod(batch)``."""
+        return self.tensor.reshape(-1, *self.tail)
+
+    def unbatched(self) -> list[CheckedReward]:
+        """One :class:`CheckedReward` per batch element, in row-major order."""
+        return [CheckedReward(r, self.state_only, torch.Size()) for r in self.flat()]
+
+    def state_action(self, num_actions: int) -> Tensor:
+        """The reward as ``(*batch, S, A)`` (a broadcast view for a state-only reward)."""
+        if not self.state_only:
+            return self.tensor
+        return self.tensor[..., None].expand(*self.tensor.shape, num_actions)
+
+
+def check_reward(mdp, reward: Tensor, name: str = "reward") -> CheckedReward:
     """Validate a reward ``(..., S)`` or ``(..., S, A)`` and cast it to the MDP's dtype.
 
     A trailing ``(S, A)`` is always read as a state-action reward, so with ``S == A`` a batch
     of state rewards must have a leading batch dim of size != S or be passed one at a time.
 
+    Args:
+        mdp: The MDP the reward belongs to.
+        reward: The reward tensor.
+        name: The argument's name, for messages.
+
     Returns:
-        The reward on the MDP's device and dtype, and whether it is state-only.
+        A :class:`CheckedReward` on the MDP's device and dtype.
+
+    Raises:
+        MDPTypeError: ``reward`` is not a floating tensor.
+        ArgumentError: Its shape fits neither layout.
+        NonFiniteError: An entry is NaN or infinite (the first one is named).
     """
     if not isinstance(reward, Tensor):
         raise MDPTypeError(f"{name} must be a torch.Tensor; got {type(reward).__name__}")
@@ -42,15 +90,25 @@ def check_reward(mdp, reward: Tensor, name: str = "reward") -> tuple[Tensor, boo
     if not bool(torch.isfinite(reward).all()):
         bad = tuple(int(i) for i in (~torch.isfinite(reward)).nonzero()[0])
         raise NonFiniteError(f"{name}{list(bad)} = {reward[bad].item()} is not finite")
-    return reward, state_only
+    batch = reward.shape[:-1] if state_only else reward.shape[:-2]
+    return CheckedReward(reward, state_only, batch)
 
 
 def check_policy(mdp, policy: Tensor, name: str = "policy") -> tuple[Tensor, bool]:
     """Validate a deterministic ``(..., S)`` or stochastic ``(..., S, A)`` policy.
 
+    Args:
+        mdp: The MDP the policy acts in.
+        policy: Integer actions ``(..., S)`` or probabilities ``(..., S, A)``.
+        name: The argument's name, for messages.
+
     Returns:
         The policy (int64 actions, or probabilities in the MDP's dtype) and whether it is
         deterministic.
+
+    Raises:
+        MDPTypeError: ``policy`` is neither an integer nor a floating tensor.
+        ArgumentError: Wrong shape, an action out of range, or rows that are not distributions.
     """
     if not isinstance(policy, Tensor):
         raise MDPTypeError(f"{name} must be a torch.Tensor; got {type(policy).__name__}")
@@ -63,9 +121,7 @@ def check_policy(mdp, policy: Tensor, name: str = "policy") -> tuple[Tensor, boo
         bad = ((policy < 0) | (policy >= A)).nonzero()
         if bad.shape[0]:
             index = tuple(int(i) for i in bad[0])
-            raise ArgumentError(
-                f"{name}{list(index)} = {int(policy[index])} is not an action in [0, {A})"
-            )
+            raise ArgumentError(f"{name}{list(index)} = {int(policy[index])} is not an action in [0, {A})")
         return policy, True
     if not policy.is_floating_point():
         raise MDPTypeError(f"{name} must hold integer actions or float probabilities; got {policy.dtype}")
@@ -82,7 +138,6 @@ def check_policy(mdp, policy: Tensor, name: str = "policy") -> tuple[Tensor, boo
         index = tuple(int(i) for i in bad[0])
         where = ", ".join(str(i) for i in index)
         raise ArgumentError(
-            f"{name}[{where}, :] sums to {policy.sum(-1)[index].item():.10g}, "
-            f"expected 1 (tolerance {tolerance:g})"
+            f"{name}[{where}, :] sums to {policy.sum(-1)[index].item():.10g}, expected 1 (tolerance {tolerance:g})"
         )
     return policy, False

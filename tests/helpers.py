@@ -1,0 +1,32 @@
+"""Test helpers shared across test modules: random valid MDPs (dense and sparse)."""
+
+from __future__ import annotations
+
+import torch
+
+import torch_mapirl as mi
+
+
+def random_transitions(num_states: int, num_actions: int, generator: torch.Generator, *, density: float = 1.0):
+    """Random (S, A, S) transitions; with density < 1 some entries are exactly zero."""
+    weights = torch.rand(num_states, num_actions, num_states, generator=generator)
+    if density < 1.0:
+        keep = torch.rand(num_states, num_actions, num_states, generator=generator) < density
+        keep[..., 0] |= ~keep.any(-1)  # every row keeps at least one successor
+        weights = weights * keep
+    return weights / weights.sum(-1, keepdim=True)
+
+
+def random_mdp(
+    num_states=6, num_actions=3, *, discount=0.9, generator=None, sparse=False, density=1.0, num_features=None
+):
+    """A random valid MDP; features (S, K) when num_features is given."""
+    generator = generator or torch.Generator().manual_seed(0)
+    transitions = random_transitions(num_states, num_actions, generator, density=density)
+    initial = torch.rand(num_states, generator=generator)
+    features = None
+    if num_features:
+        features = torch.rand(num_states, num_features, generator=generator)
+    if sparse:
+        transitions = transitions.to_sparse()
+    return mi.TabularMDP(transitions, discount, initial / initial.sum(), features)

@@ -1,0 +1,62 @@
+"""The on-disk format of demonstrations: one ``torch.save`` dict, readable with ``weights_only=True``.
+
+The dict holds ``format`` (``"torch_mapirl.Demonstrations"``), ``version`` (1) and the padded
+``states``, ``actions`` and ``lengths`` tensors on the CPU, exactly as the container stores them.
+"""
+
+from __future__ import annotations
+
+import os
+from typing import TYPE_CHECKING
+
+import torch
+from torch import Tensor
+
+from torch_mapirl.atomic import atomic_torch_save
+from torch_mapirl.errors import DemonstrationError
+
+if TYPE_CHECKING:
+    from torch_mapirl.data.types import Demonstrations
+
+__all__ = ["FORMAT", "VERSION", "save", "load_padded"]
+
+FORMAT = "torch_mapirl.Demonstrations"
+VERSION = 1
+
+
+def save(demonstrations: Demonstrations, path: str | os.PathLike) -> None:
+    """Write demonstrations to ``path`` atomically (temp file + rename).
+
+    Args:
+        demonstrations: The data to write.
+        path: Destination file.
+    """
+    payload = {
+        "format": FORMAT,
+        "version": VERSION,
+        "states": demonstrations.states.cpu(),
+        "actions": demonstrations.actions.cpu(),
+        "lengths": demonstrations.lengths.cpu(),
+    }
+    atomic_torch_save(payload, path)
+
+
+def load_padded(path: str | os.PathLike) -> tuple[Tensor, Tensor, Tensor]:
+    """Read the tensors written by :func:`save` (``torch.load(weights_only=True)``).
+
+    Args:
+        path: A file written by :func:`save`.
+
+    Returns:
+        ``(states, actions, lengths)``: the padded ``(M, H_max)`` tensors and the ``(M,)``
+        lengths, unvalidated; pass them to ``Demonstrations(states, actions, lengths=lengths)``.
+
+    Raises:
+        DemonstrationError: The file does not hold demonstrations or has another format version.
+    """
+    payload = torch.load(path, weights_only=True)
+    if not isinstance(payload, dict) or payload.get("format") != FORMAT:
+        raise DemonstrationError(f"{path} does not hold torch_mapirl demonstrations")
+    if payload.get("version") != VERSION:
+        raise DemonstrationError(f"{path} has format version {payload.get('version')}, expected {VERSION}")
+    return payload["states"], payload["actions"], payload["lengths"]

@@ -1,0 +1,92 @@
+r"""The parameters, box and optimizer of a :func:`~torch_mapirl.fit_map` fit.
+
+θ is the reward model's trainable parameters; with a box prior each parameter gets its slice of
+the box, and :func:`project` clamps θ into it (exact for a box).
+"""
+
+from __future__ import annotations
+
+import torch
+from torch import Tensor
+
+from torch_mapirl.errors import ArgumentError
+from torch_mapirl.posterior import LogPosterior
+
+__all__ = ["trainable_parameters", "parameter_bounds", "project", "make_optimizer"]
+
+
+def trainable_parameters(posterior: LogPosterior) -> list[Tensor]:
+    """The reward model's parameters that require a gradient, in ``parameters()`` order.
+
+    Args:
+        posterior: The posterior being fitted.
+
+    Returns:
+        The parameters θ is made of.
+    """
+    return [p for p in posterior.reward_model.parameters() if p.requires_grad]
+
+
+def parameter_bounds(posterior: LogPosterior, parameters: list[Tensor]) -> list[tuple[Tensor, Tensor]] | None:
+    """Per-parameter ``(low, high)`` slices of the prior's box.
+
+    Args:
+        posterior: The posterior being fitted.
+        parameters: Its trainable parameters.
+
+    Returns:
+        One ``(low, high)`` pair shaped like each parameter, or ``None`` without a box.
+    """
+    prior = posterior.prior
+    if prior is None or prior.bounds is None:
+        return None
+    total = sum(p.numel() for p in parameters)
+    low, high = (b.to(parameters[0].dtype).expand(total).reshape(-1) for b in prior.bounds)
+    out, offset = [], 0
+    for p in parameters:
+        n = p.numel()
+        out.append((low[offset : offset + n].reshape(p.shape), high[offset : offset + n].reshape(p.shape)))
+        offset += n
+    return out
+
+
+@torch.no_grad()
+def project(parameters: list[Tensor], bounds: list[tuple[Tensor, Tensor]] | None) -> None:
+    """Clamp every parameter into its box, in place (nothing without a box).
+
+    Args:
+        parameters: The trainable parameters.
+        bounds: Their ``(low, high)`` pairs, or ``None``.
+    """
+    if bounds is None:
+        return
+    for p, (low, high) in zip(parameters, bounds, strict=True):
+        p.copy_(torch.maximum(low, torch.minimum(high, p)))
+
+
+def make_optimizer(optimizer, parameters: list[Tensor]) -> torch.optim.Optimizer:
+    """Check a given optimizer, or call a factory with the parameters.
+
+    Args:
+        optimizer: A ``torch.optim.Optimizer`` over exactly ``parameters``, or a factory (an
+            optimizer class, a ``functools.partial``) called with them.
+        parameters: The trainable parameters.
+
+    Returns:
+        The optimizer.
+
+    Raises:
+        ArgumentError: The optimizer holds other parameters, the factory returned no optimizer,
+            or ``optimizer`` is neither.
+    """
+    if isinstance(optimizer, torch.optim.Optimizer):
+        given = {id(p) for group in optimizer.param_groups for p in group["params"]}
+        if given != {id(p) for p in parameters}:
+            raise ArgumentError("optimizer must hold exactly the reward model's trainable parameters")
+        return optimizer
+    if callable(optimizer):
+        made = optimizer(parameters)
+        if not isinstance(made, torch.optim.Optimizer):
+            raise ArgumentError(f"optimizer factory returned {type(made).__name__}, not a torch Optimizer")
+        return made
+    raise ArgumentError(f"optimizer must be a torch Optimizer, a factory or None; got {type(optimizer).__name__}")

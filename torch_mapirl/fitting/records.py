@@ -1,0 +1,103 @@
+r"""The records of a MAP fit: why it stopped, what callbacks see after each step, and the outcome.
+
+:func:`~torch_mapirl.fit_map` returns a :class:`MAPResult` whose ``status`` is a
+:class:`MAPStatus`; its callbacks and stopping criteria receive a :class:`StepInfo` for the
+starting point and for the point after every step. ``torch_mapirl.map`` re-exports all three.
+"""
+
+from __future__ import annotations
+
+import enum
+from dataclasses import dataclass, field
+
+from torch import Tensor
+
+from torch_mapirl.posterior import LogPosterior
+from torch_mapirl.solve import CacheInfo
+
+__all__ = ["MAPStatus", "StepInfo", "MAPResult"]
+
+
+class MAPStatus(str, enum.Enum):
+    """Why a fit stopped.
+
+    Attributes:
+        CONVERGED_RTOL: The relative change of the objective fell to ``rtol``.
+        CONVERGED_GTOL: The projected-gradient norm fell to ``gtol``.
+        MAX_STEPS: The step limit was reached.
+        STOPPED_BY_CALLBACK: A callback returned ``True``.
+        STOPPED_BY_CRITERION: A user stopping criterion returned ``True``.
+        TIMEOUT: The fit ran out of its ``timeout_sec`` seconds.
+    """
+
+    CONVERGED_RTOL = "converged_rtol"
+    CONVERGED_GTOL = "converged_gtol"
+    MAX_STEPS = "max_steps"
+    STOPPED_BY_CALLBACK = "stopped_by_callback"
+    STOPPED_BY_CRITERION = "stopped_by_criterion"
+    TIMEOUT = "timeout"
+
+
+@dataclass(frozen=True)
+class StepInfo:
+    """What a callback or stopping criterion sees after each step (step 0 is the starting point).
+
+    Attributes:
+        step: Steps taken so far.
+        log_posterior: Objective at the current θ.
+        log_likelihood: Its likelihood term.
+        log_prior: Its prior term.
+        grad_norm: Norm of the projected gradient of the log posterior.
+        posterior: The :class:`LogPosterior` being fitted, live. Callbacks run under
+            ``torch.no_grad()`` and must not change θ: :func:`~torch_mapirl.fit_map` raises an
+            :class:`~torch_mapirl.errors.ArgumentError` naming the callback if one does.
+        elapsed: Seconds of fitting so far (across resumes).
+        theta: A detached copy of θ at this step (the reward model's trainable parameters,
+            flattened); a callback may keep or change it freely.
+    """
+
+    step: int
+    log_posterior: float
+    log_likelihood: float
+    log_prior: float
+    grad_norm: float
+    posterior: LogPosterior
+    elapsed: float
+    theta: Tensor
+
+    @property
+    def cache_info(self) -> CacheInfo | None:
+        """Region-cache counters of the likelihood, if it uses ``Q*``.
+
+        Returns:
+            The likelihood's :class:`~torch_mapirl.CacheInfo`, or ``None``.
+        """
+        return self.posterior.likelihood.cache_info()
+
+
+@dataclass
+class MAPResult:
+    """The outcome of :func:`~torch_mapirl.fit_map`.
+
+    Attributes:
+        weight: θ at the end (the reward model's parameters, flattened; ``w`` for a
+            :class:`~torch_mapirl.LinearReward`).
+        log_posterior: Final objective.
+        log_likelihood: Its likelihood term.
+        log_prior: Its prior term.
+        steps: Optimizer steps taken.
+        status: Why it stopped.
+        runtime: Seconds spent fitting (across resumes).
+        solver: Region-cache counters at the end (``None`` if the likelihood needs no ``Q*``).
+        history: Log posterior after every step, starting with the initial point.
+    """
+
+    weight: Tensor
+    log_posterior: float
+    log_likelihood: float
+    log_prior: float
+    steps: int
+    status: MAPStatus
+    runtime: float
+    solver: CacheInfo | None
+    history: list[float] = field(default_factory=list)

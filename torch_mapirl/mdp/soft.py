@@ -1,0 +1,213 @@
+r"""Soft (maximum-entropy) Bellman backups ``Q = R + γTV``, ``V = τ·logsumexp_a(Q/τ)``.
+
+The finite horizon runs ``H`` backward steps from ``V_H = 0``; the infinite horizon finds the
+soft fixed point by plain sweeps or by Newton's method, which here is exactly soft policy
+iteration (evaluate the softmax policy, entropy included, with one linear solve; improve).
+"""
+
+from __future__ import annotations
+
+import warnings
+from dataclasses import dataclass
+
+import torch
+from torch import Tensor
+
+from torch_mapirl.arguments import check_int
+from torch_mapirl.errors import ArgumentError, ConvergenceWarning
+from torch_mapirl.mdp.checks import CheckedReward, check_reward
+from torch_mapirl.mdp.columns import reward_columns
+from torch_mapirl.mdp.results import SoftSolveResult
+from torch_mapirl.mdp.systems import factorize_policy
+from torch_mapirl.mdp.tabular import TabularMDP
+from torch_mapirl.mdp.value_iteration import SWEEP_RTOL
+
+__all__ = ["soft_value_iteration", "soft_backups"]
+
+_METHODS = ("newton", "iteration")
+
+
+@dataclass(frozen=True)
+class _SoftProblem:
+    """One infinite-horizon soft Bellman problem: the MDP, the reward and the backup's constants."""
+
+    mdp: TabularMDP
+    reward: CheckedReward
+    temperature: float
+    gamma: float
+    rtol: float
+
+    def backup(self, values: Tensor) -> tuple[Tensor, Tensor]:
+        """``(Q, V)`` of one soft backup of ``values``."""
+        reward = self.reward.tensor
+        q = self.mdp.expected_next(values).mul_(self.gamma)
+        q = q.add_(reward[..., None] if self.reward.state_only else reward)
+        return q, self.temperature * torch.logsumexp(q / self.temperature, dim=-1)
+
+    def result(self, q: Tensor, values: Tensor, iterations: int, converged: bool) -> SoftSolveResult:
+        """Package ``(Q, V)`` with the soft-optimal log-policy."""
+        return SoftSolveResult(q, values, (q - values[..., None]) / self.temperature, iterations, converged)
+
+
+def soft_value_iteration(
+    mdp: TabularMDP,
+    reward: Tensor,
+    *,
+    horizon: int | None = None,
+    temperature: float = 1.0,
+    discount: float | None = None,
+    method: str = "newton",
+    rtol: float | None = None,
+    max_iterations: int | None = None,
+    backend: str = "auto",
+) -> SoftSolveResult:
+    r"""Soft Bellman backups ``Q = R + γTV``, ``V = τ·logsumexp_a(Q/τ)``.
+
+    Finite horizon ``H``: ``H`` backward steps from ``V_H = 0``, returning every ``Q_t``.
+    Infinite horizon: the soft Bellman fixed point, either by plain sweeps
+    (``method="iteration"``) or by Newton's method (``method="newton"``, the default), which
+    here is exactly soft policy iteration — evaluate the softmax policy with one linear solve
+    including its entropy, then improve — and converges in a handful of steps at γ = 0.99
+    where sweeps need thousands.
+
+    Args:
+        mdp: The MDP.
+        reward: ``(..., S)`` or ``(..., S, A)``.
+        horizon: Number of decision steps, or ``None`` for the discounted infinite horizon.
+        temperature: τ > 0.
+        discount: Override of γ; for a finite horizon γ = 1 is allowed (Ziebart's variant).
+        method: ``"newton"`` or ``"iteration"`` (infinite horizon only).
+        rtol: Relative stopping tolerance of the infinite-horizon residual ``‖B(V) − V‖∞``.
+        max_iterations: Cap (default 100 Newton steps or 100 000 sweeps).
+        backend: Linear-solve backend for Newton steps.
+
+    Returns:
+        A :class:`SoftSolveResult`.
+
+    Raises:
+        ArgumentError: A non-positive temperature or horizon, a discount outside its range, or
+            an unknown method.
+    """
+    checked = check_reward(mdp, reward)
+    if not temperature > 0:
+        raise ArgumentError(f"temperature must be > 0; got {temperature}")
+    gamma = mdp.discount if discount is None else float(discount)
+    check_int(horizon, "horizon", allow_none=True)
+    if horizon is not None:
+        if not 0.0 <= gamma <= 1.0:
+            raise ArgumentError(f"discount must lie in [0, 1] for a finite horizon; got {gamma}")
+        return _soft_finite(mdp, checked, horizon, temperature, gamma)
+    if not 0.0 <= gamma < 1.0:
+        raise ArgumentError(f"discount must lie in [0, 1) for the infinite horizon; got {gamma}")
+    if method not in _METHODS:
+        raise ArgumentError(f"method must be 'newton' or 'iteration'; got {method!r}")
+    problem = _SoftProblem(mdp, checked, temperature, gamma, SWEEP_RTOL[mdp.dtype] if rtol is None else rtol)
+    if method == "iteration":
+        result = _soft_sweeps(problem, max_iterations or 100_000)
+    else:
+        result = _soft_newton(problem, max_iterations or 100, backend)
+    if not result.converged:
+        warnings.warn(
+            f"soft value iteration ({method}) reached max_iterations={result.iterations} before rtol={problem.rtol:g}",
+            ConvergenceWarning,
+            stacklevel=2,
+        )
+    return result
+
+
+def soft_backups(
+    mdp: TabularMDP, reward_cols: Tensor, horizon: int, temperature: float = 1.0, gamma: float | None = None
+) -> tuple[Tensor, Tensor]:
+    """``horizon`` soft backups from ``V_H = 0`` in the action-major layout.
+
+    One mat-vec (or mat-mat for several rewards) and one log-sum-exp over the leading action
+    axis per step; contiguous reductions over a leading axis of size A are ~1.5× faster than
+    over a trailing one.
+
+    Args:
+        mdp: The MDP.
+        reward_cols: ``(S·A, b)`` from :func:`~torch_mapirl.mdp.columns.reward_columns`.
+        horizon: H ≥ 1.
+        temperature: τ.
+        gamma: Discount (the MDP's by default).
+
+    Returns:
+        ``q`` of shape ``(H, A, S, b)`` and ``values`` of shape ``(H, S, b)``, time-ordered ``t = 0..H−1``.
+    """
+    S, A = mdp.num_states, mdp.num_actions
+    gamma = mdp.discount if gamma is None else gamma
+    single = reward_cols.shape[1] == 1
+    matrix = mdp.transition_matrix
+    if single and temperature == 1.0:
+        # one reward: write every step into preallocated rows (no per-step lists or stacking)
+        q = torch.empty(horizon, A * S, dtype=mdp.dtype, device=mdp.device)
+        values = torch.zeros(horizon + 1, S, dtype=mdp.dtype, device=mdp.device)
+        reward = reward_cols[:, 0]
+        for t in range(horizon - 1, -1, -1):
+            torch.addmv(reward, matrix, values[t + 1], alpha=gamma, out=q[t])
+            torch.logsumexp(q[t].view(A, S), 0, out=values[t])
+        return q.view(horizon, A, S, 1), values[:horizon, :, None]
+    values = torch.zeros(S, reward_cols.shape[1], dtype=mdp.dtype, device=mdp.device)
+    qs, vs = [], []
+    for _ in range(horizon):
+        if single:
+            q = torch.addmv(reward_cols[:, 0], matrix, values[:, 0], alpha=gamma).view(A, S, 1)
+        else:
+            q = torch.addmm(reward_cols, matrix, values, alpha=gamma).view(A, S, -1)
+        values = torch.logsumexp(q, 0) if temperature == 1.0 else temperature * torch.logsumexp(q / temperature, 0)
+        qs.append(q)
+        vs.append(values)
+    return torch.stack(qs[::-1]), torch.stack(vs[::-1])
+
+
+def _soft_finite(mdp: TabularMDP, reward: CheckedReward, horizon: int, temperature: float, gamma: float):
+    S, A = mdp.num_states, mdp.num_actions
+    q, v = soft_backups(mdp, reward_columns(mdp, reward), horizon, temperature, gamma)
+    q = q.permute(3, 0, 2, 1).reshape(*reward.batch, horizon, S, A)
+    v = v.permute(2, 0, 1).reshape(*reward.batch, horizon, S)
+    return SoftSolveResult(q, v, (q - v[..., None]) / temperature, horizon, True)
+
+
+def _soft_sweeps(problem: _SoftProblem, max_iterations: int) -> SoftSolveResult:
+    mdp = problem.mdp
+    values = torch.zeros(*problem.reward.batch, mdp.num_states, dtype=mdp.dtype, device=mdp.device)
+    converged, iteration = False, max_iterations
+    for sweep in range(1, max_iterations + 1):
+        _, updated = problem.backup(values)
+        change = (updated - values).abs().amax(-1)
+        values = updated
+        if bool((change <= problem.rtol * values.abs().amax(-1).clamp_min(1.0)).all()):
+            converged, iteration = True, sweep
+            break
+    q, values = problem.backup(values)
+    return problem.result(q, values, iteration, converged)
+
+
+def _soft_newton(problem: _SoftProblem, max_iterations: int, backend: str) -> SoftSolveResult:
+    mdp, reward = problem.mdp, problem.reward
+    singles = [
+        _SoftProblem(mdp, single, problem.temperature, problem.gamma, problem.rtol) for single in reward.unbatched()
+    ]
+    results = [_newton_single(single, max_iterations, backend) for single in singles]
+    S, A = mdp.num_states, mdp.num_actions
+    q = torch.stack([r.q for r in results]).reshape(*reward.batch, S, A)
+    values = torch.stack([r.values for r in results]).reshape(*reward.batch, S)
+    return problem.result(q, values, max(r.iterations for r in results), all(r.converged for r in results))
+
+
+def _newton_single(problem: _SoftProblem, max_iterations: int, backend: str) -> SoftSolveResult:
+    r"""Newton on ``V = B(V)``: ``V ← (I − γT^π)^{-1}(B(V) − γT^π V)`` with ``π = softmax(Q/τ)``."""
+    mdp = problem.mdp
+    sa_reward = problem.reward.state_action(mdp.num_actions)
+    values = torch.zeros(mdp.num_states, dtype=mdp.dtype, device=mdp.device)
+    system_mdp = mdp if problem.gamma == mdp.discount else mdp.with_discount(problem.gamma)
+    for iteration in range(1, max_iterations + 1):
+        q, backed_up = problem.backup(values)
+        if float((backed_up - values).abs().max()) <= problem.rtol * max(1.0, float(backed_up.abs().max())):
+            return problem.result(q, backed_up, iteration, True)
+        policy = torch.softmax(q / problem.temperature, dim=-1)
+        # B(V) − γT^πV = Σ_a π(a|s)(R(s,a) − τ log π(a|s)): reward plus entropy bonus of π.
+        rhs = backed_up - (policy * (q - sa_reward)).sum(-1)
+        values = factorize_policy(system_mdp, policy, backend, validate=False).solve(rhs)
+    q, backed_up = problem.backup(values)
+    return problem.result(q, backed_up, max_iterations, False)

@@ -1,0 +1,95 @@
+r"""Value iteration ``V ← max_a (R_a + γ T_a V)``, batched over rewards.
+
+Rewards are laid out as action-major columns (:mod:`torch_mapirl.mdp.columns`) so that one
+sparse matrix-matrix product backs up a whole batch per sweep.
+"""
+
+from __future__ import annotations
+
+import warnings
+
+import torch
+from torch import Tensor
+
+from torch_mapirl.errors import ConvergenceWarning
+from torch_mapirl.mdp.checks import check_reward
+from torch_mapirl.mdp.columns import reward_columns
+from torch_mapirl.mdp.evaluation import q_values
+from torch_mapirl.mdp.greedy import greedy_policy
+from torch_mapirl.mdp.results import SolveResult
+from torch_mapirl.mdp.tabular import TabularMDP
+
+__all__ = ["value_iteration", "SWEEP_RTOL"]
+
+#: Default convergence tolerance of value sweeps relative to ``max(1, ‖V‖∞)``: 1e-12 in float64;
+#: float32 rounding alone is ~1e-7 relative, so it gets 1e-6.
+SWEEP_RTOL = {torch.float64: 1e-12, torch.float32: 1e-6}
+
+# The convergence test costs as much as a sweep at small sizes, so it runs every few sweeps;
+# at most _CHECK_EVERY − 1 extra sweeps are done, each only tightening the result.
+_CHECK_EVERY = 8
+
+
+def value_iteration(
+    mdp: TabularMDP,
+    reward: Tensor,
+    *,
+    rtol: float | None = None,
+    max_iterations: int = 10_000,
+    initial_values: Tensor | None = None,
+) -> SolveResult:
+    r"""Value iteration ``V ← max_a (R_a + γ T_a V)``, batched over rewards.
+
+    Starts from ``V₀ = max_a R`` (or ``initial_values``) and stops when the sup-norm change of
+    a sweep falls below ``rtol·max(1, ‖V‖∞)`` for every batch element.
+
+    Args:
+        mdp: The MDP.
+        reward: ``(..., S)`` or ``(..., S, A)``.
+        rtol: Relative stopping tolerance; 1e-12 (float64) or 1e-6 (float32) by default.
+        max_iterations: Sweep cap (warns with :class:`ConvergenceWarning` when reached).
+        initial_values: Optional ``(..., S)`` starting values.
+
+    Returns:
+        A :class:`SolveResult` (no factorizations).
+    """
+    checked = check_reward(mdp, reward)
+    S, A = mdp.num_states, mdp.num_actions
+    rtol = SWEEP_RTOL[mdp.dtype] if rtol is None else rtol
+    columns = reward_columns(mdp, checked)
+    if initial_values is None:
+        values = columns.view(A, S, -1).amax(0).contiguous()
+    else:
+        start = initial_values.to(mdp.device, mdp.dtype).expand(*checked.batch, S)
+        values = start.reshape(-1, S).t().contiguous()
+    values, iteration, converged = _sweep(mdp, columns, values, rtol, max_iterations)
+    if not converged:
+        warnings.warn(
+            f"value_iteration reached max_iterations={max_iterations} before rtol={rtol:g}",
+            ConvergenceWarning,
+            stacklevel=2,
+        )
+    values = values.t().reshape(*checked.batch, S)
+    q = q_values(mdp, checked, values)
+    return SolveResult(q, values, greedy_policy(q), iteration, converged)
+
+
+def _sweep(mdp: TabularMDP, columns: Tensor, values: Tensor, rtol: float, max_iterations: int):
+    """Bellman sweeps on column-stacked values ``(S, b)``; returns (values, sweeps, converged)."""
+    matrix, gamma, A = mdp.transition_matrix, mdp.discount, mdp.num_actions
+    S = values.shape[0]
+    single = values.shape[1] == 1
+    reward_vec = columns[:, 0].contiguous()
+    current = values[:, 0].contiguous() if single else values
+    for iteration in range(1, max_iterations + 1):
+        if single:
+            updated = torch.addmv(reward_vec, matrix, current, alpha=gamma).view(A, S).amax(0)
+        else:
+            updated = torch.addmm(columns, matrix, current, alpha=gamma).view(A, S, -1).amax(0)
+        if iteration % _CHECK_EVERY == 0 or iteration == max_iterations:
+            change = (updated - current).abs().amax(0)
+            scale = updated.abs().amax(0).clamp_min(1.0)
+            if bool((change <= rtol * scale).all()):
+                return (updated[:, None] if single else updated), iteration, True
+        current = updated
+    return (current[:, None] if single else current), max_iterations, False
