@@ -72,8 +72,11 @@ def test_error_hierarchy():
     assert issubclass(mi.MDPTypeError, TypeError)
 
 
-def test_importing_the_core_does_not_import_gymnasium_or_tensorboard():
-    code = "import sys, torch_mapirl; print(any(m.split('.')[0] in ('gymnasium', 'tensorboard') for m in sys.modules))"
+def test_importing_the_core_does_not_import_gymnasium_tensorboard_or_pyro():
+    code = (
+        "import sys, torch_mapirl; "
+        "print(any(m.split('.')[0] in ('gymnasium', 'tensorboard', 'pyro') for m in sys.modules))"
+    )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert out.stdout.strip() == "False"
 
@@ -100,9 +103,15 @@ LAYERS = {
     "projected": 4,
     "baselines": 5,
     "envs": 5,
+    "inference": 5,
     "experiments": 6,
 }
-CONFINED = {"gymnasium": ("envs",), "tensorboard": ("logger",), "scipy": ("mdp/linalg.py", "baselines/lp_irl.py")}
+CONFINED = {
+    "gymnasium": ("envs",),
+    "tensorboard": ("logger",),
+    "pyro": ("inference",),
+    "scipy": ("mdp/linalg.py", "baselines/lp_irl.py"),
+}
 
 
 def _imports(path: pathlib.Path):

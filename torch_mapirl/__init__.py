@@ -23,8 +23,10 @@ from torch_mapirl.errors import (
     MDPTypeError,
     MDPValidationError,
     NonFiniteError,
+    NotPositiveDefiniteError,
     SolverError,
 )
+from torch_mapirl.inference import LaplacePosterior, PosteriorSamples, laplace, sample_posterior
 from torch_mapirl.likelihoods import (
     BoltzmannLikelihood,
     GameLikelihood,
@@ -105,6 +107,10 @@ __all__ = [
     "MAPStatus",
     "StepInfo",
     "default_optimizer",
+    "laplace",
+    "LaplacePosterior",
+    "sample_posterior",
+    "PosteriorSamples",
     "TensorBoardLogger",
     "mdp",
     "metrics",
@@ -115,5 +121,6 @@ __all__ = [
     "DemonstrationError",
     "SolverError",
     "NonFiniteError",
+    "NotPositiveDefiniteError",
     "ConvergenceWarning",
 ]

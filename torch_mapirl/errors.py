@@ -19,6 +19,7 @@ __all__ = [
     "DemonstrationError",
     "SolverError",
     "NonFiniteError",
+    "NotPositiveDefiniteError",
     "ConvergenceWarning",
 ]
 
@@ -49,6 +50,10 @@ class SolverError(MapIRLError, RuntimeError):
 
 class NonFiniteError(MapIRLError, ValueError, FloatingPointError):
     """A reward, objective or gradient is NaN or infinite; during a fit the message names the step."""
+
+
+class NotPositiveDefiniteError(MapIRLError, ValueError):
+    """A precision or covariance matrix is not positive definite; the message gives its smallest eigenvalue."""
 
 
 class ConvergenceWarning(UserWarning):

@@ -1,4 +1,4 @@
-r"""TensorBoard logging of MAP fits (the only module that imports tensorboard).
+r"""TensorBoard logging of MAP fits and of posterior sampling (the only module that imports tensorboard).
 
 :class:`TensorBoardLogger` is a :func:`~torch_mapirl.fit_map` callback writing the tags of
 DESIGN §5: ``train/log_posterior``, ``train/log_likelihood``, ``train/log_prior``,
@@ -19,7 +19,7 @@ from torch_mapirl.arguments import check_int
 from torch_mapirl.map import MAPResult, StepInfo
 from torch_mapirl.mdp.solvers import policy_iteration
 
-__all__ = ["TensorBoardLogger", "write_series"]
+__all__ = ["TensorBoardLogger", "MCMCLogger", "write_series"]
 
 
 class TensorBoardLogger:
@@ -154,3 +154,38 @@ def write_series(
     writer.add_hparams(clean, {f"hparam/{k}": float(v) for k, v in final.items()}, run_name=".")
     writer.flush()
     writer.close()
+
+
+class MCMCLogger:
+    """A :func:`~torch_mapirl.sample_posterior` callback writing the sampler to TensorBoard.
+
+    Per iteration (every ``every``): ``mcmc/step_size`` of each chain (warm-up included, where
+    adaptation shows). At the end: ``mcmc/ess_min``, ``mcmc/ess_median``, ``mcmc/rhat_max``
+    (several chains), ``mcmc/acceptance``, ``mcmc/divergences``, ``mcmc/seconds_per_effective_sample``
+    and ``solver/cache_hit_rate``.
+
+    Args:
+        log_dir: Directory of the event files (created).
+        every: Log the step size every this many iterations.
+    """
+
+    def __init__(self, log_dir: str | os.PathLike, *, every: int = 10) -> None:
+        from torch.utils.tensorboard import SummaryWriter
+
+        check_int(every, "every")
+        self.log_dir = os.fspath(log_dir)
+        self.writer = SummaryWriter(self.log_dir)
+        self.every = every
+
+    def on_iteration(self, chain: int, iteration: int, step_size: float) -> None:
+        """Record the step size of ``chain`` at global ``iteration`` (warm-up counts)."""
+        if iteration % self.every == 0:
+            self.writer.add_scalar(f"mcmc/step_size/chain{chain}", step_size, iteration)
+
+    def on_end(self, samples) -> None:
+        """Write the run's diagnostics (a :class:`~torch_mapirl.PosteriorSamples`) and close."""
+        for tag, value in samples.summary().items():
+            if isinstance(value, (int, float)) and tag not in ("chains", "draws"):
+                group = "solver" if tag == "cache_hit_rate" else "mcmc"
+                self.writer.add_scalar(f"{group}/{tag}", value, samples.num_draws)
+        self.writer.close()

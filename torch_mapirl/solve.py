@@ -26,8 +26,8 @@ from dataclasses import dataclass
 
 import torch
 from torch import Tensor, nn
-from torch.autograd.function import once_differentiable
 
+from torch_mapirl.adjoint import Adjoint, Linearization, Tangent
 from torch_mapirl.arguments import check_int
 from torch_mapirl.errors import ArgumentError
 from torch_mapirl.mdp import (
@@ -169,6 +169,7 @@ class OptimalQ(nn.Module):
         self.backend = backend
         self.cache = RegionCache(cache_size if mode == "cached" else 0)
         self._previous: Tensor | None = None
+        self._last_solution: _BatchSolution | None = None
         self._counts = dict.fromkeys(("hits", "misses", "solves", "factorizations", "tests"), 0)
 
     def forward(self, reward: Tensor, *, return_values: bool = False):
@@ -289,41 +290,54 @@ class _Solved:
 
 
 class _OptimalQ(torch.autograd.Function):
-    """``reward ↦ (Q*, V*)`` with the adjoint backward of SPEC §3."""
+    """``reward ↦ (Q*, V*)``; backward is the adjoint of Theorem 3, itself differentiable.
+
+    Inside the reward's optimality region ``Q*`` is linear in the reward, so its derivative is
+    the region's linear map ``J`` (:mod:`torch_mapirl.adjoint`): backward applies ``Jᵀ``
+    (one transposed solve), forward mode applies ``J`` (one plain solve), and both are
+    autograd Functions of each other, so gradients of gradients work to any order. The
+    derivative of ``J`` with respect to the reward is zero inside a region.
+    """
 
     @staticmethod
-    def forward(ctx, reward: Tensor, solver: OptimalQ):
+    def forward(reward: Tensor, solver: OptimalQ):
+        """Solve every batch element (cache hit or policy iteration)."""
         solution = solver._solve_all(reward)
-        ctx.solver, ctx.regions, ctx.state_only = solver, solution.regions, solution.state_only
-        ctx.reward_dtype = reward.dtype
+        solver._last_solution = solution  # handed to setup_context, which runs next
         return solution.q, solution.values
 
     @staticmethod
-    @once_differentiable
-    def backward(ctx, grad_q: Tensor | None, grad_values: Tensor | None):
-        mdp: TabularMDP = ctx.solver.mdp
-        S, A = mdp.num_states, mdp.num_actions
-        reference = grad_q if grad_q is not None else grad_values
-        batch = reference.shape[:-2] if grad_q is not None else reference.shape[:-1]
-        count = len(ctx.regions)
-        c_all = (
-            torch.zeros(count, S, A, dtype=mdp.dtype, device=mdp.device)
-            if grad_q is None
-            else grad_q.reshape(count, S, A).to(mdp.dtype).clone()
+    def setup_context(ctx, inputs, output) -> None:
+        """Keep the regions of the solve as the linearization ``J``."""
+        reward, solver = inputs
+        # torch.func calls setup_context once per transform level after a single forward, so
+        # the hand-off is read, not consumed.
+        solution = solver._last_solution
+        ctx.linearization = Linearization(
+            mdp=solver.mdp,
+            policies=solution.policies.reshape(-1, solver.mdp.num_states),
+            factorizations=[region.factorization for region in solution.regions],
+            batch=solution.policies.shape[:-1],
+            state_only=solution.state_only,
+            reward_dtype=reward.dtype,
         )
-        v_all = None if grad_values is None else grad_values.reshape(count, S).to(mdp.dtype)
-        states = torch.arange(S, device=mdp.device)
-        grads = []
-        for index, region in enumerate(ctx.regions):
-            c = c_all[index]
-            if v_all is not None:  # V(s) = Q(s, π(s)), so its cotangent joins c there
-                c[states, region.policy] += v_all[index]
-            y = region.factorization.solve(mdp.expected_previous(c).mul_(mdp.discount), transpose=True)
-            c[states, region.policy] += y
-            grads.append(c.sum(-1) if ctx.state_only else c)
-        tail = (S,) if ctx.state_only else (S, A)
-        grad_reward = torch.stack(grads).reshape(*batch, *tail).to(ctx.reward_dtype)
-        return grad_reward, None
+
+    @staticmethod
+    def backward(ctx, grad_q: Tensor | None, grad_values: Tensor | None):
+        """``∂L/∂R = Jᵀ(∂L/∂Q, ∂L/∂V)``: one transposed solve per batch element."""
+        return Adjoint.apply(grad_q, grad_values, ctx.linearization), None
+
+    @staticmethod
+    def jvp(ctx, reward_tangent: Tensor, _):
+        """``(dQ, dV) = J dR``: one plain solve per batch element."""
+        return Tangent.apply(reward_tangent, ctx.linearization)
+
+    @staticmethod
+    def vmap(info, in_dims, reward: Tensor, solver: OptimalQ):
+        """Rewards batched by ``torch.func.vmap`` are solved as one batch."""
+        if in_dims[0] is None:
+            return _OptimalQ.apply(reward, solver), (None, None)
+        return _OptimalQ.apply(reward.movedim(in_dims[0], 0), solver), (0, 0)
 
 
 def optimal_q(mdp: TabularMDP, reward: Tensor, *, return_values: bool = False, mode: str = "cold"):

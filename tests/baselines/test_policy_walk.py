@@ -32,13 +32,14 @@ def test_chain_posterior_mean_matches_lattice_quadrature(prior):
     result = walk.run()
     exact = _lattice_mean(walk)
     # Monte-Carlo standard error by batch means over the kept samples
-    kept = result.samples[result.burn_in :]
+    kept = result.trace[result.burn_in :]
+    assert torch.equal(result.samples[0], kept) and torch.equal(result.mean, kept.mean(0))
     batches = kept[: kept.shape[0] // 20 * 20].reshape(20, -1, 2).mean(1)
     standard_error = batches.std(0) / math.sqrt(20)
     assert bool((standard_error < 0.05).all())  # the comparison is not vacuous
     assert bool(((result.mean - exact).abs() <= 4 * standard_error + 1e-3).all()), (result.mean, exact)
     assert 0.2 < result.acceptance_rate < 1.0
-    assert result.samples.shape == (10000, 2) and result.burn_in == 1000
+    assert result.trace.shape == (10000, 2) and result.samples.shape == (1, 9000, 2) and result.burn_in == 1000
 
 
 def test_the_region_cache_skips_most_solves():

@@ -23,6 +23,7 @@ from torch import Tensor
 
 from torch_mapirl.arguments import check_int
 from torch_mapirl.errors import ArgumentError
+from torch_mapirl.inference import PosteriorSamples
 from torch_mapirl.posterior import LogPosterior
 from torch_mapirl.solve import CacheInfo
 
@@ -30,29 +31,31 @@ __all__ = ["PolicyWalk", "PolicyWalkResult"]
 
 
 @dataclass
-class PolicyWalkResult:
-    """A PolicyWalk run.
+class PolicyWalkResult(PosteriorSamples):
+    """A PolicyWalk run: :class:`~torch_mapirl.PosteriorSamples` (one chain) plus the whole trace.
+
+    ``samples`` holds the draws after burn-in as ``(1, n − burn_in, d)``, so PolicyWalk is
+    judged by the same diagnostics (``ess``, ``rhat``, ``action_probabilities``) as NUTS;
+    ``mean`` is their mean, the PolicyWalk estimate.
 
     Attributes:
-        mean: Posterior-mean estimate ``(d,)`` over the samples after burn-in.
-        samples: ``(n, d)`` every state of the chain, burn-in included.
-        log_posterior: ``(n,)`` log posterior of each sample.
-        burn_in: Number of leading samples excluded from ``mean``.
+        trace: ``(n, d)`` every state of the chain, burn-in included.
+        log_posterior: ``(n,)`` log posterior of each state.
+        burn_in: Number of leading states not in ``samples``.
         acceptance_rate: Accepted proposals / proposals.
-        runtime: Seconds.
+        runtime: Seconds (the same as ``elapsed``).
         solver: Region-cache counters of the likelihood (MDP solves, hits).
-        elapsed: ``(n,)`` seconds since the start when each sample was recorded (for
+        sample_times: ``(n,)`` seconds since the start when each state was recorded (for
             error-versus-CPU-time curves such as Figure 2).
     """
 
-    mean: Tensor
-    samples: Tensor
-    log_posterior: Tensor
-    burn_in: int
-    acceptance_rate: float
-    runtime: float
-    solver: CacheInfo | None
-    elapsed: Tensor | None = None
+    trace: Tensor | None = None
+    log_posterior: Tensor | None = None
+    burn_in: int = 0
+    acceptance_rate: float = 0.0
+    runtime: float = 0.0
+    solver: CacheInfo | None = None
+    sample_times: Tensor | None = None
 
 
 def _burn_in_count(burn_in: float | int, num_samples: int) -> int:
@@ -164,7 +167,7 @@ class PolicyWalk:
         samples = torch.empty(self.num_samples, self.dimension, dtype=self.dtype)
         log_posteriors = torch.empty(self.num_samples, dtype=torch.float64)
         elapsed = torch.empty(self.num_samples, dtype=torch.float64)
-        accepted = 0
+        accepted = evaluations = 0
         # all proposal randomness up front: coordinate, direction and the acceptance uniform
         coordinates = torch.randint(0, self.dimension, (self.num_samples,), generator=self.generator)
         directions = torch.randint(0, 2, (self.num_samples,), generator=self.generator) * 2 - 1
@@ -176,19 +179,30 @@ class PolicyWalk:
                 proposal = state.clone()
                 proposal[i] = proposal_level
                 candidate = self.log_posterior(self.weight_of(proposal))
+                evaluations += 1
                 if candidate > -math.inf and math.log(max(float(uniforms[step]), 1e-300)) < candidate - current:
                     state, current = proposal, candidate
                     accepted += 1
             samples[step] = self.weight_of(state)
             log_posteriors[step] = current
             elapsed[step] = time.perf_counter() - start_time
+        runtime = time.perf_counter() - start_time
+        solver = self.posterior.likelihood.cache_info()
         return PolicyWalkResult(
-            mean=samples[self.burn_in :].mean(0),
-            samples=samples,
+            samples=samples[self.burn_in :][None],
+            kernel="policy_walk",
+            acceptance=torch.tensor([accepted / self.num_samples], dtype=torch.float64),
+            divergences=torch.zeros(1, dtype=torch.int64),
+            step_size=torch.tensor([self.step_size], dtype=torch.float64),
+            elapsed=runtime,
+            potential_calls=evaluations,
+            cache=solver,
+            warmup_steps=self.burn_in,
+            trace=samples,
             log_posterior=log_posteriors,
             burn_in=self.burn_in,
             acceptance_rate=accepted / self.num_samples,
-            runtime=time.perf_counter() - start_time,
-            solver=self.posterior.likelihood.cache_info(),
-            elapsed=elapsed,
+            runtime=runtime,
+            solver=solver,
+            sample_times=elapsed,
         )

@@ -87,8 +87,8 @@ def birl_trace(
     )
     result = walk.run()
     picks = _checkpoints(samples, points)
-    means = [result.samples[int(burn_in * (k + 1)) : k + 1].mean(0) for k in picks]
-    curve = _curve(problem, [float(result.elapsed[k]) for k in picks], means)
+    means = [result.trace[int(burn_in * (k + 1)) : k + 1].mean(0) for k in picks]
+    curve = _curve(problem, [float(result.sample_times[k]) for k in picks], means)
     return {**curve, "total_seconds": result.runtime, "steps": samples, "acceptance_rate": result.acceptance_rate}
 
 

@@ -20,8 +20,8 @@ from __future__ import annotations
 
 import torch
 from torch import Tensor
-from torch.autograd.function import once_differentiable
 
+from torch_mapirl.errors import MapIRLError
 from torch_mapirl.likelihoods.base import Likelihood, state_action
 from torch_mapirl.likelihoods.horizon import horizon_steps
 from torch_mapirl.mdp import CheckedReward, check_reward, reward_columns, soft_backups, soft_value_iteration
@@ -100,23 +100,56 @@ def _expected_occupancy(likelihood: MaxEntLikelihood, log_policy: Tensor, batch)
 
 
 class _SoftValue(torch.autograd.Function):
-    """``R ↦ αᵀV_soft(R)`` with backward ``∂/∂R = D_sa`` (the expected visitation)."""
+    """``R ↦ αᵀV_soft(R)`` with backward ``∂/∂R = D_sa`` (the expected visitation).
+
+    First-order backward reuses the forward's log-policies and runs the forward visitation pass.
+    Under ``create_graph=True`` (Hessians, Hessian-vector products) a finite horizon's backups
+    are re-run with plain differentiable tensor ops, so the gradient ``D_sa`` carries its own
+    graph; the infinite horizon's fixed point has no such graph and raises.
+    """
 
     @staticmethod
     def forward(ctx, reward: Tensor, likelihood: MaxEntLikelihood):
+        """``αᵀV_soft`` of every batch element."""
         checked = check_reward(likelihood.mdp, reward.detach())
         batch = checked.batch
         start_values, log_policy = _soft_policy(likelihood, checked)
         ctx.likelihood, ctx.state_only, ctx.dtype, ctx.batch = likelihood, checked.state_only, reward.dtype, batch
-        ctx.save_for_backward(log_policy)
+        ctx.save_for_backward(log_policy, reward)
         return (start_values @ likelihood.mdp.initial).reshape(batch).to(reward.dtype)
 
     @staticmethod
-    @once_differentiable
     def backward(ctx, grad_output: Tensor):
-        (log_policy,) = ctx.saved_tensors
+        """``grad_output · D_sa`` (summed over actions for a state reward)."""
+        log_policy, reward = ctx.saved_tensors
+        if torch.is_grad_enabled():
+            return _differentiable_gradient(ctx.likelihood, reward, grad_output), None
         occupancy = _expected_occupancy(ctx.likelihood, log_policy, ctx.batch)
         grad = grad_output.to(occupancy.dtype)[..., None, None] * occupancy
         if ctx.state_only:
             grad = grad.sum(-1)
         return grad.to(ctx.dtype), None
+
+
+def _differentiable_gradient(likelihood: MaxEntLikelihood, reward: Tensor, grad_output: Tensor) -> Tensor:
+    """``grad_output · ∂(αᵀV_soft)/∂R`` with a graph of its own (finite horizon only)."""
+    if likelihood.horizon is None:
+        raise MapIRLError(
+            "second derivatives of MaxEntLikelihood need a finite horizon (horizon='match_data' or an "
+            "int); the infinite-horizon soft fixed point is solved without a differentiable graph"
+        )
+    with torch.enable_grad():
+        value = _unrolled_soft_value(likelihood, reward)
+        (grad,) = torch.autograd.grad(value, reward, grad_output, create_graph=True)
+    return grad
+
+
+def _unrolled_soft_value(likelihood: MaxEntLikelihood, reward: Tensor) -> Tensor:
+    """``αᵀV_0`` after ``H`` soft backups from ``V_H = 0``, in plain differentiable ops."""
+    mdp = likelihood.mdp
+    checked = check_reward(mdp, reward)
+    sa_reward = checked.state_action(mdp.num_actions)
+    values = sa_reward.new_zeros(*checked.batch, mdp.num_states)
+    for _ in range(likelihood.horizon):
+        values = torch.logsumexp(sa_reward + mdp.discount * mdp.expected_next(values), dim=-1)
+    return values @ mdp.initial

@@ -1,0 +1,64 @@
+"""The posterior studies: the chain against quadrature, ValueWalk's setting, Table 2's BIRL rows by NUTS.
+
+Each study writes one JSON per unit of work under ``--out`` (an existing file is finished and
+is not redone), so an interrupted run loses nothing finished::
+
+    python scripts/reproduce_posterior.py chain
+    python scripts/reproduce_posterior.py valuewalk
+    python scripts/reproduce_posterior.py table2 --processes 2                 # all 6 columns × 2 priors × 10 sets
+    python scripts/reproduce_posterior.py table2 --columns 24:4 --seeds 0 1 2   # a subset
+    python scripts/reproduce_posterior.py figure                               # needs a 24×24 / d = 36 table2 fit
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+
+import torch
+
+from torch_mapirl.atomic import atomic_write_text
+from torch_mapirl.experiments.posterior import chain_study, valuewalk_study
+from torch_mapirl.experiments.posterior_table import figure_gridworld, posterior_tasks, write_posterior_table
+from torch_mapirl.experiments.study import run_tasks
+
+
+def _write_json(path: str, payload: dict) -> None:
+    os.makedirs(os.path.dirname(path) or ".", exist_ok=True)
+    atomic_write_text(path, json.dumps(payload, indent=1, sort_keys=True) + "\n")
+
+
+def main() -> None:
+    """Parse the command line and run one study."""
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("study", choices=("chain", "valuewalk", "table2", "figure"), help="which study to run")
+    parser.add_argument("--out", default="results/posterior", help="result folder (default: %(default)s)")
+    parser.add_argument("--processes", type=int, default=1, help="worker processes for table2 (default: 1)")
+    parser.add_argument("--columns", nargs="*", default=None, help="table2 columns as N:M (default: all six)")
+    parser.add_argument("--priors", nargs="*", default=["gaussian", "uniform"], help="table2 priors")
+    parser.add_argument("--seeds", nargs="*", type=int, default=list(range(10)), help="table2 training sets")
+    parser.add_argument("--walk-steps", type=int, default=100_000, help="PolicyWalk steps (valuewalk)")
+    args = parser.parse_args()
+    torch.set_num_threads(1)
+    if args.study == "chain":
+        path = os.path.join(args.out, "chain.json")
+        if not os.path.exists(path):
+            _write_json(path, chain_study())
+        print(open(path).read())
+    elif args.study == "valuewalk":
+        path = os.path.join(args.out, "valuewalk.json")
+        if not os.path.exists(path):
+            _write_json(path, valuewalk_study(walk_steps=args.walk_steps))
+        print(open(path).read())
+    elif args.study == "table2":
+        columns = None if args.columns is None else [tuple(int(x) for x in c.split(":")) for c in args.columns]
+        tasks = posterior_tasks(args.out, columns=columns, priors=args.priors, seeds=args.seeds)
+        run_tasks(tasks, processes=args.processes)
+        print(write_posterior_table(args.out))
+    else:
+        print(figure_gridworld(args.out))
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,147 @@
+"""NUTS/HMC on Pyro: known answers, the chain against quadrature, seeds, files, bad inputs."""
+
+from __future__ import annotations
+
+import pytest
+import torch
+
+import torch_mapirl as mi
+from tests.helpers import random_mdp
+from torch_mapirl.experiments.chain import chain_figure
+from torch_mapirl.experiments.problems import build_posterior, make_problem
+
+pytest.importorskip("pyro")
+
+
+def _flat_likelihood_posterior(generator, prior, features=3):
+    """A posterior equal to its prior up to ~1e-12: the likelihood has β = 1e-12."""
+    mdp = random_mdp(6, 3, discount=0.9, generator=generator, num_features=features)
+    policy = mi.policy_iteration(mdp, mdp.linear_reward(torch.randn(features, generator=generator))).policy
+    demos = mi.Demonstrations.sample(mdp, policy, num_trajectories=3, horizon=5, generator=generator)
+    likelihood = mi.BoltzmannLikelihood(mdp, demos, beta=1e-12)
+    return mdp, mi.LogPosterior(mi.LinearReward(mdp.features), prior, likelihood)
+
+
+def _sample(posterior, seed=0, **options):
+    draws = options.pop("num_samples", 300)
+    settings = {"warmup_steps": 150, "num_chains": 2, "progress": False} | options
+    return mi.sample_posterior(posterior, draws, generator=torch.Generator().manual_seed(seed), **settings)
+
+
+def test_gaussian_answer_within_monte_carlo_error(generator):
+    loc, scale = 0.3, 0.5
+    _, posterior = _flat_likelihood_posterior(generator, mi.GaussianPrior(loc=loc, scale=scale))
+    samples = _sample(posterior)
+    assert samples.samples.shape == (2, 300, 3)
+    error = 4 * scale / samples.ess().sqrt()
+    assert bool(((samples.mean - loc).abs() <= error).all()), (samples.mean, error)
+    covariance = torch.cov(samples.samples.reshape(-1, 3).T)
+    torch.testing.assert_close(covariance, scale**2 * torch.eye(3), atol=0.35 * scale**2, rtol=0)
+
+
+def test_box_prior_through_the_bijection_is_uniform(generator):
+    # uniform on [-1, 2]: mean 0.5, variance 9/12, only right with the sigmoid's log-Jacobian
+    _, posterior = _flat_likelihood_posterior(generator, mi.UniformPrior(-1.0, 2.0), features=2)
+    samples = _sample(posterior, num_samples=500)
+    assert bool((samples.samples >= -1).all() and (samples.samples <= 2).all())
+    assert bool(((samples.mean - 0.5).abs() <= 4 * 0.866 / samples.ess().sqrt()).all()), samples.mean
+    torch.testing.assert_close(samples.std**2, torch.full((2,), 0.75), atol=0.2, rtol=0)
+
+
+def _batch_means_error(draws: torch.Tensor, batches: int = 10) -> torch.Tensor:
+    """Standard error of the mean from batch means within each chain."""
+    chains, n, d = draws.shape
+    means = draws[:, : n // batches * batches].reshape(chains * batches, n // batches, d).mean(1)
+    return means.std(0) / means.shape[0] ** 0.5
+
+
+def test_chain_mean_matches_quadrature_within_four_batch_means_errors():
+    figure = chain_figure("gaussian", points=201)
+    probability, grid = figure.log_posterior.exp(), figure.grid
+    r1, r5 = torch.meshgrid(grid, grid, indexing="ij")
+    exact = torch.stack([(probability * r1).sum(), (probability * r5).sum()])
+    posterior = build_posterior(make_problem("chain"), "boltzmann", "gaussian", beta=1.1)
+    samples = _sample(posterior, num_samples=400)
+    error = _batch_means_error(samples.samples)
+    assert bool(((samples.mean - exact).abs() <= 4 * error).all()), (samples.mean, exact, error)
+    assert float(samples.rhat().max()) < 1.05
+
+
+def test_same_seed_same_draws_and_global_rng_untouched(generator):
+    _, posterior = _flat_likelihood_posterior(generator, mi.GaussianPrior(loc=0.0, scale=1.0), features=2)
+    state = torch.random.get_rng_state()
+    first = _sample(posterior, seed=5, num_samples=40, warmup_steps=30)
+    assert torch.equal(torch.random.get_rng_state(), state)
+    again = _sample(posterior, seed=5, num_samples=40, warmup_steps=30)
+    other = _sample(posterior, seed=6, num_samples=40, warmup_steps=30)
+    assert torch.equal(first.samples, again.samples)
+    assert not torch.equal(first.samples, other.samples)
+
+
+def test_hmc_kernel_and_summary(generator):
+    _, posterior = _flat_likelihood_posterior(generator, mi.GaussianPrior(loc=0.0, scale=1.0), features=2)
+    samples = _sample(posterior, kernel="hmc", num_samples=100, warmup_steps=50, num_steps=5)
+    summary = samples.summary()
+    assert samples.kernel == "hmc" and summary["chains"] == 2 and summary["draws"] == 100
+    assert 0 < summary["acceptance"] <= 1 and summary["potential_calls"] > 0
+    assert {"ess_min", "rhat_max", "seconds_per_effective_sample", "cache_hit_rate"} <= set(summary)
+
+
+def test_save_load_round_trip_and_foreign_files(generator, tmp_path):
+    _, posterior = _flat_likelihood_posterior(generator, mi.GaussianPrior(loc=0.0, scale=1.0), features=2)
+    samples = _sample(posterior, num_samples=20, warmup_steps=10)
+    path = tmp_path / "draws.pt"
+    samples.save(path)
+    loaded = mi.PosteriorSamples.load(path)
+    assert torch.equal(loaded.samples, samples.samples) and loaded.cache == samples.cache
+    assert loaded.extra == samples.extra and loaded.seed == samples.seed
+    (tmp_path / "junk.pt").write_bytes(b"not a torch file")
+    with pytest.raises(mi.MapIRLError, match="junk.pt"):
+        mi.PosteriorSamples.load(tmp_path / "junk.pt")
+
+
+def test_action_probabilities_count_each_draws_optimal_actions(generator):
+    mdp, posterior = _flat_likelihood_posterior(generator, mi.GaussianPrior(loc=0.0, scale=1.0), features=2)
+    samples = _sample(posterior, num_samples=30, warmup_steps=20)
+    probabilities = samples.action_probabilities(mdp)
+    expected = torch.zeros(6, 3)
+    for theta in samples.samples.reshape(-1, 2):
+        expected += mi.mdp.near_best(mi.policy_iteration(mdp, mdp.linear_reward(theta)).q).double()
+    torch.testing.assert_close(probabilities, expected / 60)
+    assert bool((probabilities.sum(-1) >= 1 - 1e-12).all())
+
+
+def test_bad_inputs_are_named(generator):
+    _, posterior = _flat_likelihood_posterior(generator, mi.GaussianPrior(loc=0.0, scale=1.0), features=2)
+    with pytest.raises(mi.ArgumentError, match="num_samples must be an int >= 1; got 0"):
+        mi.sample_posterior(posterior, 0, warmup_steps=10)
+    with pytest.raises(mi.ArgumentError, match="kernel must be one of"):
+        mi.sample_posterior(posterior, 10, warmup_steps=10, kernel="gibbs")
+    flat = mi.LogPosterior(posterior.reward_model, None, posterior.likelihood)
+    with pytest.raises(mi.ArgumentError, match="needs a proper prior"):
+        mi.sample_posterior(flat, 10, warmup_steps=10)
+    original = posterior.likelihood.forward
+    calls = {"n": 0}
+
+    def poisoned(reward):
+        calls["n"] += 1
+        value = original(reward)
+        return value * float("nan") if calls["n"] > 40 else value
+
+    posterior.likelihood.forward = poisoned
+    with pytest.raises(mi.NonFiniteError, match="the log posterior is nan at potential call"):
+        _sample(posterior, num_samples=20, warmup_steps=10, whiten=False)
+
+
+def test_mcmc_logger_writes_step_sizes_and_diagnostics(generator, tmp_path):
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    from torch_mapirl.logger import MCMCLogger
+
+    _, posterior = _flat_likelihood_posterior(generator, mi.GaussianPrior(loc=0.0, scale=1.0), features=2)
+    _sample(posterior, num_samples=20, warmup_steps=10, callback=MCMCLogger(tmp_path, every=5))
+    events = EventAccumulator(str(tmp_path))
+    events.Reload()
+    tags = set(events.Tags()["scalars"])
+    assert {"mcmc/step_size/chain0", "mcmc/step_size/chain1", "mcmc/ess_min", "mcmc/rhat_max"} <= tags
+    assert {"mcmc/acceptance", "mcmc/divergences", "solver/cache_hit_rate"} <= tags

@@ -1,0 +1,20 @@
+"""The posterior beyond its mode: Laplace approximations and gradient MCMC (layer 5).
+
+Pyro is imported only when a chain runs or a diagnostic is computed, so ``import torch_mapirl``
+does not load it.
+"""
+
+from torch_mapirl.inference.laplace import LaplacePosterior, laplace
+from torch_mapirl.inference.mcmc import sample_posterior
+from torch_mapirl.inference.potential import ParameterSpace, log_posterior_function, parameter_space
+from torch_mapirl.inference.samples import PosteriorSamples
+
+__all__ = [
+    "laplace",
+    "LaplacePosterior",
+    "sample_posterior",
+    "PosteriorSamples",
+    "ParameterSpace",
+    "parameter_space",
+    "log_posterior_function",
+]

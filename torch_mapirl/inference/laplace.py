@@ -1,0 +1,194 @@
+r"""The Laplace approximation of a reward posterior at its MAP.
+
+Inside one optimality region ``Q*`` is linear in the reward, so the log posterior is smooth
+there and its Hessian is exact: ``−∇² log P(θ | X)`` at the MAP is computed through the
+second-order adjoint of :class:`~torch_mapirl.OptimalQ` (one plain and one transposed solve per
+Hessian column, with the MAP region's cached factorization; no MDP is re-solved). The
+approximation is ``N(θ_MAP, (−∇² log P)^{-1})``, restricted to the prior's box.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import torch
+from torch import Tensor
+
+from torch_mapirl.arguments import check_int
+from torch_mapirl.errors import ArgumentError, MapIRLError, NotPositiveDefiniteError
+from torch_mapirl.inference.potential import ParameterSpace, log_posterior_function, parameter_space
+from torch_mapirl.map import MAPResult, fit_map
+from torch_mapirl.posterior import LogPosterior
+
+__all__ = ["LaplacePosterior", "laplace"]
+
+# A coordinate within this fraction of the box's width of a bound counts as sitting on it.
+_BOUND_RTOL = 1e-9
+# A precision whose smallest eigenvalue is below this fraction of its largest is singular.
+_SINGULAR_RTOL = 1e-10
+
+
+@dataclass(frozen=True)
+class LaplacePosterior:
+    r"""A Gaussian approximation ``N(θ_MAP, Σ)`` of the posterior, truncated to the prior's box.
+
+    Coordinates of the MAP that sit on the box (``free`` is false there) are held at their bound:
+    the Gaussian is that of the free coordinates, ``Σ_free = (−∇²_free log P)^{-1}``, and the
+    held coordinates have zero variance.
+
+    Attributes:
+        mean: ``(d,)`` the MAP θ.
+        precision: ``(f, f)`` ``−∇² log P`` over the ``f`` free coordinates.
+        free: ``(d,)`` bool, the coordinates not on the box.
+        scale_tril: ``(f, f)`` lower Cholesky factor of ``Σ_free``.
+        low: ``(d,)`` lower bounds of the box, or ``None``.
+        high: ``(d,)`` upper bounds, or ``None``.
+    """
+
+    mean: Tensor
+    precision: Tensor
+    free: Tensor
+    scale_tril: Tensor
+    low: Tensor | None
+    high: Tensor | None
+
+    @property
+    def covariance(self) -> Tensor:
+        """``(d, d)`` covariance: ``Σ_free`` on the free coordinates, zero rows for held ones."""
+        d = self.mean.numel()
+        out = torch.zeros(d, d, dtype=self.mean.dtype, device=self.mean.device)
+        index = self.free.nonzero().squeeze(-1)
+        out[index[:, None], index[None, :]] = self.scale_tril @ self.scale_tril.T
+        return out
+
+    @property
+    def distribution(self) -> torch.distributions.MultivariateNormal:
+        """The untruncated Gaussian of the free coordinates (``loc = mean[free]``)."""
+        return torch.distributions.MultivariateNormal(self.mean[self.free], scale_tril=self.scale_tril)
+
+    def marginal_std(self) -> Tensor:
+        """``(d,)`` standard deviation of each coordinate's Gaussian marginal (0 where held)."""
+        out = torch.zeros_like(self.mean)
+        out[self.free] = self.scale_tril.pow(2).sum(-1).sqrt()
+        return out
+
+    def credible_interval(self, level: float = 0.95) -> tuple[Tensor, Tensor]:
+        """Central interval of each coordinate's Gaussian marginal, truncated to the box.
+
+        The marginal ``N(m_i, s_i²)`` is restricted to ``[low_i, high_i]`` and its
+        ``(1 ± level)/2`` quantiles are returned, so an interval never leaves the box.
+
+        Args:
+            level: Probability mass in (0, 1).
+
+        Returns:
+            ``(lower, upper)``, each ``(d,)``.
+
+        Raises:
+            ArgumentError: ``level`` outside (0, 1).
+        """
+        if not 0.0 < level < 1.0:
+            raise ArgumentError(f"level must lie in (0, 1); got {level!r}")
+        std = self.marginal_std()
+        normal = torch.distributions.Normal(torch.zeros_like(self.mean), torch.ones_like(self.mean))
+        spread = std.clamp_min(torch.finfo(std.dtype).tiny)
+        a = normal.cdf((self.low - self.mean) / spread) if self.low is not None else torch.zeros_like(std)
+        b = normal.cdf((self.high - self.mean) / spread) if self.high is not None else torch.ones_like(std)
+        edge = (1.0 - level) / 2
+        lower = self.mean + std * normal.icdf((a + edge * (b - a)).clamp(1e-300, 1 - 1e-16))
+        upper = self.mean + std * normal.icdf((a + (1 - edge) * (b - a)).clamp(1e-300, 1 - 1e-16))
+        return lower, upper
+
+    def sample(self, num_samples: int, generator: torch.Generator | None = None, *, max_rounds: int = 1000) -> Tensor:
+        """Draws from the Gaussian truncated to the box, by rejection.
+
+        Args:
+            num_samples: Number of draws n ≥ 1.
+            generator: The only source of randomness (``None`` uses torch's global generator).
+            max_rounds: Rejection rounds before giving up.
+
+        Returns:
+            ``(n, d)`` draws (held coordinates at their bound).
+
+        Raises:
+            ArgumentError: ``num_samples`` < 1.
+            MapIRLError: Fewer than n draws fell in the box after ``max_rounds`` rounds.
+        """
+        check_int(num_samples, "num_samples")
+        kept, count = [], 0
+        for _ in range(max_rounds):
+            z = torch.randn(num_samples, self.scale_tril.shape[0], generator=generator, dtype=self.mean.dtype)
+            draws = self.mean.expand(num_samples, -1).clone()
+            draws[:, self.free] += z @ self.scale_tril.T
+            inside = torch.ones(num_samples, dtype=torch.bool)
+            if self.low is not None:
+                inside = ((draws >= self.low) & (draws <= self.high)).all(-1)
+            kept.append(draws[inside])
+            count += int(inside.sum())
+            if count >= num_samples:
+                return torch.cat(kept)[:num_samples]
+        raise MapIRLError(f"only {count} of {num_samples} draws fell inside the box after {max_rounds} rounds")
+
+
+def laplace(posterior: LogPosterior, result: MAPResult | None = None) -> LaplacePosterior:
+    r"""The Laplace approximation ``N(θ_MAP, (−∇² log P(θ | X))^{-1})`` of a posterior.
+
+    The Hessian is exact (second-order adjoint through ``Q*``) and taken in the MAP's own
+    optimality region. A MAP on the prior's box uses the Hessian of the **free coordinates**
+    only: coordinates on a bound are held there (the posterior's mass sits against the wall,
+    where a Gaussian in that direction would not be the local shape).
+
+    Args:
+        posterior: The posterior; its reward model's parameters are left unchanged unless a fit
+            is run.
+        result: A :class:`~torch_mapirl.MAPResult` of this posterior; when omitted,
+            :func:`~torch_mapirl.fit_map` runs first with its defaults.
+
+    Returns:
+        The :class:`LaplacePosterior`.
+
+    Raises:
+        ArgumentError: ``result`` does not match the posterior's parameter count.
+        NotPositiveDefiniteError: ``−∇² log P`` over the free coordinates is not positive
+            definite (the message gives its smallest eigenvalue).
+    """
+    space = parameter_space(posterior)
+    if result is None:
+        result = fit_map(posterior)
+    theta = result.weight.detach().reshape(-1).to(space.dtype)
+    if theta.numel() != space.dimension:
+        raise ArgumentError(f"result has {theta.numel()} parameters; the posterior has {space.dimension}")
+    free = _free_coordinates(theta, space)
+    hessian = torch.autograd.functional.hessian(log_posterior_function(posterior, space), theta)
+    hessian = (hessian + hessian.T) / 2
+    precision = -hessian[free][:, free]
+    scale_tril = _covariance_factor(precision)
+    return LaplacePosterior(theta, precision, free, scale_tril, space.low, space.high)
+
+
+def _free_coordinates(theta: Tensor, space: ParameterSpace) -> Tensor:
+    """``(d,)`` bool: the coordinates of θ not on the box."""
+    if not space.bounded:
+        return torch.ones_like(theta, dtype=torch.bool)
+    tolerance = _BOUND_RTOL * (space.high - space.low)
+    return (theta > space.low + tolerance) & (theta < space.high - tolerance)
+
+
+def _covariance_factor(precision: Tensor) -> Tensor:
+    r"""Lower Cholesky factor of ``precision^{-1}``, or a clear error when it is not PD."""
+    if precision.numel() == 0:
+        return precision
+    eigenvalues = torch.linalg.eigvalsh(precision)
+    factor, info = torch.linalg.cholesky_ex(precision)
+    # a pivot of rounding size is a flat direction (e.g. a reward shift the likelihood ignores)
+    if int(info) != 0 or float(eigenvalues[0]) <= _SINGULAR_RTOL * float(eigenvalues[-1].abs()):
+        smallest = float(eigenvalues[0])
+        raise NotPositiveDefiniteError(
+            f"the precision −∇² log posterior at the MAP is not positive definite: smallest eigenvalue "
+            f"{smallest:.6g} over {precision.shape[0]} free coordinates (the point may not be a maximum, "
+            "or may sit on an optimality-region boundary)"
+        )
+    # Σ = (L Lᵀ)^{-1} from the factor of P, then Σ's own lower factor for sampling
+    identity = torch.eye(precision.shape[0], dtype=precision.dtype, device=precision.device)
+    covariance = torch.cholesky_solve(identity, factor)
+    return torch.linalg.cholesky((covariance + covariance.T) / 2)

@@ -1,0 +1,226 @@
+r"""Posterior draws and their diagnostics, one type for every sampler (NUTS, HMC, PolicyWalk).
+
+Effective sample sizes and split R-hat come from :mod:`pyro.ops.stats` (the Gelman et al.
+estimators that Stan and ArviZ report). ``action_probabilities`` turns reward draws into what
+an IRL user asks of a posterior: per state, how probable it is that each action is optimal.
+"""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import torch
+from torch import Tensor
+
+from torch_mapirl.atomic import atomic_torch_save
+from torch_mapirl.errors import ArgumentError, MapIRLError
+from torch_mapirl.mdp import TabularMDP, near_best
+from torch_mapirl.solve import CacheInfo, OptimalQ
+
+__all__ = ["PosteriorSamples"]
+
+_FORMAT = "torch_mapirl.PosteriorSamples"
+_VERSION = 1
+
+
+@dataclass
+class PosteriorSamples:
+    """Draws ``θ ∼ P(θ | X)`` from one or more chains, with the sampler's own statistics.
+
+    Attributes:
+        samples: ``(chains, draws, d)`` draws after warm-up, in θ-space (inside the prior's box).
+        kernel: The sampler's name (``"nuts"``, ``"hmc"``, ``"policy_walk"``).
+        acceptance: ``(chains,)`` mean acceptance probability (or rate) per chain.
+        divergences: ``(chains,)`` divergent transitions per chain (0 for samplers without).
+        step_size: ``(chains,)`` adapted step size per chain (NaN where it has none).
+        elapsed: Seconds of sampling, warm-up included, summed over chains.
+        potential_calls: Log-posterior-and-gradient evaluations over all chains.
+        cache: Region-cache counters summed over chains (``None`` without ``Q*``).
+        warmup_steps: Warm-up (or burn-in) iterations per chain, not in ``samples``.
+        seed: The seed each chain's randomness was derived from (``None`` if not seeded so).
+    """
+
+    samples: Tensor
+    kernel: str
+    acceptance: Tensor
+    divergences: Tensor
+    step_size: Tensor
+    elapsed: float
+    potential_calls: int = 0
+    cache: CacheInfo | None = None
+    warmup_steps: int = 0
+    seed: int | None = None
+    extra: dict = field(default_factory=dict)
+
+    # ------------------------------------------------------------------ summaries
+    @property
+    def num_chains(self) -> int:
+        """Number of chains."""
+        return self.samples.shape[0]
+
+    @property
+    def num_draws(self) -> int:
+        """Draws per chain."""
+        return self.samples.shape[1]
+
+    @property
+    def mean(self) -> Tensor:
+        """``(d,)`` posterior mean over every chain's draws."""
+        return self.samples.reshape(-1, self.samples.shape[-1]).mean(0)
+
+    @property
+    def std(self) -> Tensor:
+        """``(d,)`` posterior standard deviation over every chain's draws."""
+        return self.samples.reshape(-1, self.samples.shape[-1]).std(0)
+
+    def ess(self) -> Tensor:
+        """``(d,)`` effective sample size of each coordinate over all chains (Pyro's estimator)."""
+        from pyro.ops.stats import effective_sample_size
+
+        return effective_sample_size(self.samples.double(), chain_dim=0, sample_dim=1)
+
+    def rhat(self) -> Tensor:
+        """``(d,)`` split R-hat of each coordinate (Pyro's ``split_gelman_rubin``); ≈ 1 when mixed."""
+        from pyro.ops.stats import split_gelman_rubin
+
+        if self.num_draws < 4:
+            raise ArgumentError(f"split R-hat needs at least 4 draws per chain; got {self.num_draws}")
+        return split_gelman_rubin(self.samples.double(), chain_dim=0, sample_dim=1)
+
+    def seconds_per_effective_sample(self) -> float:
+        """``elapsed / min(ESS)``: the cost of one effective sample of the worst-mixing coordinate."""
+        return self.elapsed / float(self.ess().min())
+
+    def summary(self) -> dict:
+        """Scalar diagnostics: ESS and R-hat extremes, acceptance, divergences, cost."""
+        ess = self.ess()
+        out = {
+            "kernel": self.kernel,
+            "chains": self.num_chains,
+            "draws": self.num_draws,
+            "ess_min": float(ess.min()),
+            "ess_median": float(ess.median()),
+            "acceptance": float(self.acceptance.mean()),
+            "divergences": int(self.divergences.sum()),
+            "seconds": self.elapsed,
+            "seconds_per_effective_sample": self.elapsed / float(ess.min()),
+            "potential_calls": self.potential_calls,
+        }
+        if self.num_chains > 1 and self.num_draws >= 4:
+            rhat = self.rhat()
+            out["rhat_max"] = float(rhat.max())
+            out["rhat_fraction_below_1.05"] = float((rhat <= 1.05).double().mean())
+        if self.cache is not None:
+            out["cache_hit_rate"] = self.cache.hit_rate
+        return out
+
+    # ------------------------------------------------------------------ IRL quantities
+    def action_probabilities(
+        self, mdp: TabularMDP, reward_of: Callable[[Tensor], Tensor] | None = None, *, thin: int = 1
+    ) -> Tensor:
+        """Per state, the posterior probability that each action is optimal.
+
+        Each kept draw's reward is solved (mostly region-cache hits: neighbouring draws share
+        regions) and every near-best action of ``Q*`` counts as optimal, so a state with tied
+        actions gives each of them that draw's full weight.
+
+        Args:
+            mdp: The MDP.
+            reward_of: Maps a draw θ ``(d,)`` to a reward ``(S,)`` or ``(S, A)``; by default
+                ``mdp.linear_reward`` when ``d`` is the number of features, else θ itself as a
+                tabular reward (``d = S`` or ``S·A``).
+            thin: Use every ``thin``-th draw of each chain.
+
+        Returns:
+            ``(S, A)`` probabilities in the MDP's dtype.
+
+        Raises:
+            ArgumentError: No default ``reward_of`` fits ``d``, or ``thin`` < 1.
+        """
+        if not isinstance(thin, int) or isinstance(thin, bool) or thin < 1:
+            raise ArgumentError(f"thin must be an int >= 1; got {thin!r}")
+        reward_of = reward_of or _default_reward_of(mdp, self.samples.shape[-1])
+        solver = OptimalQ(mdp)
+        draws = self.samples[:, ::thin].reshape(-1, self.samples.shape[-1])
+        total = torch.zeros(mdp.num_states, mdp.num_actions, dtype=mdp.dtype, device=mdp.device)
+        with torch.no_grad():
+            for theta in draws:
+                total += near_best(solver(reward_of(theta))).to(mdp.dtype)
+        return total / draws.shape[0]
+
+    # ------------------------------------------------------------------ files
+    def save(self, path: str | os.PathLike) -> None:
+        """Write the draws and statistics atomically (a temporary file, then a rename).
+
+        Args:
+            path: Target file.
+        """
+        payload = {
+            "format": _FORMAT,
+            "version": _VERSION,
+            "samples": self.samples,
+            "kernel": self.kernel,
+            "acceptance": self.acceptance,
+            "divergences": self.divergences,
+            "step_size": self.step_size,
+            "elapsed": self.elapsed,
+            "potential_calls": self.potential_calls,
+            "cache": None if self.cache is None else vars(self.cache),
+            "warmup_steps": self.warmup_steps,
+            "seed": self.seed,
+            "extra": self.extra,
+        }
+        atomic_torch_save(payload, path)
+
+    @classmethod
+    def load(cls, path: str | os.PathLike) -> PosteriorSamples:
+        """Read draws written by :meth:`save`.
+
+        Args:
+            path: The file.
+
+        Returns:
+            The :class:`PosteriorSamples`.
+
+        Raises:
+            MapIRLError: The file is not a saved ``PosteriorSamples`` (the path is named).
+        """
+        try:
+            payload = torch.load(path, map_location="cpu", weights_only=True)
+        except Exception as error:  # torch raises many types for truncated or foreign files
+            raise MapIRLError(f"{os.fspath(path)!r} is not a readable PosteriorSamples file: {error}") from error
+        if not isinstance(payload, dict) or payload.get("format") != _FORMAT:
+            raise MapIRLError(f"{os.fspath(path)!r} is not a PosteriorSamples file")
+        if payload.get("version") != _VERSION:
+            raise MapIRLError(f"{os.fspath(path)!r} has PosteriorSamples version {payload.get('version')!r}")
+        cache = payload["cache"]
+        return cls(
+            samples=payload["samples"],
+            kernel=payload["kernel"],
+            acceptance=payload["acceptance"],
+            divergences=payload["divergences"],
+            step_size=payload["step_size"],
+            elapsed=payload["elapsed"],
+            potential_calls=payload["potential_calls"],
+            cache=None if cache is None else CacheInfo(**cache),
+            warmup_steps=payload["warmup_steps"],
+            seed=payload["seed"],
+            extra=payload["extra"],
+        )
+
+
+def _default_reward_of(mdp: TabularMDP, dimension: int) -> Callable[[Tensor], Tensor]:
+    """θ ↦ reward for linear rewards over the MDP's features or for tabular rewards."""
+    S, A = mdp.num_states, mdp.num_actions
+    if mdp.features is not None and dimension == mdp.num_features:
+        return mdp.linear_reward
+    if dimension == S:
+        return lambda theta: theta
+    if dimension == S * A:
+        return lambda theta: theta.reshape(S, A)
+    raise ArgumentError(
+        f"draws have d = {dimension}, which is neither the MDP's {mdp.num_features} features, "
+        f"S = {S} nor S·A = {S * A}; pass reward_of=θ ↦ reward"
+    )
