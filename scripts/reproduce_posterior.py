@@ -29,6 +29,11 @@ def _write_json(path: str, payload: dict) -> None:
     atomic_write_text(path, json.dumps(payload, indent=1, sort_keys=True) + "\n")
 
 
+def _show(path: str) -> None:
+    with open(path) as handle:
+        print(handle.read())
+
+
 def main() -> None:
     """Parse the command line and run one study."""
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -38,6 +43,9 @@ def main() -> None:
     parser.add_argument("--columns", nargs="*", default=None, help="table2 columns as N:M (default: all six)")
     parser.add_argument("--priors", nargs="*", default=["gaussian", "uniform"], help="table2 priors")
     parser.add_argument("--seeds", nargs="*", type=int, default=list(range(10)), help="table2 training sets")
+    parser.add_argument("--chains", type=int, default=None, help="table2 NUTS chains (default: 4)")
+    parser.add_argument("--warmup", type=int, default=None, help="table2 NUTS warm-up per chain (default: 150)")
+    parser.add_argument("--draws", type=int, default=None, help="table2 NUTS draws per chain (default: 150)")
     parser.add_argument("--walk-steps", type=int, default=100_000, help="PolicyWalk steps (valuewalk)")
     args = parser.parse_args()
     torch.set_num_threads(1)
@@ -45,15 +53,20 @@ def main() -> None:
         path = os.path.join(args.out, "chain.json")
         if not os.path.exists(path):
             _write_json(path, chain_study())
-        print(open(path).read())
+        _show(path)
     elif args.study == "valuewalk":
         path = os.path.join(args.out, "valuewalk.json")
         if not os.path.exists(path):
-            _write_json(path, valuewalk_study(walk_steps=args.walk_steps))
-        print(open(path).read())
+            _write_json(path, valuewalk_study(args.out, walk_steps=args.walk_steps))
+        _show(path)
     elif args.study == "table2":
         columns = None if args.columns is None else [tuple(int(x) for x in c.split(":")) for c in args.columns]
-        tasks = posterior_tasks(args.out, columns=columns, priors=args.priors, seeds=args.seeds)
+        settings = {
+            key: value
+            for key, value in (("num_chains", args.chains), ("warmup_steps", args.warmup), ("num_samples", args.draws))
+            if value is not None
+        }
+        tasks = posterior_tasks(args.out, columns=columns, priors=args.priors, seeds=args.seeds, settings=settings)
         run_tasks(tasks, processes=args.processes)
         print(write_posterior_table(args.out))
     else:

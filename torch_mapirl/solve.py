@@ -208,6 +208,13 @@ class OptimalQ(nn.Module):
         self._previous = None
         self._counts = dict.fromkeys(self._counts, 0)
 
+    def __getstate__(self) -> dict:
+        """Pickle without the regions: their SuperLU factorizations do not cross processes."""
+        state = self.__dict__.copy()
+        state["cache"] = RegionCache(self.cache.capacity)
+        state["_previous"] = state["_last_solution"] = None
+        return state
+
     def _apply(self, fn, recurse=True):
         # Moving the module moves its MDP; cached factorizations belong to the old device and
         # dtype, so the regions are dropped (the counters are kept).

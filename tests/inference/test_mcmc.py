@@ -145,3 +145,25 @@ def test_mcmc_logger_writes_step_sizes_and_diagnostics(generator, tmp_path):
     tags = set(events.Tags()["scalars"])
     assert {"mcmc/step_size/chain0", "mcmc/step_size/chain1", "mcmc/ess_min", "mcmc/rhat_max"} <= tags
     assert {"mcmc/acceptance", "mcmc/divergences", "solver/cache_hit_rate"} <= tags
+
+
+def test_chains_in_worker_processes_give_the_same_draws(generator):
+    _, posterior = _flat_likelihood_posterior(generator, mi.GaussianPrior(loc=0.0, scale=1.0), features=2)
+    here = _sample(posterior, seed=9, num_samples=15, warmup_steps=10)
+    workers = _sample(posterior, seed=9, num_samples=15, warmup_steps=10, processes=2)
+    assert torch.equal(here.samples, workers.samples)
+    assert workers.potential_calls == here.potential_calls
+
+
+def test_linear_memory_ess_equals_pyros_estimator():
+    from pyro.ops.stats import effective_sample_size as pyro_ess
+
+    from torch_mapirl.inference.samples import effective_sample_size
+
+    generator = torch.Generator().manual_seed(0)
+    for chains, n in ((1, 301), (4, 200), (3, 57)):
+        noise = torch.randn(chains, n, 3, generator=generator)
+        draws = noise.cumsum(1) * 0.1 + noise  # autocorrelated
+        torch.testing.assert_close(effective_sample_size(draws), pyro_ess(draws, chain_dim=0, sample_dim=1))
+    long = torch.randn(1, 100_000, 2, generator=generator).cumsum(1)  # Pyro's own needs ~10¹¹ bytes here
+    assert effective_sample_size(long).shape == (2,)

@@ -12,6 +12,7 @@ r"""Posterior studies: NUTS and Laplace against quadrature, a ValueWalk-style be
 
 from __future__ import annotations
 
+import os
 import time
 
 import torch
@@ -24,7 +25,7 @@ from torch_mapirl.errors import NotPositiveDefiniteError
 from torch_mapirl.experiments.chain import chain_figure
 from torch_mapirl.experiments.problems import build_posterior, make_problem
 from torch_mapirl.experiments.table2 import HYPERPARAMETERS
-from torch_mapirl.inference import PosteriorSamples, laplace, sample_posterior
+from torch_mapirl.inference import PosteriorSamples, laplace, parameter_space, sample_posterior, whitened_potential
 from torch_mapirl.likelihoods import BoltzmannLikelihood
 from torch_mapirl.map import fit_map
 from torch_mapirl.mdp import policy_iteration
@@ -72,8 +73,20 @@ def chain_study(*, num_samples: int = 1000, warmup_steps: int = 500, num_chains:
             "quadrature": {"mean": mean.tolist(), "covariance": covariance.tolist()},
             "nuts": {"mean": nuts_mean, "covariance": nuts_covariance, **samples.summary()},
             "laplace": _laplace_record(posterior),
+            "laplace_unconstrained": _unconstrained_laplace(posterior, seed),
         }
     return out
+
+
+def _unconstrained_laplace(posterior: LogPosterior, seed: int, draws: int = 20_000) -> dict:
+    """Moments of the ``u``-space Laplace approximation mapped back to θ (by Monte Carlo)."""
+    space = parameter_space(posterior)
+    potential = whitened_potential(posterior, space, posterior.theta().detach())
+    z = torch.randn(draws, space.dimension, generator=torch.Generator().manual_seed(seed), dtype=space.dtype)
+    with torch.no_grad():
+        theta = potential.theta_of_u(potential.u_of_z(z))
+    mean, covariance = _moments(theta)
+    return {"mean": mean, "covariance": covariance, "u_mode": potential.center.tolist()}
 
 
 def figure_beta() -> float:
@@ -115,57 +128,42 @@ def valuewalk_posterior(seed: int = 0, *, box: float = 50.0) -> tuple[LogPosteri
 
 
 def valuewalk_study(
+    out_dir: str,
     *,
     seed: int = 0,
     num_samples: int = 1000,
     warmup_steps: int = 500,
-    num_chains: int = 4,
+    num_chains: int = 2,
     walk_steps: int = 100_000,
-    walk_chains: int = 1,
 ) -> dict:
     """NUTS and PolicyWalk on ValueWalk's setting, in one run: seconds per effective sample.
 
+    Each sampler's draws are saved under ``out_dir`` as soon as it finishes
+    (``valuewalk_nuts.pt``, ``valuewalk_policy_walk.pt``) and reused by a rerun.
+
     Returns:
-        ``{"nuts": summary, "policy_walk": summary, "ratio": …}`` where the ratio is PolicyWalk's
-        seconds per (min-over-coordinates) effective sample over NUTS's.
+        ``{"nuts": summary, "policy_walk": summary, "ratio_seconds_per_effective_sample": …}``,
+        the ratio being PolicyWalk's seconds per (min-over-coordinates) effective sample over NUTS's.
     """
-    posterior, _ = valuewalk_posterior(seed)
-    nuts = sample_posterior(
-        posterior,
-        num_samples,
-        warmup_steps=warmup_steps,
-        num_chains=num_chains,
-        generator=torch.Generator().manual_seed(seed),
-    )
-    walks = []
-    for chain in range(walk_chains):
-        walk_posterior, _ = valuewalk_posterior(seed)
-        walks.append(
-            PolicyWalk(walk_posterior, num_samples=walk_steps, burn_in=0.2, generator=1000 * seed + chain).run()
-        )
-    walk = _stack(walks)
+    nuts_path = os.path.join(out_dir, "valuewalk_nuts.pt")
+    if not os.path.exists(nuts_path):
+        posterior, _ = valuewalk_posterior(seed)
+        generator = torch.Generator().manual_seed(seed)
+        sample_posterior(
+            posterior, num_samples, warmup_steps=warmup_steps, num_chains=num_chains, generator=generator
+        ).save(nuts_path)
+    walk_path = os.path.join(out_dir, "valuewalk_policy_walk.pt")
+    if not os.path.exists(walk_path):
+        posterior, _ = valuewalk_posterior(seed)
+        PolicyWalk(posterior, num_samples=walk_steps, burn_in=0.2, generator=1000 * seed + 1).run().save(walk_path)
+    nuts, walk = PosteriorSamples.load(nuts_path), PosteriorSamples.load(walk_path)
     out = {"nuts": nuts.summary(), "policy_walk": walk.summary()}
-    out["policy_walk"]["step_size"] = float(walks[0].step_size[0])
+    out["policy_walk"]["step_size"] = float(walk.step_size[0])
+    out["policy_walk"]["steps"] = walk_steps
     out["ratio_seconds_per_effective_sample"] = (
         out["policy_walk"]["seconds_per_effective_sample"] / out["nuts"]["seconds_per_effective_sample"]
     )
     return out
-
-
-def _stack(runs: list[PosteriorSamples]) -> PosteriorSamples:
-    """Several single-chain runs as one multi-chain :class:`PosteriorSamples`."""
-    if len(runs) == 1:
-        return runs[0]
-    return PosteriorSamples(
-        samples=torch.cat([r.samples for r in runs]),
-        kernel=runs[0].kernel,
-        acceptance=torch.cat([r.acceptance for r in runs]),
-        divergences=torch.cat([r.divergences for r in runs]),
-        step_size=torch.cat([r.step_size for r in runs]),
-        elapsed=sum(r.elapsed for r in runs),
-        potential_calls=sum(r.potential_calls for r in runs),
-        warmup_steps=runs[0].warmup_steps,
-    )
 
 
 def fit_nuts_cell(

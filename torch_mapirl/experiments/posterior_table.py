@@ -27,8 +27,13 @@ def _fit_path(out_dir: str, prior: str, size: int, features: int, seed: int, suf
     )
 
 
-def posterior_tasks(out_dir: str, *, columns=None, priors=("gaussian", "uniform"), seeds=range(10)) -> list[Task]:
-    """One task per (prior, column, training set); ``columns`` are ``(N, M)`` pairs (all six by default)."""
+def posterior_tasks(
+    out_dir: str, *, columns=None, priors=("gaussian", "uniform"), seeds=range(10), settings: dict | None = None
+) -> list[Task]:
+    """One task per (prior, column, training set); ``columns`` are ``(N, M)`` pairs (all six by default).
+
+    ``settings`` override the sampler's :data:`~torch_mapirl.experiments.posterior.NUTS_SETTINGS`.
+    """
     columns = [(n, m) for n, m, _ in TABLE2_COLUMNS] if columns is None else columns
     tasks = []
     for prior in priors:
@@ -41,6 +46,7 @@ def posterior_tasks(out_dir: str, *, columns=None, priors=("gaussian", "uniform"
                     "block": block,
                     "seed": seed,
                     "draws_path": _fit_path(out_dir, prior, size, features, seed, "pt"),
+                    "settings": settings or None,
                 }
                 cost = features * size * size
                 path = _fit_path(out_dir, prior, size, features, seed)

@@ -5,7 +5,7 @@ does not load it.
 """
 
 from torch_mapirl.inference.laplace import LaplacePosterior, laplace
-from torch_mapirl.inference.mcmc import sample_posterior
+from torch_mapirl.inference.mcmc import sample_posterior, whitened_potential
 from torch_mapirl.inference.potential import ParameterSpace, log_posterior_function, parameter_space
 from torch_mapirl.inference.samples import PosteriorSamples
 
@@ -13,6 +13,7 @@ __all__ = [
     "laplace",
     "LaplacePosterior",
     "sample_posterior",
+    "whitened_potential",
     "PosteriorSamples",
     "ParameterSpace",
     "parameter_space",

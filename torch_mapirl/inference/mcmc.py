@@ -19,96 +19,26 @@ a region-cache hit. Three steps make Pyro's samplers efficient on it:
 
 from __future__ import annotations
 
-import math
 import sys
 import time
-from dataclasses import dataclass
 
 import torch
 from torch import Tensor
-from torch.distributions import biject_to, constraints
 
 from torch_mapirl.arguments import check_int
-from torch_mapirl.errors import ArgumentError, NonFiniteError
-from torch_mapirl.inference.potential import ParameterSpace, log_posterior_function, parameter_space
+from torch_mapirl.errors import ArgumentError
+from torch_mapirl.inference.chains import counted_chain, iteration_hook, parallel_chains, sum_caches
+from torch_mapirl.inference.potential import ParameterSpace, WhitenedPotential, parameter_space
 from torch_mapirl.inference.samples import PosteriorSamples
 from torch_mapirl.posterior import LogPosterior
-from torch_mapirl.solve import CacheInfo
 
-__all__ = ["sample_posterior", "WhitenedPotential"]
+__all__ = ["sample_posterior", "whitened_potential"]
 
 KERNELS = ("nuts", "hmc")
 
 # Eigenvalues of the u-space precision below this fraction of the largest are floored there:
 # directions the data leave flat get a wide (but finite) scale, which mass adaptation refines.
 _EIGENVALUE_FLOOR = 1e-6
-
-
-class WhitenedPotential:
-    r"""``z ↦ −log p(u(z))``: the negative log density of the whitened, unconstrained parameters.
-
-    Args:
-        posterior: The posterior.
-        space: Its :class:`ParameterSpace`.
-        center: ``(d,)`` the ``u`` at ``z = 0``.
-        whitening: ``(d, d)`` ``W`` in ``u = center + W z`` (identity when ``None``).
-    """
-
-    def __init__(self, posterior: LogPosterior, space: ParameterSpace, center: Tensor, whitening: Tensor | None):
-        self.space = space
-        self.log_posterior = log_posterior_function(posterior, space)
-        self.transform = biject_to(constraints.interval(space.low, space.high)) if space.bounded else None
-        self.center = center
-        self.whitening = whitening
-        self.calls = 0
-
-    def theta_of_u(self, u: Tensor) -> Tensor:
-        """θ of unconstrained ``u``."""
-        return u if self.transform is None else self.transform(u)
-
-    def u_of_theta(self, theta: Tensor) -> Tensor:
-        """Unconstrained ``u`` of θ (θ strictly inside the box)."""
-        return theta if self.transform is None else self.transform.inv(theta)
-
-    def u_of_z(self, z: Tensor) -> Tensor:
-        """``u = center + W z``."""
-        return self.center + (z if self.whitening is None else z @ self.whitening.T)
-
-    def log_density_u(self, u: Tensor) -> Tensor:
-        """``log P(θ(u) | X) + log|dθ/du|``."""
-        theta = self.theta_of_u(u)
-        value = self.log_posterior(theta)
-        if self.transform is not None:
-            value = value + self.transform.log_abs_det_jacobian(u, theta).sum()
-        return value
-
-    def __call__(self, params: dict) -> Tensor:
-        """Pyro's potential: ``−log p(u(z))`` for ``params = {"z": z}``.
-
-        Raises:
-            NonFiniteError: The log density is NaN or infinite (θ and the call are named).
-        """
-        self.calls += 1
-        z = params["z"]
-        value = self.log_density_u(self.u_of_z(z))
-        number = float(value.detach())
-        if not math.isfinite(number):
-            theta = self.theta_of_u(self.u_of_z(z.detach()))
-            raise NonFiniteError(
-                f"the log posterior is {number} at potential call {self.calls} "
-                f"(θ[:5] = {theta[:5].tolist()}); the potential must stay finite"
-            )
-        return -value
-
-
-@dataclass(frozen=True)
-class _Chain:
-    """One chain's draws and statistics."""
-
-    theta: Tensor
-    acceptance: float
-    divergences: int
-    step_size: float
 
 
 def sample_posterior(
@@ -126,6 +56,7 @@ def sample_posterior(
     num_steps: int = 10,
     adapt_mass_matrix: bool = True,
     dense_mass: bool = False,
+    processes: int = 1,
     progress: bool | None = None,
     callback=None,
 ) -> PosteriorSamples:
@@ -149,6 +80,9 @@ def sample_posterior(
         adapt_mass_matrix: Adapt a diagonal mass matrix for ``z`` during warm-up (on top of
             the whitening).
         dense_mass: Adapt a dense rather than diagonal mass matrix (Pyro's ``full_mass``).
+        processes: Run chains in this many spawned worker processes (1: one after another
+            here). Draws are the same either way; each worker starts with an empty region
+            cache, and ``callback.on_iteration`` is not called from workers.
         progress: Show Pyro's progress bar; by default only on a terminal.
         callback: An object with ``on_iteration(chain, iteration, step_size)`` and/or
             ``on_end(samples)`` (e.g. :class:`~torch_mapirl.logger.MCMCLogger`).
@@ -164,6 +98,7 @@ def sample_posterior(
     check_int(num_samples, "num_samples")
     check_int(warmup_steps, "warmup_steps", minimum=0)
     check_int(num_chains, "num_chains")
+    check_int(processes, "processes")
     if kernel not in KERNELS:
         raise ArgumentError(f"kernel must be one of {KERNELS}; got {kernel!r}")
     if posterior.prior is None:
@@ -176,22 +111,26 @@ def sample_posterior(
     generator = generator if generator is not None else torch.Generator().manual_seed(0)
     progress = sys.stderr.isatty() if progress is None else progress
     start = time.perf_counter()
-    before = posterior.likelihood.cache_info()
     space = parameter_space(posterior)
     initial = posterior.theta().detach() if initial is None else torch.as_tensor(initial, dtype=space.dtype)
-    potential = _whitened_potential(posterior, space, initial.reshape(-1), whiten)
+    potential = whitened_potential(posterior, space, initial.reshape(-1), whiten)
     seeds = [int(torch.randint(0, 2**62, (1,), generator=generator)) for _ in range(num_chains)]
-    chains = []
     options = {
+        "kernel": kernel,
+        "num_samples": num_samples,
+        "warmup_steps": warmup_steps,
         "target_accept_prob": target_accept,
         "adapt_mass_matrix": adapt_mass_matrix,
         "full_mass": dense_mass,
         "max_tree_depth": max_tree_depth,
         "num_steps": num_steps,
+        "progress": progress,
     }
-    for index, seed in enumerate(seeds):
-        hook = _iteration_hook(callback, index)
-        chains.append(_run_chain(potential, kernel, num_samples, warmup_steps, seed, options, progress, hook))
+    if processes > 1:
+        runs = parallel_chains(posterior, potential, seeds, options, processes)
+    else:
+        runs = [counted_chain(potential, seed, options, iteration_hook(callback, i)) for i, seed in enumerate(seeds)]
+    chains = [run[0] for run in runs]
     samples = PosteriorSamples(
         samples=torch.stack([c.theta for c in chains]),
         kernel=kernel,
@@ -199,8 +138,8 @@ def sample_posterior(
         divergences=torch.tensor([c.divergences for c in chains], dtype=torch.int64),
         step_size=torch.tensor([c.step_size for c in chains], dtype=torch.float64),
         elapsed=time.perf_counter() - start,
-        potential_calls=potential.calls,
-        cache=_cache_difference(before, posterior.likelihood.cache_info()),
+        potential_calls=sum(run[1] for run in runs),
+        cache=sum_caches([run[2] for run in runs]),
         warmup_steps=warmup_steps,
         seed=seeds[0],
         extra={"chain_seeds": seeds, "whitened": whiten},
@@ -210,19 +149,24 @@ def sample_posterior(
     return samples
 
 
-def _iteration_hook(callback, chain: int):
-    """Pyro's ``hook_fn`` forwarding each iteration's step size to ``callback``."""
-    if not callable(getattr(callback, "on_iteration", None)):
-        return None
+def whitened_potential(
+    posterior: LogPosterior, space: ParameterSpace, initial: Tensor, whiten: bool = True
+) -> WhitenedPotential:
+    """The potential centred at the ``u``-space mode, whitened by its Laplace covariance.
 
-    def hook(kernel, params, stage, iteration) -> None:
-        callback.on_iteration(chain, iteration, float(kernel.step_size))
+    ``z ∼ N(0, I)`` mapped through ``θ(center + W z)`` is the Laplace approximation in the
+    unconstrained space: unlike :func:`~torch_mapirl.laplace`, it stays non-degenerate when
+    the MAP sits on the box, because the bijection's Jacobian pulls the ``u``-mode inside.
 
-    return hook
+    Args:
+        posterior: The posterior.
+        space: Its :class:`ParameterSpace`.
+        initial: θ from which the mode is searched.
+        whiten: Compute ``W`` (else ``W = I``).
 
-
-def _whitened_potential(posterior: LogPosterior, space: ParameterSpace, initial: Tensor, whiten: bool):
-    """The potential centred at the ``u``-space mode, whitened by its Laplace covariance."""
+    Returns:
+        The :class:`WhitenedPotential`.
+    """
     potential = WhitenedPotential(posterior, space, torch.zeros(space.dimension, dtype=space.dtype), None)
     u = potential.u_of_theta(_inside(initial, space))
     mode = _u_mode(potential, u)
@@ -279,51 +223,3 @@ def _u_mode(potential: WhitenedPotential, u: Tensor, max_iterations: int = 200) 
 
     optimizer.step(closure)
     return u.detach()
-
-
-def _run_chain(potential, kernel: str, num_samples: int, warmup_steps: int, seed: int, options: dict, progress, hook):
-    """One Pyro chain from a draw of the whitened Gaussian, with torch's global RNG forked."""
-    from pyro.infer.mcmc import HMC, MCMC, NUTS
-
-    with torch.random.fork_rng(devices=[]):
-        torch.manual_seed(seed)
-        z0 = torch.randn(potential.space.dimension, dtype=potential.space.dtype)
-        shared = {key: options[key] for key in ("target_accept_prob", "adapt_mass_matrix", "full_mass")}
-        if kernel == "nuts":
-            sampler = NUTS(potential_fn=potential, max_tree_depth=options["max_tree_depth"], **shared)
-        else:
-            sampler = HMC(potential_fn=potential, num_steps=options["num_steps"], **shared)
-        mcmc = MCMC(
-            sampler,
-            num_samples=num_samples,
-            warmup_steps=warmup_steps,
-            initial_params={"z": z0},
-            disable_progbar=not progress,
-            hook_fn=hook,
-        )
-        mcmc.run()
-        diagnostics = mcmc.diagnostics()
-    z = mcmc.get_samples()["z"].to(potential.space.dtype)
-    with torch.no_grad():
-        theta = potential.theta_of_u(potential.u_of_z(z))
-    return _Chain(
-        theta=theta,
-        acceptance=float(diagnostics["acceptance rate"]["chain 0"]),
-        divergences=len(diagnostics["divergences"]["chain 0"]),
-        step_size=float(sampler.step_size),
-    )
-
-
-def _cache_difference(before: CacheInfo | None, after: CacheInfo | None) -> CacheInfo | None:
-    """Counters accumulated between two snapshots (regions and capacity as after)."""
-    if before is None or after is None:
-        return after
-    return CacheInfo(
-        hits=after.hits - before.hits,
-        misses=after.misses - before.misses,
-        solves=after.solves - before.solves,
-        factorizations=after.factorizations - before.factorizations,
-        tests=after.tests - before.tests,
-        regions=after.regions,
-        capacity=after.capacity,
-    )

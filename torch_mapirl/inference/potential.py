@@ -10,16 +10,18 @@ prior and likelihood on the result, and gradients (and, through the adjoint of
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable
 from dataclasses import dataclass
 
 import torch
 from torch import Tensor
+from torch.distributions import biject_to, constraints
 
-from torch_mapirl.errors import ArgumentError
+from torch_mapirl.errors import ArgumentError, NonFiniteError
 from torch_mapirl.posterior import LogPosterior
 
-__all__ = ["ParameterSpace", "parameter_space", "log_posterior_function"]
+__all__ = ["ParameterSpace", "parameter_space", "log_posterior_function", "WhitenedPotential"]
 
 
 @dataclass(frozen=True)
@@ -120,3 +122,61 @@ def log_posterior_function(posterior: LogPosterior, space: ParameterSpace | None
         return prior(theta, enforce_support=False) + log_likelihood
 
     return log_posterior
+
+
+class WhitenedPotential:
+    r"""``z ↦ −log p(u(z))``: the negative log density of the whitened, unconstrained parameters.
+
+    Args:
+        posterior: The posterior.
+        space: Its :class:`ParameterSpace`.
+        center: ``(d,)`` the ``u`` at ``z = 0``.
+        whitening: ``(d, d)`` ``W`` in ``u = center + W z`` (identity when ``None``).
+    """
+
+    def __init__(self, posterior: LogPosterior, space: ParameterSpace, center: Tensor, whitening: Tensor | None):
+        self.space = space
+        self.log_posterior = log_posterior_function(posterior, space)
+        self.likelihood = posterior.likelihood
+        self.transform = biject_to(constraints.interval(space.low, space.high)) if space.bounded else None
+        self.center = center
+        self.whitening = whitening
+        self.calls = 0
+
+    def theta_of_u(self, u: Tensor) -> Tensor:
+        """θ of unconstrained ``u``."""
+        return u if self.transform is None else self.transform(u)
+
+    def u_of_theta(self, theta: Tensor) -> Tensor:
+        """Unconstrained ``u`` of θ (θ strictly inside the box)."""
+        return theta if self.transform is None else self.transform.inv(theta)
+
+    def u_of_z(self, z: Tensor) -> Tensor:
+        """``u = center + W z``."""
+        return self.center + (z if self.whitening is None else z @ self.whitening.T)
+
+    def log_density_u(self, u: Tensor) -> Tensor:
+        """``log P(θ(u) | X) + log|dθ/du|``."""
+        theta = self.theta_of_u(u)
+        value = self.log_posterior(theta)
+        if self.transform is not None:
+            value = value + self.transform.log_abs_det_jacobian(u, theta).sum()
+        return value
+
+    def __call__(self, params: dict) -> Tensor:
+        """Pyro's potential: ``−log p(u(z))`` for ``params = {"z": z}``.
+
+        Raises:
+            NonFiniteError: The log density is NaN or infinite (θ and the call are named).
+        """
+        self.calls += 1
+        z = params["z"]
+        value = self.log_density_u(self.u_of_z(z))
+        number = float(value.detach())
+        if not math.isfinite(number):
+            theta = self.theta_of_u(self.u_of_z(z.detach()))
+            raise NonFiniteError(
+                f"the log posterior is {number} at potential call {self.calls} "
+                f"(θ[:5] = {theta[:5].tolist()}); the potential must stay finite"
+            )
+        return -value

@@ -76,10 +76,14 @@ class PosteriorSamples:
         return self.samples.reshape(-1, self.samples.shape[-1]).std(0)
 
     def ess(self) -> Tensor:
-        """``(d,)`` effective sample size of each coordinate over all chains (Pyro's estimator)."""
-        from pyro.ops.stats import effective_sample_size
+        """``(d,)`` effective sample size of each coordinate over all chains.
 
-        return effective_sample_size(self.samples.double(), chain_dim=0, sample_dim=1)
+        Pyro's estimator (Geyer's initial monotone sequence on the Stan autocorrelation), whose
+        running minimum is taken with :func:`torch.cummin`: Pyro's own builds an ``N × N``
+        mask, which needs terabytes for a 10⁵-step PolicyWalk chain. Equal to
+        :func:`pyro.ops.stats.effective_sample_size` to rounding (tested).
+        """
+        return effective_sample_size(self.samples.double())
 
     def rhat(self) -> Tensor:
         """``(d,)`` split R-hat of each coordinate (Pyro's ``split_gelman_rubin``); ≈ 1 when mixed."""
@@ -224,3 +228,34 @@ def _default_reward_of(mdp: TabularMDP, dimension: int) -> Callable[[Tensor], Te
         f"draws have d = {dimension}, which is neither the MDP's {mdp.num_features} features, "
         f"S = {S} nor S·A = {S * A}; pass reward_of=θ ↦ reward"
     )
+
+
+def effective_sample_size(draws: Tensor) -> Tensor:
+    """ESS of ``(chains, draws, d)`` per coordinate, in linear memory (see :meth:`PosteriorSamples.ess`).
+
+    Args:
+        draws: ``(C, N, d)`` with ``N ≥ 2``.
+
+    Returns:
+        ``(d,)`` effective sample sizes.
+    """
+    from pyro.ops.stats import autocovariance
+
+    chains, n = draws.shape[0], draws.shape[1]
+    series = draws.transpose(0, 1)  # (N, C, d)
+    gamma = autocovariance(series, dim=0)  # (N, C, d)
+    chain_var = series.var(dim=0)
+    var_within = chain_var.mean(dim=0)
+    var_estimator = (n - 1) / n * var_within
+    if chains > 1:
+        var_estimator = var_estimator + series.mean(dim=0).var(dim=0)
+    else:
+        var_within = var_estimator
+    rho = (var_estimator - var_within + gamma.mean(dim=1)) / var_estimator
+    rho[0] = 1
+    rho = rho if n % 2 == 0 else rho[:-1]
+    pairs = rho.reshape(n // 2, 2, *rho.shape[1:]).sum(dim=1)
+    tau = -1 + 2 * pairs[0]
+    if pairs.shape[0] > 1:
+        tau = tau + 2 * torch.cummin(pairs[1:].clamp(min=0), dim=0).values.sum(dim=0)
+    return chains * n / tau

@@ -1,0 +1,131 @@
+r"""Running Pyro chains on a whitened potential: one here, or several in spawned workers.
+
+Each chain's randomness comes from its own seed with torch's global generator forked around
+it, so a chain's draws are the same whether it runs here or in a worker process.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import torch
+from torch import Tensor
+
+from torch_mapirl.inference.potential import WhitenedPotential, parameter_space
+from torch_mapirl.posterior import LogPosterior
+from torch_mapirl.solve import CacheInfo
+
+__all__ = ["Chain", "run_chain", "counted_chain", "parallel_chains", "sum_caches", "iteration_hook"]
+
+
+@dataclass(frozen=True)
+class Chain:
+    """One chain's draws and statistics."""
+
+    theta: Tensor
+    acceptance: float
+    divergences: int
+    step_size: float
+
+
+def iteration_hook(callback, chain: int):
+    """Pyro's ``hook_fn`` forwarding each iteration's step size to ``callback``."""
+    if not callable(getattr(callback, "on_iteration", None)):
+        return None
+
+    def hook(kernel, params, stage, iteration) -> None:
+        callback.on_iteration(chain, iteration, float(kernel.step_size))
+
+    return hook
+
+
+def run_chain(potential, seed: int, options: dict, hook):
+    """One Pyro chain from a draw of the whitened Gaussian, with torch's global RNG forked."""
+    from pyro.infer.mcmc import HMC, MCMC, NUTS
+
+    with torch.random.fork_rng(devices=[]):
+        torch.manual_seed(seed)
+        z0 = torch.randn(potential.space.dimension, dtype=potential.space.dtype)
+        shared = {key: options[key] for key in ("target_accept_prob", "adapt_mass_matrix", "full_mass")}
+        if options["kernel"] == "nuts":
+            sampler = NUTS(potential_fn=potential, max_tree_depth=options["max_tree_depth"], **shared)
+        else:
+            sampler = HMC(potential_fn=potential, num_steps=options["num_steps"], **shared)
+        mcmc = MCMC(
+            sampler,
+            num_samples=options["num_samples"],
+            warmup_steps=options["warmup_steps"],
+            initial_params={"z": z0},
+            disable_progbar=not options["progress"],
+            hook_fn=hook,
+        )
+        mcmc.run()
+        diagnostics = mcmc.diagnostics()
+    z = mcmc.get_samples()["z"].to(potential.space.dtype)
+    with torch.no_grad():
+        theta = potential.theta_of_u(potential.u_of_z(z))
+    return Chain(
+        theta=theta,
+        acceptance=float(diagnostics["acceptance rate"]["chain 0"]),
+        divergences=len(diagnostics["divergences"]["chain 0"]),
+        step_size=float(sampler.step_size),
+    )
+
+
+def counted_chain(potential: WhitenedPotential, seed: int, options: dict, hook) -> tuple[Chain, int, CacheInfo | None]:
+    """A chain with the potential calls and region-cache counters it used."""
+    likelihood = potential.likelihood
+    before, calls = likelihood.cache_info(), potential.calls
+    chain = run_chain(potential, seed, options, hook)
+    return chain, potential.calls - calls, _cache_difference(before, likelihood.cache_info())
+
+
+def _chain_in_worker(posterior: LogPosterior, center: Tensor, whitening: Tensor | None, seed: int, options: dict):
+    """A worker process's chain: the same potential rebuilt around the parent's whitening."""
+    torch.set_num_threads(1)
+    potential = WhitenedPotential(posterior, parameter_space(posterior), center, whitening)
+    return counted_chain(potential, seed, {**options, "progress": False}, None)
+
+
+def parallel_chains(posterior: LogPosterior, potential: WhitenedPotential, seeds: list[int], options: dict, processes):
+    """Chains in spawned processes (each with its own, initially empty, region cache)."""
+    from concurrent.futures import ProcessPoolExecutor
+    from multiprocessing import get_context
+
+    workers = min(processes, len(seeds))
+    with ProcessPoolExecutor(workers, mp_context=get_context("spawn")) as pool:
+        futures = [
+            pool.submit(_chain_in_worker, posterior, potential.center, potential.whitening, seed, options)
+            for seed in seeds
+        ]
+        return [future.result() for future in futures]
+
+
+def sum_caches(caches: list[CacheInfo | None]) -> CacheInfo | None:
+    """Counters summed over chains (regions and capacity of the last)."""
+    if not caches or caches[0] is None:
+        return None
+    return CacheInfo(
+        hits=sum(c.hits for c in caches),
+        misses=sum(c.misses for c in caches),
+        solves=sum(c.solves for c in caches),
+        factorizations=sum(c.factorizations for c in caches),
+        tests=sum(c.tests for c in caches),
+        regions=caches[-1].regions,
+        capacity=caches[-1].capacity,
+    )
+
+
+def _cache_difference(before: CacheInfo | None, after: CacheInfo | None) -> CacheInfo | None:
+    """Counters accumulated between two snapshots (regions and capacity as after)."""
+    if before is None or after is None:
+        return after
+    return CacheInfo(
+        hits=after.hits - before.hits,
+        misses=after.misses - before.misses,
+        solves=after.solves - before.solves,
+        factorizations=after.factorizations - before.factorizations,
+        tests=after.tests - before.tests,
+        regions=after.regions,
+        capacity=after.capacity,
+    )
