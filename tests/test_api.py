@@ -48,6 +48,11 @@ PUBLIC = [
     "fit_map",
     "MAPResult",
     "TensorBoardLogger",
+    "laplace",
+    "LaplacePosterior",
+    "sample_posterior",
+    "PosteriorSamples",
+    "NotPositiveDefiniteError",
 ]
 
 
