@@ -37,6 +37,7 @@ def test_table2_nuts_cells_write_the_csv_markdown_and_figure(tmp_path, monkeypat
         rows = list(csv.DictReader(handle))
     assert tuple(rows[0]) == CSV_COLUMNS and {r["method"] for r in rows} == {"BIRL-G (NUTS)", "MAP-B-G (same sets)"}
     assert "BIRL-G (NUTS)" in markdown
+    pytest.importorskip("matplotlib")  # the figure needs the plot extra
     summary = json.loads(figure_gridworld(str(tmp_path), path=str(tmp_path / "figure.png")))
     assert (tmp_path / "figure.png").stat().st_size > 0 and 0 <= summary["mean_expert_action_probability"] <= 1
 
