@@ -22,7 +22,7 @@ from torch_mapirl.baselines import PolicyWalk
 from torch_mapirl.demonstrations import Demonstrations
 from torch_mapirl.envs import gridworld_mdp, sample_gridworld_weights
 from torch_mapirl.errors import NotPositiveDefiniteError
-from torch_mapirl.experiments.chain import chain_figure
+from torch_mapirl.experiments.chain import DEFAULT_BETA, chain_figure
 from torch_mapirl.experiments.problems import build_posterior, make_problem
 from torch_mapirl.experiments.table2 import HYPERPARAMETERS
 from torch_mapirl.inference import PosteriorSamples, laplace, parameter_space, sample_posterior, whitened_potential
@@ -60,7 +60,7 @@ def chain_study(*, num_samples: int = 1000, warmup_steps: int = 500, num_chains:
         mean = torch.stack([(probability * r1).sum(), (probability * r5).sum()])
         centred = torch.stack([r1 - mean[0], r5 - mean[1]])
         covariance = torch.einsum("ixy,jxy,xy->ij", centred, centred, probability)
-        posterior = build_posterior(make_problem("chain"), "boltzmann", prior, beta=figure_beta())
+        posterior = build_posterior(make_problem("chain"), "boltzmann", prior, beta=DEFAULT_BETA)
         samples = sample_posterior(
             posterior,
             num_samples,
@@ -87,13 +87,6 @@ def _unconstrained_laplace(posterior: LogPosterior, seed: int, draws: int = 20_0
         theta = potential.theta_of_u(potential.u_of_z(z))
     mean, covariance = _moments(theta)
     return {"mean": mean, "covariance": covariance, "u_mode": potential.center.tolist()}
-
-
-def figure_beta() -> float:
-    """β of Figure 1 (the chain's default)."""
-    from torch_mapirl.experiments.chain import DEFAULT_BETA
-
-    return DEFAULT_BETA
 
 
 def _laplace_record(posterior: LogPosterior) -> dict:

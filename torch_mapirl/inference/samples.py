@@ -14,6 +14,7 @@ from dataclasses import dataclass, field
 import torch
 from torch import Tensor
 
+from torch_mapirl.arguments import check_int
 from torch_mapirl.atomic import atomic_torch_save
 from torch_mapirl.errors import ArgumentError, MapIRLError
 from torch_mapirl.mdp import TabularMDP, near_best
@@ -143,8 +144,7 @@ class PosteriorSamples:
         Raises:
             ArgumentError: No default ``reward_of`` fits ``d``, or ``thin`` < 1.
         """
-        if not isinstance(thin, int) or isinstance(thin, bool) or thin < 1:
-            raise ArgumentError(f"thin must be an int >= 1; got {thin!r}")
+        check_int(thin, "thin")
         reward_of = reward_of or _default_reward_of(mdp, self.samples.shape[-1])
         solver = OptimalQ(mdp)
         draws = self.samples[:, ::thin].reshape(-1, self.samples.shape[-1])
