@@ -30,3 +30,22 @@ def random_mdp(
     if sparse:
         transitions = transitions.to_sparse()
     return mi.TabularMDP(transitions, discount, initial / initial.sum(), features)
+
+
+def gridworld_problem(size=8, block=2, *, seed=0, trajectories=10, horizon=50, exact_grid=None):
+    """A gridworld with drawn true weights and its optimal policy's demonstrations.
+
+    Returns ``(mdp, weight, truth, policy, demos)``; with ``exact_grid`` the true reward is
+    rounded to multiples of it (so that shifts and power-of-two scalings of it are exact).
+    """
+    from torch_mapirl import envs
+
+    generator = torch.Generator().manual_seed(seed)
+    mdp = envs.gridworld_mdp(size, block)
+    weight = envs.sample_gridworld_weights(mdp.num_features, generator)
+    truth = mdp.linear_reward(weight)
+    if exact_grid is not None:
+        truth = torch.round(truth / exact_grid) * exact_grid
+    policy = mi.policy_iteration(mdp, truth).policy
+    demos = mi.Demonstrations.sample(mdp, policy, trajectories, horizon, generator)
+    return mdp, weight, truth, policy, demos

@@ -53,6 +53,8 @@ PUBLIC = [
     "sample_posterior",
     "PosteriorSamples",
     "NotPositiveDefiniteError",
+    "FileFormatError",
+    "NoMaximumWarning",
 ]
 
 
@@ -93,6 +95,7 @@ LAYERS = {
     "mdp": 0,
     "truncated": 0,
     "atomic": 0,
+    "reading": 0,
     "demonstrations": 1,
     "data": 1,
     "rewards": 1,

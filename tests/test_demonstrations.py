@@ -83,7 +83,7 @@ def test_save_load_round_trip(tmp_path, mdp):
     torch.testing.assert_close(loaded.counts(mdp), demos.counts(mdp))
     assert [p.name for p in tmp_path.iterdir()] == ["demos.pt"]  # no temp file left behind
     torch.save({"something": 1}, tmp_path / "other.pt")
-    with pytest.raises(mi.DemonstrationError, match="does not hold torch_mapirl demonstrations"):
+    with pytest.raises(mi.FileFormatError, match="other.pt' is not a demonstrations file"):
         mi.Demonstrations.load(tmp_path / "other.pt")
 
 

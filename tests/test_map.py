@@ -170,7 +170,7 @@ def test_non_finite_objective_names_the_step():
             return torch.exp(self.weight.sum() * 1000) * torch.ones(5)
 
     posterior = mi.LogPosterior(Exploding(), None, mi.BoltzmannLikelihood(mdp, demos))
-    with pytest.raises(mi.NonFiniteError, match=r"not finite at step 0: reward\[0\] = inf is not finite"):
+    with pytest.raises(mi.NonFiniteError, match=r"not finite at step 0, evaluation 1: reward\[0\] = inf is not finite"):
         mi.fit_map(posterior, max_steps=5)
 
 

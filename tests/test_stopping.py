@@ -107,12 +107,12 @@ def test_a_timed_out_fit_resumes_bit_for_bit(tmp_path):
 @pytest.mark.parametrize(
     "options, message",
     [
-        ({"timeout_sec": 0}, "timeout_sec must be a number > 0"),
-        ({"timeout_sec": -1.0}, "timeout_sec must be a number > 0"),
-        ({"timeout_sec": True}, "timeout_sec must be a number > 0"),
-        ({"timeout_sec": "1"}, "timeout_sec must be a number > 0"),
-        ({"rtol": -1e-9}, "rtol must be a number >= 0"),
-        ({"gtol": float("nan")}, "gtol must be a number >= 0"),
+        ({"timeout_sec": 0}, "timeout_sec must be a finite number > 0"),
+        ({"timeout_sec": -1.0}, "timeout_sec must be a finite number > 0"),
+        ({"timeout_sec": True}, "timeout_sec must be a finite number > 0"),
+        ({"timeout_sec": "1"}, "timeout_sec must be a finite number > 0"),
+        ({"rtol": -1e-9}, "rtol must be a finite number >= 0"),
+        ({"gtol": float("nan")}, "gtol must be a finite number >= 0"),
         ({"stopping": "rtol"}, "stopping criterion must be callable"),
         ({"stopping": lambda info: 42}, "returned 42; expected a MAPStatus"),
         ({"callback": [print, "log"]}, "a callback must be callable"),
@@ -153,7 +153,7 @@ def test_an_error_in_the_objective_keeps_its_type_and_names_the_step(error):
     with pytest.raises(type(error)) as caught:
         fit_map(chain_posterior(FailingReward(error, fail_at=1)), max_steps=5)
     assert caught.value is error and caught.value.args == error.args
-    assert caught.value.__notes__ == ["raised while evaluating the log posterior at step 0"]
+    assert caught.value.__notes__ == ["raised while evaluating the log posterior at step 0, evaluation 1"]
 
 
 def test_an_error_inside_the_optimizer_step_names_the_step():
@@ -162,7 +162,9 @@ def test_an_error_inside_the_optimizer_step_names_the_step():
     with pytest.raises(TwoArgumentError, match="code 3: line search") as caught:
         fit_map(chain_posterior(FailingReward(error, fail_at=2)), max_steps=5)
     assert caught.value.code == 3
-    assert caught.value.__notes__ == ["raised inside optimizer.step while taking step 1"]
+    assert caught.value.__notes__ == [
+        "raised inside optimizer.step (a line-search point) while taking step 1, evaluation 2"
+    ]
 
 
 def test_callbacks_run_without_grad_and_get_a_copy_of_theta():

@@ -2,11 +2,15 @@
 
 from __future__ import annotations
 
+import math
 import numbers
+
+import numpy as np
+import torch
 
 from torch_mapirl.errors import ArgumentError
 
-__all__ = ["check_int"]
+__all__ = ["check_int", "check_tolerance", "as_tensor"]
 
 
 def check_int(
@@ -41,3 +45,48 @@ def check_int(
         alternative = " or None" if allow_none else ""
         raise error(f"{name} must be an int >= {minimum}{alternative}; got {value!r}")
     return int(value)
+
+
+def check_tolerance(value, name: str, *, positive: bool = False, allow_none: bool = False) -> float | None:
+    """Return ``value`` as a float if it is a real number ``>= 0`` (``> 0`` when ``positive``).
+
+    NaN, infinities, ``bool`` and non-numbers are refused: a NaN tolerance makes every
+    comparison false, so a loop would silently run to its cap.
+
+    Args:
+        value: The argument to check.
+        name: Its name, as the caller spells it, for the message.
+        positive: Whether 0 is refused too.
+        allow_none: Whether ``None`` is accepted (and returned unchanged).
+
+    Returns:
+        ``value`` as a Python ``float``, or ``None``.
+
+    Raises:
+        ArgumentError: ``"<name> must be a finite number >= 0; got <value>"``.
+    """
+    if value is None and allow_none:
+        return None
+    bad = isinstance(value, bool) or not isinstance(value, numbers.Real) or not math.isfinite(value)
+    if bad or value < 0 or (positive and value == 0):
+        alternative = " or None" if allow_none else ""
+        raise ArgumentError(f"{name} must be a finite number {'>' if positive else '>='} 0{alternative}; got {value!r}")
+    return float(value)
+
+
+def as_tensor(value):
+    """A NumPy array or scalar as a tensor (a copy, same dtype); anything else unchanged.
+
+    Every public entry point that takes a tensor (rewards, weights, policies, θ) passes its
+    argument through this, so NumPy inputs are accepted everywhere alike; other types then
+    meet the entry point's own type check and its message.
+
+    Args:
+        value: The argument.
+
+    Returns:
+        A tensor for NumPy input, else ``value``.
+    """
+    if isinstance(value, (np.ndarray, np.generic)):
+        return torch.from_numpy(np.array(value))
+    return value

@@ -2,6 +2,12 @@
 
 A reader (or a resumed run) therefore sees either the old file or the complete new one, never a
 half-written file, even when the process is killed mid-write.
+
+The temporary file is named ``.<target>.<pid>.<random>.partial`` beside the target: hidden, and
+unmistakably a piece of that target. A process killed mid-write (``kill -9`` skips every
+clean-up) leaves one behind; the next write of the same target removes those whose writing
+process is gone (on this machine), so they never pile up and a live writer's file is never
+touched.
 """
 
 from __future__ import annotations
@@ -14,14 +20,57 @@ from collections.abc import Callable
 
 import torch
 
-__all__ = ["atomic_write", "atomic_torch_save", "atomic_write_text", "atomic_write_csv"]
+__all__ = ["atomic_write", "atomic_torch_save", "atomic_write_text", "atomic_write_csv", "remove_stale_partials"]
+
+_PARTIAL = ".partial"
+
+
+def remove_stale_partials(directory: str, prefix: str) -> list[str]:
+    """Delete ``<prefix><pid>.*.partial`` files in ``directory`` whose process ``pid`` is gone.
+
+    Args:
+        directory: The target's folder.
+        prefix: ``".<target name>."``.
+
+    Returns:
+        The removed paths.
+    """
+    removed = []
+    for name in os.listdir(directory):
+        if not (name.startswith(prefix) and name.endswith(_PARTIAL)):
+            continue
+        pid = name[len(prefix) :].split(".", 1)[0]
+        if pid.isdigit() and not _alive(int(pid)):
+            try:
+                os.unlink(os.path.join(directory, name))
+                removed.append(os.path.join(directory, name))
+            except FileNotFoundError:  # another writer cleaned it first
+                pass
+    return removed
+
+
+def _alive(pid: int) -> bool:
+    if pid == os.getpid():
+        return True
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:  # someone else's live process
+        return True
+    return True
 
 
 def atomic_write(path: str | os.PathLike, write: Callable, mode: str = "wb") -> None:
     """Call ``write(stream)`` on a temporary file next to ``path`` and rename it into place."""
     directory = os.path.dirname(os.path.abspath(path))
-    os.makedirs(directory, exist_ok=True)
-    handle, temporary = tempfile.mkstemp(dir=directory, suffix=".tmp")
+    try:
+        os.makedirs(directory, exist_ok=True)
+    except OSError as error:
+        raise type(error)(error.errno, f"cannot create the folder of {os.fspath(path)!r}: {error.strerror}") from error
+    prefix = f".{os.path.basename(path)}."
+    remove_stale_partials(directory, prefix)
+    handle, temporary = tempfile.mkstemp(dir=directory, prefix=f"{prefix}{os.getpid()}.", suffix=_PARTIAL)
     try:
         with os.fdopen(handle, mode) as stream:
             write(stream)

@@ -1,7 +1,7 @@
 """Exceptions and warnings raised by torch_mapirl.
 
 Every validation error names the argument, its shape where it matters, the rule that was
-broken and the first offending index or value (DESIGN §5), for example::
+broken and the first offending index or value, for example::
 
     transitions[3, 1, :] sums to 1.1, expected 1 (tolerance 1e-10)
 
@@ -20,7 +20,9 @@ __all__ = [
     "SolverError",
     "NonFiniteError",
     "NotPositiveDefiniteError",
+    "FileFormatError",
     "ConvergenceWarning",
+    "NoMaximumWarning",
 ]
 
 
@@ -54,6 +56,17 @@ class NonFiniteError(MapIRLError, ValueError, FloatingPointError):
 
 class NotPositiveDefiniteError(MapIRLError, ValueError):
     """A precision or covariance matrix is not positive definite; the message gives its smallest eigenvalue."""
+
+
+class FileFormatError(MapIRLError, ValueError):
+    """A file the library reads is empty, truncated, corrupted, of another kind or version, or altered.
+
+    The message names the file, the kind of file expected and what is wrong with it.
+    """
+
+
+class NoMaximumWarning(UserWarning):
+    """A flat-prior fit stopped where the objective still rises along θ → 2θ: no finite MAP exists."""
 
 
 class ConvergenceWarning(UserWarning):

@@ -16,6 +16,7 @@ from torch import Tensor
 
 from torch_mapirl import metrics
 from torch_mapirl.arguments import check_int
+from torch_mapirl.errors import ArgumentError
 from torch_mapirl.map import MAPResult, StepInfo
 from torch_mapirl.mdp.solvers import policy_iteration
 
@@ -67,6 +68,7 @@ class TensorBoardLogger:
         out: dict[str, float] = {}
         weight = posterior.theta().detach()
         if self.true_weight is not None:
+            self._check_true_weight(posterior.reward_model, weight)
             out["reward_error"] = metrics.reward_error(self.true_weight, weight)
         truth = self.true_reward
         if truth is None and self.true_weight is not None and hasattr(posterior.reward_model, "reward_at"):
@@ -80,6 +82,19 @@ class TensorBoardLogger:
             out["value_loss"] = metrics.value_loss(mdp, truth, learned, true_value=self._true_value)
             out["policy_disagreement"] = metrics.policy_disagreement(mdp, truth, learned)
         return out
+
+    def _check_true_weight(self, model, weight: Tensor) -> None:
+        """``true_weight`` needs a reward model with ``reward_at`` (linear or tabular) of θ's size."""
+        if not hasattr(model, "reward_at"):
+            raise ArgumentError(
+                f"true_weight= compares θ with a true weight, but the reward model {type(model).__name__} is not "
+                "linear or tabular (it has no reward_at): pass true_reward= (the true reward tensor) instead"
+            )
+        if self.true_weight.numel() != weight.numel():
+            raise ArgumentError(
+                f"true_weight has {self.true_weight.numel()} entries but θ has {weight.numel()}: "
+                "it must be a weight of the same reward model"
+            )
 
     def __call__(self, info: StepInfo) -> bool:
         """Log the training tags every ``every`` steps and the ``eval/`` tags every ``eval_every``.

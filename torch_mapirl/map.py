@@ -19,14 +19,16 @@ from __future__ import annotations
 
 import os
 import time
+import warnings
 from collections.abc import Callable
 
 import torch
 
 from torch_mapirl.arguments import check_int
-from torch_mapirl.errors import ArgumentError
+from torch_mapirl.errors import ArgumentError, NoMaximumWarning
 from torch_mapirl.fitting.callbacks import ReadOnlyCallbacks
 from torch_mapirl.fitting.checkpoint import FitState, load_checkpoint, save_checkpoint
+from torch_mapirl.fitting.existence import rises_along_ray
 from torch_mapirl.fitting.objective import Objective, evaluate, take_step
 from torch_mapirl.fitting.optimizers import make_optimizer, parameter_bounds, project, trainable_parameters
 from torch_mapirl.fitting.records import MAPResult, MAPStatus, StepInfo
@@ -174,6 +176,7 @@ class _Fit:
             if status is None and checkpoint is not None and state.step % checkpoint_every == 0:
                 state.elapsed = info.elapsed
                 save_checkpoint(checkpoint, self.posterior, self.optimizer, state)
+        status = self._check_existence(status)
         state.elapsed, state.status = time.perf_counter() - started, status.value
         if checkpoint is not None:
             save_checkpoint(checkpoint, self.posterior, self.optimizer, state)
@@ -187,6 +190,22 @@ class _Fit:
         info = evaluate(self.objective, self.bounds, state.step, time.perf_counter() - started)
         state.history.append(info.log_posterior)
         return info
+
+    def _check_existence(self, status: MAPStatus) -> MAPStatus:
+        """``NO_MAXIMUM`` (with a warning) when a flat-prior fit stopped on a ray that still rises."""
+        settled = (MAPStatus.CONVERGED_RTOL, MAPStatus.CONVERGED_GTOL, MAPStatus.MAX_STEPS)
+        if self.posterior.prior is not None or status not in settled:
+            return status
+        if not rises_along_ray(self.posterior, self.parameters):
+            return status
+        warnings.warn(
+            f"fit_map stopped ({status.value}) with a flat prior where the log posterior still rises along "
+            "θ → 2θ → 4θ: θ is running off to infinity and no finite MAP exists; status is NO_MAXIMUM. "
+            "Use a proper prior (GaussianPrior, LaplacePrior, or a box)",
+            NoMaximumWarning,
+            stacklevel=4,  # fit_map's caller: _check_existence ← run ← fit_map
+        )
+        return MAPStatus.NO_MAXIMUM
 
     def _notify(self, info: StepInfo) -> MAPStatus | None:
         """Call the callbacks; ``STOPPED_BY_CALLBACK`` if one asked to stop."""

@@ -43,8 +43,8 @@ def reward_error(true_weight: Tensor, learned_weight: Tensor) -> float:
 
 def optimal_policy(mdp: TabularMDP, reward: Tensor) -> Tensor:
     """π*(R) with ties broken by the lowest action index (SPEC §7.2), ``(S,)`` int64."""
-    checked = check_reward(mdp, reward.detach())
-    return greedy_policy(policy_iteration(mdp, checked.tensor).q)
+    checked = check_reward(mdp, reward)
+    return greedy_policy(policy_iteration(mdp, checked.tensor.detach()).q)
 
 
 def value_loss(
@@ -66,7 +66,7 @@ def value_loss(
     Returns:
         A non-negative float (up to rounding).
     """
-    true_reward = check_reward(mdp, true_reward.detach(), "true_reward").tensor
+    true_reward = check_reward(mdp, true_reward, "true_reward").tensor.detach()
     if true_value is None:
         true_value = float(mdp.initial @ policy_iteration(mdp, true_reward).values)
     learned = optimal_policy(mdp, learned_reward)
@@ -77,6 +77,6 @@ def policy_disagreement(mdp: TabularMDP, true_reward: Tensor, learned_reward: Te
     """Fraction of states whose sets of optimal actions differ between the two rewards."""
     sets = []
     for name, reward in (("true_reward", true_reward), ("learned_reward", learned_reward)):
-        checked = check_reward(mdp, reward.detach(), name)
-        sets.append(near_best(policy_iteration(mdp, checked.tensor).q))
+        checked = check_reward(mdp, reward, name)
+        sets.append(near_best(policy_iteration(mdp, checked.tensor.detach()).q))
     return float((sets[0] != sets[1]).any(-1).to(torch.float64).mean())

@@ -52,8 +52,13 @@ class LogPosterior(nn.Module):
             optimizer.step()
     """
 
-    def __init__(self, reward_model: nn.Module, prior: Prior | None, likelihood: Likelihood) -> None:
+    def __init__(self, reward_model: nn.Module, prior: Prior | None, likelihood: Likelihood | None = None) -> None:
         super().__init__()
+        if likelihood is None and isinstance(prior, Likelihood):
+            raise ArgumentError(
+                "LogPosterior takes (reward_model, prior, likelihood); the likelihood was passed as the prior. "
+                "For a flat prior pass None: LogPosterior(reward_model, None, likelihood)"
+            )
         if not isinstance(reward_model, nn.Module):
             raise ArgumentError(f"reward_model must be an nn.Module; got {type(reward_model).__name__}")
         if prior is not None and not isinstance(prior, Prior):

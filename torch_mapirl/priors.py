@@ -18,6 +18,7 @@ import math
 import torch
 from torch import Tensor, nn
 
+from torch_mapirl.arguments import as_tensor
 from torch_mapirl.errors import ArgumentError
 from torch_mapirl.truncated import TRUNCATION_MODES, sample_truncated_normal, truncate
 
@@ -89,6 +90,7 @@ class Prior(nn.Module):
                 is returned everywhere: the objective of projected optimization (SPEC §9.8),
                 where the box is enforced by projection rather than by ``−∞``.
         """
+        theta = as_tensor(theta)
         self._check_shape(theta)
         log_density = self.log_density(theta).sum()
         if self.low is None:

@@ -34,7 +34,11 @@ class LinearReward(nn.Module):
         super().__init__()
         if isinstance(features, TabularMDP):
             if features.features is None:
-                raise ArgumentError("LinearReward needs features, but the MDP has none")
+                raise ArgumentError(
+                    "LinearReward needs features, but the MDP has none: use TabularReward(mdp) for one "
+                    "reward per state, or build the MDP with features (TabularMDP(..., features=Φ), "
+                    "or to_tabular_mdp(env, features=Φ) for a gymnasium env)"
+                )
             if features.feature_kind != "state" and features.features.layout != torch.strided:
                 raise ArgumentError("pass sparse state-action features as a dense (S, A, K) tensor")
             features = features.features

@@ -4,7 +4,9 @@ This is Algorithm 1 of the paper (SPEC §2, §3, §5) as a ``torch.autograd.Func
 
 * **Region test (Corollary 1).** ``π`` is optimal for ``R`` iff ``Q^π(s, a) ≤ V^π(s)`` for all
   ``(s, a)``. With a cached factorization of ``I − γT^π`` the test costs one solve and one
-  sparse mat-vec; ``H^π`` is never formed. Ties within ``1e-9·max(1, max|Q|)`` count as inside.
+  sparse mat-vec; ``H^π`` is never formed. Ties within the tie threshold
+  (:func:`~torch_mapirl.mdp.greedy.tie_threshold`, on the reward without its mid-range) count
+  as inside.
 * **Hit.** The reward lies in a cached region: ``Q* = Q^π(R)`` comes from that solve, and no
   MDP is solved. The cache is scanned most-recently-used first, at most ``scan_limit`` regions.
 * **Miss.** Policy iteration, warm-started from the greedy improvement of the least-violated
@@ -28,17 +30,20 @@ import torch
 from torch import Tensor, nn
 
 from torch_mapirl.adjoint import Adjoint, Linearization, Tangent
-from torch_mapirl.arguments import check_int
+from torch_mapirl.arguments import as_tensor, check_int
 from torch_mapirl.errors import ArgumentError
 from torch_mapirl.mdp import (
+    CenteredReward,
     CheckedReward,
     Factorization,
+    PolicyValues,
     TabularMDP,
+    center_reward,
     check_reward,
     evaluate_policy,
     greedy_policy,
     policy_iteration,
-    tie_tolerance,
+    tie_threshold,
 )
 
 __all__ = ["OptimalQ", "optimal_q", "RegionCache", "Region", "CacheInfo", "CACHE_MODES"]
@@ -182,7 +187,7 @@ class OptimalQ(nn.Module):
         Returns:
             ``q`` or ``(q, values)``, in the MDP's dtype.
         """
-        q, values = _OptimalQ.apply(reward, self)
+        q, values = _OptimalQ.apply(as_tensor(reward), self)
         return (q, values) if return_values else q
 
     def policy(self, reward: Tensor) -> Tensor:
@@ -233,7 +238,9 @@ class OptimalQ(nn.Module):
     # ------------------------------------------------------------------ the solve
     def _solve_all(self, reward: Tensor) -> _BatchSolution:
         """Solve every batch element of ``reward``."""
-        checked = check_reward(self.mdp, reward.detach())
+        checked = check_reward(self.mdp, reward)
+        if checked.tensor.requires_grad:
+            checked = CheckedReward(checked.tensor.detach(), checked.state_only, checked.batch)
         outputs = [self._solve_one(r) for r in checked.unbatched()]
         S, A = self.mdp.num_states, self.mdp.num_actions
         batch = checked.batch
@@ -243,37 +250,37 @@ class OptimalQ(nn.Module):
         return _BatchSolution(q, values, policies, [o.region for o in outputs], checked.state_only)
 
     def _solve_one(self, reward: CheckedReward) -> _Solved:
-        rtol = tie_tolerance(self.mdp.dtype)
+        # Every test and solve sees the reward without its mid-range, so its offset moves no
+        # tie and a cached region answers exactly as a fresh solve would (mdp.centering).
+        centered = center_reward(reward, self.mdp.discount)
         start = None
         if self.mode == "cached":
             best_violation = None
             for region in self.cache.most_recent(self.scan_limit):
                 self._counts["tests"] += 1
-                evaluated = evaluate_policy(self.mdp, reward, region.policy, region.factorization)
-                q, values = evaluated.q, evaluated.values
-                scale = max(1.0, float(q.abs().max()))
-                violation = float((q - values[:, None]).max())
-                if violation <= rtol * scale:
+                evaluated = evaluate_policy(self.mdp, centered.reward, region.policy, region.factorization)
+                violation = float((evaluated.q - evaluated.values[:, None]).max())
+                if violation <= float(tie_threshold(evaluated.q)):
                     self._counts["hits"] += 1
                     self.cache.touch(region)
-                    return _Solved(q, values, region)
+                    return _Solved.of(centered, evaluated, region)
                 if best_violation is None or violation < best_violation:
                     # the greedy step from this region is the first policy-iteration step
-                    best_violation, start = violation, greedy_policy(q, current=region.policy)
+                    best_violation, start = violation, greedy_policy(evaluated.q, current=region.policy)
         elif self.mode == "warm":
             start = self._previous
         self._counts["misses"] += 1
         self._counts["solves"] += 1
-        result = policy_iteration(self.mdp, reward.tensor, initial_policy=start, backend=self.backend)
+        result = policy_iteration(self.mdp, centered.reward.tensor, initial_policy=start, backend=self.backend)
         self._counts["factorizations"] += result.iterations
         region = Region(result.policy, result.factorization, _key(result.policy))
         if self.mode == "cached":
             held = self.cache.insert(region)
             if held is not region:  # an equal region was held but not scanned: reuse its factors
-                evaluated = evaluate_policy(self.mdp, reward, held.policy, held.factorization)
-                return _Solved(evaluated.q, evaluated.values, held)
+                evaluated = evaluate_policy(self.mdp, centered.reward, held.policy, held.factorization)
+                return _Solved.of(centered, evaluated, held)
         self._previous = result.policy
-        return _Solved(result.q, result.values, region)
+        return _Solved.of(centered, PolicyValues(result.q, result.values), region)
 
 
 @dataclass(frozen=True)
@@ -294,6 +301,11 @@ class _Solved:
     q: Tensor
     values: Tensor
     region: Region
+
+    @classmethod
+    def of(cls, centered: CenteredReward, evaluated: PolicyValues, region: Region) -> _Solved:
+        """The solution of the original reward from the values of its centred one."""
+        return cls(centered.restore_values(evaluated.q), centered.restore_values(evaluated.values), region)
 
 
 class _OptimalQ(torch.autograd.Function):

@@ -62,7 +62,10 @@ def test_taxi_converts_sparse_and_solves():
     assert model.mdp.is_sparse and int(model.terminal.sum()) == 4
     result = mi.policy_iteration(model.mdp, model.reward)
     assert float(model.mdp.initial @ result.values) > 0  # every start can deliver with profit
-    torch.testing.assert_close(result.values, mi.value_iteration(model.mdp, model.reward).values, atol=1e-8, rtol=0)
+    # value iteration stops at a sweep change of 1e-12 of the centred values (|V − 5/(1−γ)| ≈ 500
+    # here), so it is within γ/(1−γ)·5e-10 ≈ 5e-8 of the fixed point
+    swept = mi.value_iteration(model.mdp, model.reward).values
+    torch.testing.assert_close(result.values, swept, atol=1e-7, rtol=0)
 
 
 def test_envs_without_a_model_are_rejected():

@@ -120,15 +120,16 @@ def test_bad_inputs_are_named(generator):
     flat = mi.LogPosterior(posterior.reward_model, None, posterior.likelihood)
     with pytest.raises(mi.ArgumentError, match="needs a proper prior"):
         mi.sample_posterior(flat, 10, warmup_steps=10)
-    original = posterior.likelihood.forward
+    # (a likelihood that turns NaN is refused by the likelihood itself; poison the prior here)
+    original = posterior.prior.forward
     calls = {"n": 0}
 
-    def poisoned(reward):
+    def poisoned(theta, **options):
         calls["n"] += 1
-        value = original(reward)
+        value = original(theta, **options)
         return value * float("nan") if calls["n"] > 40 else value
 
-    posterior.likelihood.forward = poisoned
+    posterior.prior.forward = poisoned
     with pytest.raises(mi.NonFiniteError, match="the log posterior is nan at potential call"):
         _sample(posterior, num_samples=20, warmup_steps=10, whiten=False)
 

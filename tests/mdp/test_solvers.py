@@ -17,9 +17,9 @@ def _assert_bellman_optimal(mdp, reward, result, atol=1e-8):
     """Q = R + γTV, V = max_a Q and the policy attains the max."""
     q = mi.q_from_values(mdp, reward, result.values)
     torch.testing.assert_close(result.q, q, atol=atol, rtol=0)
-    # policy iteration keeps its current action within the SPEC §1 tie tolerance 1e-9·max(1, max|Q|),
+    # policy iteration keeps its current action within the tie threshold (1e-9 of Q's spread),
     # so V^π may sit that far below max_a Q
-    ties = max(atol, 1e-9 * max(1.0, float(q.abs().max())))
+    ties = max(atol, float(mi.mdp.tie_threshold(q)))
     torch.testing.assert_close(result.values, q.amax(-1), atol=ties, rtol=0)
     chosen = q.gather(-1, result.policy[..., None]).squeeze(-1)
     torch.testing.assert_close(chosen, q.amax(-1), atol=ties, rtol=0)
@@ -135,7 +135,7 @@ def test_float32_agrees_with_float64(generator):
 
 def test_value_iteration_warns_at_the_cap(small_mdp):
     with pytest.warns(mi.ConvergenceWarning, match="max_iterations=3"):
-        result = mi.value_iteration(small_mdp, torch.ones(6), max_iterations=3)
+        result = mi.value_iteration(small_mdp, torch.arange(6.0), max_iterations=3)
     assert not result.converged and result.iterations == 3
 
 

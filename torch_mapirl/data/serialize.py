@@ -9,11 +9,10 @@ from __future__ import annotations
 import os
 from typing import TYPE_CHECKING
 
-import torch
 from torch import Tensor
 
 from torch_mapirl.atomic import atomic_torch_save
-from torch_mapirl.errors import DemonstrationError
+from torch_mapirl.reading import read_torch_file, require_entries
 
 if TYPE_CHECKING:
     from torch_mapirl.data.types import Demonstrations
@@ -52,11 +51,10 @@ def load_padded(path: str | os.PathLike) -> tuple[Tensor, Tensor, Tensor]:
         lengths, unvalidated; pass them to ``Demonstrations(states, actions, lengths=lengths)``.
 
     Raises:
-        DemonstrationError: The file does not hold demonstrations or has another format version.
+        FileNotFoundError: The file does not exist.
+        FileFormatError: The file is empty, damaged, of another kind or version, or lacks an
+            entry (the file and the problem are named).
     """
-    payload = torch.load(path, weights_only=True)
-    if not isinstance(payload, dict) or payload.get("format") != FORMAT:
-        raise DemonstrationError(f"{path} does not hold torch_mapirl demonstrations")
-    if payload.get("version") != VERSION:
-        raise DemonstrationError(f"{path} has format version {payload.get('version')}, expected {VERSION}")
+    payload = read_torch_file(path, "demonstrations", FORMAT, (VERSION,))
+    require_entries(payload, {"states": Tensor, "actions": Tensor, "lengths": Tensor}, path, "demonstrations")
     return payload["states"], payload["actions"], payload["lengths"]

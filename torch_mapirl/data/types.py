@@ -248,11 +248,16 @@ class Demonstrations:
             The demonstrations, on the CPU.
 
         Raises:
-            DemonstrationError: The file does not hold demonstrations, has another format
-                version, or holds invalid trajectories.
+            FileNotFoundError: The file does not exist.
+            FileFormatError: The file is empty, damaged, of another kind or version, or lacks
+                an entry.
+            DemonstrationError: It holds invalid trajectories (the file is named).
         """
         states, actions, lengths = serialize.load_padded(path)
-        return cls(states, actions, lengths=lengths)
+        try:
+            return cls(states, actions, lengths=lengths)
+        except DemonstrationError as error:
+            raise DemonstrationError(f"demonstrations file {os.fspath(path)!r} holds invalid data: {error}") from error
 
 
 def _pack(data, name: str, lengths=None) -> tuple[Tensor, Tensor]:

@@ -51,6 +51,9 @@ class TabularEnv(gym.Env):
             reward = reward[:, None].expand(S, A)
         if tuple(reward.shape) != (S, A):
             raise ArgumentError(f"reward must have shape ({S},) or ({S}, {A}); got {tuple(reward.shape)}")
+        if not bool(torch.isfinite(reward).all()):
+            bad = tuple(int(i) for i in (~torch.isfinite(reward)).nonzero()[0])
+            raise ArgumentError(f"reward{list(bad)} = {reward[bad].item()} is not finite: an episode would return it")
         self.reward = reward.numpy().copy()
         self.render_mode = render_mode
         self.observation_space = spaces.Discrete(S)

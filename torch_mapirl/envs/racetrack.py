@@ -31,6 +31,7 @@ from torch_mapirl.envs.racetrack_episodes import STATISTICS, episode_statistics,
 from torch_mapirl.errors import ArgumentError
 from torch_mapirl.mdp import csr
 from torch_mapirl.mdp.tabular import TabularMDP
+from torch_mapirl.reading import read_text_file
 
 __all__ = [
     "racetrack_mdp",
@@ -91,6 +92,8 @@ def load_track(source: str | os.PathLike | None = None) -> RaceTrack:
     Lines starting with ``;`` are comments. All rows must have equal length.
 
     Raises:
+        FileNotFoundError: ``source`` names no file.
+        FileFormatError: The file is not UTF-8 text.
         ArgumentError: Unknown characters, ragged rows, or no start or goal cell.
     """
     if source is None:
@@ -98,8 +101,7 @@ def load_track(source: str | os.PathLike | None = None) -> RaceTrack:
     if isinstance(source, str) and "\n" in source:
         text = source
     else:
-        with open(source) as handle:
-            text = handle.read()
+        text = read_text_file(source, "racetrack map")
     lines = [line.rstrip("\n") for line in text.splitlines() if line.strip() and not line.startswith(";")]
     if not lines:
         raise ArgumentError("the racetrack map has no rows")

@@ -21,6 +21,7 @@ from multiprocessing import get_context
 from torch_mapirl.arguments import check_int
 from torch_mapirl.atomic import atomic_write_text
 from torch_mapirl.errors import ArgumentError
+from torch_mapirl.reading import read_json_file
 
 __all__ = ["Task", "run_tasks", "read_results"]
 
@@ -149,6 +150,5 @@ def read_results(paths: list[str]) -> dict[str, dict]:
     found = {}
     for path in paths:
         if os.path.exists(path):
-            with open(path) as handle:
-                found[path] = json.load(handle)
+            found[path] = read_json_file(path, "study result")
     return found

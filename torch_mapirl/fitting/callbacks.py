@@ -40,6 +40,10 @@ class ReadOnlyCallbacks:
         self.callbacks = list(callbacks)
         self.unchanged = unchanged
         for callback in self.callbacks:
+            if isinstance(callback, type):
+                raise ArgumentError(
+                    f"a callback must be an instance, not the class {callback.__name__}: pass {callback.__name__}(...)"
+                )
             if not callable(callback):
                 raise ArgumentError(f"a callback must be callable; got {type(callback).__name__}")
 

@@ -1,29 +1,46 @@
 r"""Checkpoints of :func:`~torch_mapirl.fit_map`: written atomically, read back bit for bit.
 
-A checkpoint is a ``torch.save`` dict in format ``torch_mapirl.fit_map.checkpoint``, version 1:
+A checkpoint is a ``torch.save`` dict in format ``torch_mapirl.fit_map.checkpoint``, version 2:
 ``step``, ``history``, ``elapsed``, ``status`` (a :class:`~torch_mapirl.MAPStatus` value, or
-``None`` for an unfinished fit), and the ``state_dict`` of the reward model and of the
-optimizer. It is written to a temporary file and renamed into place, so a reader sees the old
-checkpoint or the new one, never half of one.
+``None`` for an unfinished fit), the ``state_dict`` of the reward model and of the optimizer,
+and the ``fingerprint`` of the fit (:mod:`torch_mapirl.fitting.fingerprint`): a checkpoint is
+resumed only by the fit that wrote it — same MDP, data, prior, likelihood and hyperparameters,
+reward-model structure, optimizer and settings — and any other is refused naming what differs.
+Version 1 files (no fingerprint) still resume, with a warning that they cannot be checked.
+It is written to a temporary file and renamed into place, so a reader sees the old checkpoint
+or the new one, never half of one.
 """
 
 from __future__ import annotations
 
 import os
+import warnings
 from dataclasses import dataclass, field
 
 import torch
 
 from torch_mapirl.atomic import atomic_torch_save
-from torch_mapirl.errors import ArgumentError
+from torch_mapirl.errors import ArgumentError, FileFormatError
+from torch_mapirl.fitting.fingerprint import check_fingerprint, fit_fingerprint
+from torch_mapirl.fitting.records import MAPStatus
 from torch_mapirl.posterior import LogPosterior
+from torch_mapirl.reading import read_torch_file, require_entries
 
 __all__ = ["FitState", "save_checkpoint", "load_checkpoint", "CHECKPOINT_FORMAT", "CHECKPOINT_VERSION"]
 
 #: The ``format`` entry of every checkpoint.
 CHECKPOINT_FORMAT = "torch_mapirl.fit_map.checkpoint"
 #: The checkpoint version this module writes and reads.
-CHECKPOINT_VERSION = 1
+CHECKPOINT_VERSION = 2
+_READABLE_VERSIONS = (1, 2)
+_ENTRIES = {
+    "step": int,
+    "history": list,
+    "elapsed": (int, float),
+    "status": (str, type(None)),
+    "reward_model": dict,
+    "optimizer": dict,
+}
 
 
 @dataclass
@@ -63,6 +80,7 @@ def save_checkpoint(
         "status": state.status,
         "reward_model": posterior.reward_model.state_dict(),
         "optimizer": optimizer.state_dict(),
+        "fingerprint": fit_fingerprint(posterior, optimizer),
     }
     atomic_torch_save(payload, path)
 
@@ -79,15 +97,32 @@ def load_checkpoint(path: str | os.PathLike, posterior: LogPosterior, optimizer:
         The saved :class:`FitState`.
 
     Raises:
-        ArgumentError: The file is not a ``fit_map`` checkpoint, has another version, or was
-            written by a different optimizer.
+        FileFormatError: The file is empty, damaged, not a checkpoint, of another version, or
+            holds an entry of the wrong type or an unknown status (the file is named).
+        ArgumentError: The checkpoint was written by another fit (each differing part — MDP,
+            demonstrations, prior, likelihood, reward model, optimizer — is named).
     """
-    payload = torch.load(path, weights_only=True)
-    if not isinstance(payload, dict) or payload.get("format") != CHECKPOINT_FORMAT:
-        raise ArgumentError(f"{path} is not a fit_map checkpoint")
-    if payload.get("version") != CHECKPOINT_VERSION:
-        raise ArgumentError(f"{path} has checkpoint version {payload.get('version')}, expected {CHECKPOINT_VERSION}")
-    posterior.reward_model.load_state_dict(payload["reward_model"])
+    payload = read_torch_file(path, "fit_map checkpoint", CHECKPOINT_FORMAT, _READABLE_VERSIONS)
+    require_entries(payload, _ENTRIES, path, "fit_map checkpoint")
+    statuses = [status.value for status in MAPStatus]
+    if payload["status"] is not None and payload["status"] not in statuses:
+        raise FileFormatError(
+            f"fit_map checkpoint file {os.fspath(path)!r} has status {payload['status']!r}, "
+            f"which is none of {statuses}: the file was altered"
+        )
+    if payload["version"] == 1:
+        warnings.warn(
+            f"checkpoint {os.fspath(path)!r} has version 1, which holds no fingerprint of its fit: "
+            "it is resumed without checking that it belongs to this problem",
+            UserWarning,
+            stacklevel=3,
+        )
+    else:
+        check_fingerprint(payload.get("fingerprint"), fit_fingerprint(posterior, optimizer), os.fspath(path))
+    try:
+        posterior.reward_model.load_state_dict(payload["reward_model"])
+    except (RuntimeError, KeyError) as error:
+        raise ArgumentError(f"checkpoint {os.fspath(path)!r} does not fit this reward model: {error}") from error
     try:
         optimizer.load_state_dict(payload["optimizer"])
     except (ValueError, KeyError) as error:

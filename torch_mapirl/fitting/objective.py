@@ -34,6 +34,8 @@ class Objective:
         self._key: list[Tensor] | None = None
         self._loss: Tensor | None = None
         self._grads: list[Tensor | None] = []
+        #: Evaluations of the posterior so far (memoized calls not counted), for messages.
+        self.evaluations = 0
 
     def is_current(self) -> bool:
         """Whether the parameters hold exactly the values of the last evaluation.
@@ -55,6 +57,7 @@ class Objective:
             return self._loss
         for p in self.parameters:
             p.grad = None
+        self.evaluations += 1
         loss = -self.posterior()
         loss.backward()
         self._key = [p.detach().clone() for p in self.parameters]
@@ -77,22 +80,36 @@ def add_note(error: BaseException, note: str) -> None:
         error.__notes__ = [*getattr(error, "__notes__", []), note]
 
 
+def _name_failure(error: Exception, step: int, evaluation: int, *, in_step: bool) -> Exception:
+    """``error`` with the fit step and the evaluation attached.
+
+    A plain :class:`NonFiniteError` (a reward or gradient entry that is NaN or infinite) is
+    re-raised with them in its message, since the message is what users read; any other error
+    keeps its type and object and gets them as a note.
+    """
+    if in_step:
+        where = f"inside optimizer.step (a line-search point) while taking step {step}, evaluation {evaluation}"
+    else:
+        where = f"at step {step}, evaluation {evaluation}"
+    if type(error) is NonFiniteError:
+        return NonFiniteError(f"the log posterior is not finite {where}: {error}")
+    add_note(error, f"raised {'while evaluating the log posterior ' if not in_step else ''}{where}")
+    return error
+
+
 def _loss_at(objective: Objective, step: int) -> Tensor:
-    """Call the objective; failures name the step."""
+    """Call the objective; failures name the step and the evaluation."""
     try:
         return objective()
-    except NonFiniteError as error:
-        if type(error) is NonFiniteError:
-            raise NonFiniteError(f"the log posterior is not finite at step {step}: {error}") from error
-        add_note(error, f"raised while evaluating the log posterior at step {step}")
-        raise
     except Exception as error:
-        add_note(error, f"raised while evaluating the log posterior at step {step}")
-        raise
+        named = _name_failure(error, step, objective.evaluations, in_step=False)
+        if named is error:
+            raise
+        raise named from error
 
 
 def take_step(optimizer: torch.optim.Optimizer, objective: Objective, step: int) -> None:
-    """``optimizer.step(objective)``; an error raised inside keeps its type and gets a note naming the step.
+    """``optimizer.step(objective)``; an error raised inside names the step and the evaluation.
 
     Args:
         optimizer: The optimizer.
@@ -102,8 +119,10 @@ def take_step(optimizer: torch.optim.Optimizer, objective: Objective, step: int)
     try:
         optimizer.step(objective)
     except Exception as error:
-        add_note(error, f"raised inside optimizer.step while taking step {step}")
-        raise
+        named = _name_failure(error, step, objective.evaluations, in_step=True)
+        if named is error:
+            raise
+        raise named from error
 
 
 def evaluate(objective: Objective, bounds, step: int, elapsed: float) -> StepInfo:
@@ -127,7 +146,7 @@ def evaluate(objective: Objective, bounds, step: int, elapsed: float) -> StepInf
     if not torch.isfinite(loss) or not all(bool(torch.isfinite(g).all()) for g in grads):
         bad = "objective" if not torch.isfinite(loss) else "gradient"
         raise NonFiniteError(
-            f"the {bad} of the log posterior is not finite at step {step} "
+            f"the {bad} of the log posterior is not finite at step {step}, evaluation {objective.evaluations} "
             f"(log posterior {-float(loss)}, θ finite: {all(bool(torch.isfinite(p).all()) for p in parameters)})"
         )
     return StepInfo(

@@ -23,8 +23,17 @@ def trainable_parameters(posterior: LogPosterior) -> list[Tensor]:
 
     Returns:
         The parameters θ is made of.
+
+    Raises:
+        ArgumentError: The reward model has no trainable parameter.
     """
-    return [p for p in posterior.reward_model.parameters() if p.requires_grad]
+    parameters = [p for p in posterior.reward_model.parameters() if p.requires_grad]
+    if not parameters:
+        raise ArgumentError(
+            f"the reward model ({type(posterior.reward_model).__name__}) has no trainable parameters "
+            "(none with requires_grad=True): there is nothing to fit"
+        )
+    return parameters
 
 
 def parameter_bounds(posterior: LogPosterior, parameters: list[Tensor]) -> list[tuple[Tensor, Tensor]] | None:
@@ -36,11 +45,20 @@ def parameter_bounds(posterior: LogPosterior, parameters: list[Tensor]) -> list[
 
     Returns:
         One ``(low, high)`` pair shaped like each parameter, or ``None`` without a box.
+
+    Raises:
+        ArgumentError: The box has another number of coordinates than θ.
     """
     prior = posterior.prior
     if prior is None or prior.bounds is None:
         return None
     total = sum(p.numel() for p in parameters)
+    for name, bound in zip(("low", "high"), prior.bounds, strict=True):
+        if bound.numel() not in (1, total):
+            raise ArgumentError(
+                f"the prior's box {name} has {bound.numel()} coordinates but θ has {total} "
+                "(the reward model's trainable parameters, flattened in parameters() order)"
+            )
     low, high = (b.to(parameters[0].dtype).expand(total).reshape(-1) for b in prior.bounds)
     out, offset = [], 0
     for p in parameters:

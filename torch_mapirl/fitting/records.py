@@ -28,6 +28,10 @@ class MAPStatus(str, enum.Enum):
         STOPPED_BY_CALLBACK: A callback returned ``True``.
         STOPPED_BY_CRITERION: A user stopping criterion returned ``True``.
         TIMEOUT: The fit ran out of its ``timeout_sec`` seconds.
+        NO_MAXIMUM: Under a flat prior (``prior=None``) the fit stopped where the objective still
+            rises along the ray θ → 2θ → 4θ: θ is running off to infinity and no finite MAP
+            exists (a Boltzmann likelihood saturates, MaxEnt's grows without bound). Use a
+            proper prior (Gaussian, Laplace, or a box).
     """
 
     CONVERGED_RTOL = "converged_rtol"
@@ -36,6 +40,7 @@ class MAPStatus(str, enum.Enum):
     STOPPED_BY_CALLBACK = "stopped_by_callback"
     STOPPED_BY_CRITERION = "stopped_by_criterion"
     TIMEOUT = "timeout"
+    NO_MAXIMUM = "no_maximum"
 
 
 @dataclass(frozen=True)

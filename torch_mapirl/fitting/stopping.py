@@ -19,11 +19,10 @@ criterion has one) is called when a fit starts.
 from __future__ import annotations
 
 import abc
-import math
-import numbers
 import time
 from collections.abc import Callable, Iterable
 
+from torch_mapirl.arguments import check_tolerance
 from torch_mapirl.errors import ArgumentError
 from torch_mapirl.fitting.records import MAPStatus, StepInfo
 
@@ -36,13 +35,6 @@ __all__ = [
     "AnyOf",
     "stopping_rules",
 ]
-
-
-def _check_number(value, name: str, *, positive: bool = False) -> None:
-    """Raise unless ``value`` is a real number ``>= 0`` (``> 0`` when ``positive``), not a bool."""
-    bad = isinstance(value, bool) or not isinstance(value, numbers.Real) or math.isnan(value)
-    if bad or value < 0 or (positive and value == 0):
-        raise ArgumentError(f"{name} must be a number {'>' if positive else '>='} 0 or None; got {value!r}")
 
 
 class StoppingCriterion(abc.ABC):
@@ -78,7 +70,7 @@ class RelativeTolerance(StoppingCriterion):
     """
 
     def __init__(self, rtol: float) -> None:
-        _check_number(rtol, "rtol")
+        check_tolerance(rtol, "rtol")
         self.rtol = rtol
         self._previous: float | None = None
 
@@ -112,7 +104,7 @@ class GradientTolerance(StoppingCriterion):
     """
 
     def __init__(self, gtol: float) -> None:
-        _check_number(gtol, "gtol")
+        check_tolerance(gtol, "gtol")
         self.gtol = gtol
 
     def __call__(self, info: StepInfo) -> MAPStatus | None:
@@ -164,7 +156,7 @@ class Timeout(StoppingCriterion):
     """
 
     def __init__(self, seconds: float, *, clock: Callable[[], float] = time.perf_counter) -> None:
-        _check_number(seconds, "timeout_sec", positive=True)
+        check_tolerance(seconds, "timeout_sec", positive=True)
         self.seconds, self.clock = seconds, clock
         self._start = clock()
 

@@ -17,7 +17,7 @@ from torch import Tensor
 from torch_mapirl.arguments import check_int
 from torch_mapirl.errors import ArgumentError, MapIRLError, NotPositiveDefiniteError
 from torch_mapirl.inference.potential import ParameterSpace, log_posterior_function, parameter_space
-from torch_mapirl.map import MAPResult, fit_map
+from torch_mapirl.map import MAPResult, MAPStatus, fit_map
 from torch_mapirl.posterior import LogPosterior
 
 __all__ = ["LaplacePosterior", "laplace"]
@@ -148,13 +148,21 @@ def laplace(posterior: LogPosterior, result: MAPResult | None = None) -> Laplace
         The :class:`LaplacePosterior`.
 
     Raises:
-        ArgumentError: ``result`` does not match the posterior's parameter count.
+        ArgumentError: ``result`` is not a ``MAPResult``, does not match the posterior's
+            parameter count, or has status ``NO_MAXIMUM``.
         NotPositiveDefiniteError: ``−∇² log P`` over the free coordinates is not positive
             definite (the message gives its smallest eigenvalue).
     """
     space = parameter_space(posterior)
     if result is None:
         result = fit_map(posterior)
+    if not isinstance(result, MAPResult):
+        raise ArgumentError(f"result must be a MAPResult of fit_map or None; got {type(result).__name__}")
+    if result.status == MAPStatus.NO_MAXIMUM:
+        raise ArgumentError(
+            "the fit found no maximum (status no_maximum: θ runs off to infinity under a flat prior), "
+            "so there is no mode to approximate around; use a proper prior"
+        )
     theta = result.weight.detach().reshape(-1).to(space.dtype)
     if theta.numel() != space.dimension:
         raise ArgumentError(f"result has {theta.numel()} parameters; the posterior has {space.dimension}")

@@ -16,14 +16,28 @@ from torch import Tensor
 
 from torch_mapirl.arguments import check_int
 from torch_mapirl.atomic import atomic_torch_save
-from torch_mapirl.errors import ArgumentError, MapIRLError
+from torch_mapirl.errors import ArgumentError
 from torch_mapirl.mdp import TabularMDP, near_best
+from torch_mapirl.reading import read_torch_file, require_entries
 from torch_mapirl.solve import CacheInfo, OptimalQ
 
 __all__ = ["PosteriorSamples"]
 
 _FORMAT = "torch_mapirl.PosteriorSamples"
 _VERSION = 1
+_ENTRIES = {
+    "samples": Tensor,
+    "kernel": str,
+    "acceptance": Tensor,
+    "divergences": Tensor,
+    "step_size": Tensor,
+    "elapsed": (int, float),
+    "potential_calls": int,
+    "cache": (dict, type(None)),
+    "warmup_steps": int,
+    "seed": (int, type(None)),
+    "extra": dict,
+}
 
 
 @dataclass
@@ -189,16 +203,11 @@ class PosteriorSamples:
             The :class:`PosteriorSamples`.
 
         Raises:
-            MapIRLError: The file is not a saved ``PosteriorSamples`` (the path is named).
+            FileNotFoundError: The file does not exist.
+            FileFormatError: It is empty, damaged, another kind of file, or lacks an entry.
         """
-        try:
-            payload = torch.load(path, map_location="cpu", weights_only=True)
-        except Exception as error:  # torch raises many types for truncated or foreign files
-            raise MapIRLError(f"{os.fspath(path)!r} is not a readable PosteriorSamples file: {error}") from error
-        if not isinstance(payload, dict) or payload.get("format") != _FORMAT:
-            raise MapIRLError(f"{os.fspath(path)!r} is not a PosteriorSamples file")
-        if payload.get("version") != _VERSION:
-            raise MapIRLError(f"{os.fspath(path)!r} has PosteriorSamples version {payload.get('version')!r}")
+        payload = read_torch_file(path, "PosteriorSamples", _FORMAT, (_VERSION,))
+        require_entries(payload, _ENTRIES, path, "PosteriorSamples")
         cache = payload["cache"]
         return cls(
             samples=payload["samples"],

@@ -4,15 +4,18 @@ from __future__ import annotations
 
 import math
 import numbers
+import sys
 
+import torch
 from torch import Tensor, nn
 
+from torch_mapirl.arguments import as_tensor
 from torch_mapirl.demonstrations import Demonstrations
-from torch_mapirl.errors import ArgumentError, MDPTypeError
+from torch_mapirl.errors import ArgumentError, MDPTypeError, NonFiniteError
 from torch_mapirl.mdp.tabular import TabularMDP
 from torch_mapirl.solve import CacheInfo, OptimalQ
 
-__all__ = ["Likelihood", "check_positive"]
+__all__ = ["Likelihood", "check_positive", "mass_difference"]
 
 
 def check_positive(value, name: str) -> float:
@@ -57,6 +60,8 @@ class Likelihood(nn.Module):
         cache_mode: str = "cached",
     ) -> None:
         super().__init__()
+        self.register_forward_pre_hook(_tensors_from_numpy)
+        self.register_forward_hook(_refuse_overflow)
         if not isinstance(mdp, TabularMDP):
             raise MDPTypeError(f"mdp must be a TabularMDP; got {type(mdp).__name__}")
         if not isinstance(demonstrations, Demonstrations):
@@ -99,6 +104,46 @@ class Likelihood(nn.Module):
         return f"beta={self.beta}, trajectories={len(self.demonstrations)}"
 
 
+def _tensors_from_numpy(module: nn.Module, args: tuple) -> tuple:
+    """Forward pre-hook: NumPy rewards become tensors, as at every other entry point."""
+    return tuple(as_tensor(arg) for arg in args)
+
+
+def _refuse_overflow(module: Likelihood, args: tuple, output):
+    """Forward hook: a finite reward must give a finite log-likelihood, or float64 overflowed.
+
+    (The reward itself is checked by the solvers; a NaN or infinite value here comes from
+    β·Q* or a slack power overflowing, e.g. β = 1e308.) Skipped under ``torch.func``
+    transforms, where a tensor's truth value cannot be read.
+    """
+    try:
+        finite = bool(torch.isfinite(output).all())
+    except RuntimeError:  # a functorch-batched tensor: no data-dependent check possible
+        return None
+    if not finite:
+        reward = args[0] if args else None
+        largest = float(reward.detach().abs().max()) if isinstance(reward, Tensor) and reward.numel() else float("nan")
+        values = output.detach().flatten()
+        raise NonFiniteError(
+            f"{type(module).__name__} is {values[~torch.isfinite(values)][0].item()} "
+            f"for a finite reward (max |reward| = {largest:.6g}, {module.extra_repr()}): a term overflowed "
+            "the dtype (try a smaller beta or a reward of smaller scale) or the computation produced NaN"
+        )
+    return None
+
+
 def state_action(reward: Tensor, num_actions: int, state_only: bool) -> Tensor:
     """Broadcast a state reward ``(..., S)`` to ``(..., S, A)``."""
     return reward[..., None].expand(*reward.shape, num_actions) if state_only else reward
+
+
+def mass_difference(data_mass: float, model_mass: float) -> float:
+    """``data_mass − model_mass``, with differences within their rounding read as zero.
+
+    Both are sums of discount powers (the demonstrations' discounted occupancy and the
+    model's horizon), computed in different orders: equal masses come out a few ulps apart,
+    and that residue times a reward offset of 1e8 would be a visible error.
+    """
+    difference = data_mass - model_mass
+    resolution = 64 * sys.float_info.epsilon * max(abs(data_mass), abs(model_mass))
+    return 0.0 if abs(difference) <= resolution else difference

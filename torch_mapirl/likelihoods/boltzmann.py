@@ -12,6 +12,7 @@ import torch
 from torch import Tensor
 
 from torch_mapirl.likelihoods.base import Likelihood
+from torch_mapirl.mdp.centering import without_offset
 
 __all__ = ["BoltzmannLikelihood"]
 
@@ -39,6 +40,6 @@ class BoltzmannLikelihood(Likelihood):
         Returns:
             ``(...)``: one value per reward (0-dim for a single reward).
         """
-        q = self.optimal_q(reward)
+        q = self.optimal_q(without_offset(self.mdp, reward))  # shift-invariant: solve without it
         log_policy = torch.log_softmax(self.beta * q, dim=-1)
         return (self.counts * log_policy).sum(dim=(-2, -1))

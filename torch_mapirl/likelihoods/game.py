@@ -15,6 +15,7 @@ from torch import Tensor
 from torch_mapirl.errors import ArgumentError
 from torch_mapirl.likelihoods.base import Likelihood
 from torch_mapirl.mdp import check_reward
+from torch_mapirl.mdp.centering import without_offset
 from torch_mapirl.mdp.occupancy import state_action_occupancy
 
 __all__ = ["GameLikelihood"]
@@ -38,7 +39,8 @@ class GameLikelihood(Likelihood):
 
     def game_value(self, reward: Tensor) -> Tensor:
         """``f_G(R)`` for one reward or a batch, without gradient."""
-        checked = check_reward(self.mdp, reward.detach())
+        # shift-invariant (a function of the optimal policy): solve without the offset
+        checked = check_reward(self.mdp, without_offset(self.mdp, reward.detach()))
         values = []
         with torch.no_grad():
             for r in checked.flat():

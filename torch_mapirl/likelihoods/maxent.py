@@ -22,9 +22,10 @@ import torch
 from torch import Tensor
 
 from torch_mapirl.errors import MapIRLError
-from torch_mapirl.likelihoods.base import Likelihood, state_action
+from torch_mapirl.likelihoods.base import Likelihood, mass_difference, state_action
 from torch_mapirl.likelihoods.horizon import horizon_steps
 from torch_mapirl.mdp import CheckedReward, check_reward, reward_columns, soft_backups, soft_value_iteration
+from torch_mapirl.mdp.centering import split_offset
 from torch_mapirl.mdp.occupancy import forward_visitation, state_action_occupancy
 
 __all__ = ["MaxEntLikelihood"]
@@ -66,9 +67,24 @@ class MaxEntLikelihood(Likelihood):
             ``(...)``: one value per reward (0-dim for a single reward).
         """
         state_only = check_reward(self.mdp, reward).state_only
-        sa_reward = state_action(reward, self.mdp.num_actions, state_only)
+        # f_E(r + c) = f_E(r) + c·(Σρ̂_E − Σ_t γ^t): solve the centred reward, add the offset's share
+        centred, offset = split_offset(self.mdp, reward)
+        sa_reward = state_action(centred, self.mdp.num_actions, state_only)
         empirical = (self.occupancy * sa_reward).sum(dim=(-2, -1))
-        return self.beta * (empirical - self.soft_value(reward))
+        return self.beta * (empirical - self.soft_value(centred) + offset * self.offset_slope())
+
+    def offset_slope(self) -> float:
+        """``k`` with ``f_E(R + c) = f_E(R) + k·c``: the data's discounted mass minus the model's.
+
+        Zero when every demonstration is as long as the horizon; otherwise a constant added to
+        the reward really changes f_E, as it does for any truncated estimate.
+        """
+        gamma = self.mdp.discount
+        if self.horizon is None:
+            model_mass = 1.0 / (1.0 - gamma)
+        else:
+            model_mass = float(self.horizon) if gamma == 1.0 else (1.0 - gamma**self.horizon) / (1.0 - gamma)
+        return mass_difference(float(self.occupancy.sum()), model_mass)
 
     def extra_repr(self) -> str:
         """β, the number of trajectories and the horizon."""

@@ -10,6 +10,7 @@ import torch
 from torch import Tensor
 
 from torch_mapirl.likelihoods.base import Likelihood, check_positive
+from torch_mapirl.mdp.centering import without_offset
 
 __all__ = ["PolicyMatchingLikelihood"]
 
@@ -33,7 +34,8 @@ class PolicyMatchingLikelihood(Likelihood):
 
     def boltzmann_policy(self, reward: Tensor) -> Tensor:
         """``J(s, a; R) = softmax_a(β_J Q*(s, a))``."""
-        return torch.softmax(self.policy_beta * self.optimal_q(reward), dim=-1)
+        q = self.optimal_q(without_offset(self.mdp, reward))  # shift-invariant: solve without it
+        return torch.softmax(self.policy_beta * q, dim=-1)
 
     def forward(self, reward: Tensor) -> Tensor:
         """``β f_J(R) = −β Σ_{s,a} μ̂_E(s) (J(s, a; R) − π̂_E(s, a))²``.

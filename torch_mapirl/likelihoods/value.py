@@ -14,8 +14,9 @@ import torch
 from torch import Tensor
 
 from torch_mapirl.errors import ArgumentError
-from torch_mapirl.likelihoods.base import Likelihood, state_action
+from torch_mapirl.likelihoods.base import Likelihood, mass_difference, state_action
 from torch_mapirl.mdp import check_reward
+from torch_mapirl.mdp.centering import split_offset
 
 __all__ = ["ValueLikelihood"]
 
@@ -41,9 +42,20 @@ class ValueLikelihood(Likelihood):
     def value_gap(self, reward: Tensor) -> Tensor:
         """``f_V(R) = Σ ρ̂_E R − αᵀV*(R)``."""
         state_only = check_reward(self.mdp, reward).state_only
-        _, values = self.optimal_q(reward, return_values=True)
-        empirical = (self.occupancy * state_action(reward, self.mdp.num_actions, state_only)).sum(dim=(-2, -1))
-        return empirical - values @ self.mdp.initial
+        # f_V(r + c) = f_V(r) + c·(Σρ̂_E − 1/(1−γ)): solve the centred reward, add the offset's share
+        centred, offset = split_offset(self.mdp, reward)
+        _, values = self.optimal_q(centred, return_values=True)
+        empirical = (self.occupancy * state_action(centred, self.mdp.num_actions, state_only)).sum(dim=(-2, -1))
+        return empirical - values @ self.mdp.initial + offset * self.offset_slope()
+
+    def offset_slope(self) -> float:
+        """``k`` with ``f_V(R + c) = f_V(R) + k·c``: the data's discounted mass minus ``1/(1 − γ)``.
+
+        Negative for truncated demonstrations: a large negative offset makes the truncated
+        empirical value exceed V*, so the slack vanishes. That is the likelihood's own
+        mathematics (Ng & Russell's estimate), not rounding.
+        """
+        return mass_difference(float(self.occupancy.sum()), 1.0 / (1.0 - self.mdp.discount))
 
     def forward(self, reward: Tensor) -> Tensor:
         """``−β ξ^q`` with the slack ``ξ = max(0, −f_V(R))``.

@@ -6,6 +6,7 @@ a given factorization (:func:`evaluate_policy`) and action values from values
 shared tie-breaking; the action-major reward layout; and the factorizations of ``I − γT^π``.
 """
 
+from torch_mapirl.mdp.centering import CenteredReward, center_reward, split_offset, without_offset
 from torch_mapirl.mdp.checks import CheckedReward, check_policy, check_reward, tie_tolerance
 from torch_mapirl.mdp.columns import reward_columns
 from torch_mapirl.mdp.evaluation import (
@@ -16,7 +17,7 @@ from torch_mapirl.mdp.evaluation import (
     q_from_values,
     q_values,
 )
-from torch_mapirl.mdp.greedy import greedy_policy, near_best
+from torch_mapirl.mdp.greedy import greedy_policy, near_best, tie_threshold
 from torch_mapirl.mdp.linalg import (
     DenseLU,
     Factorization,
@@ -54,6 +55,11 @@ __all__ = [
     "check_reward",
     "check_policy",
     "tie_tolerance",
+    "tie_threshold",
+    "CenteredReward",
+    "center_reward",
+    "without_offset",
+    "split_offset",
     "policy_system",
     "factorize_policy",
     "state_occupancy",

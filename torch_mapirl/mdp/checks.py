@@ -7,17 +7,19 @@ from dataclasses import dataclass
 import torch
 from torch import Tensor
 
+from torch_mapirl.arguments import as_tensor
 from torch_mapirl.errors import ArgumentError, MDPTypeError, NonFiniteError
 
 __all__ = ["CheckedReward", "check_reward", "check_policy", "tie_tolerance"]
 
-# Relative tolerance for ties between actions and for the optimality-region test:
-# differences below rel·max(1, |values|) are rounding, not preference.
+# Tolerance for ties between actions and for the optimality-region test, relative to the
+# spread of the action values (see mdp.greedy.tie_threshold): ~1e7 units of float64 rounding,
+# far above what a solve of I − γT^π loses at γ = 0.99, far below any preference IRL can see.
 _TIE_RTOL = {torch.float64: 1e-9, torch.float32: 1e-4}
 
 
 def tie_tolerance(dtype: torch.dtype) -> float:
-    """Relative tolerance under which two action values count as tied."""
+    """Tolerance, relative to the spread of the action values, under which two count as tied."""
     return _TIE_RTOL[dtype]
 
 
@@ -74,8 +76,9 @@ def check_reward(mdp, reward: Tensor, name: str = "reward") -> CheckedReward:
         ArgumentError: Its shape fits neither layout.
         NonFiniteError: An entry is NaN or infinite (the first one is named).
     """
+    reward = as_tensor(reward)
     if not isinstance(reward, Tensor):
-        raise MDPTypeError(f"{name} must be a torch.Tensor; got {type(reward).__name__}")
+        raise MDPTypeError(f"{name} must be a torch.Tensor or NumPy array; got {type(reward).__name__}")
     if not reward.is_floating_point():
         raise MDPTypeError(f"{name} must be a floating tensor; got {reward.dtype}")
     S, A = mdp.num_states, mdp.num_actions
@@ -110,8 +113,9 @@ def check_policy(mdp, policy: Tensor, name: str = "policy") -> tuple[Tensor, boo
         MDPTypeError: ``policy`` is neither an integer nor a floating tensor.
         ArgumentError: Wrong shape, an action out of range, or rows that are not distributions.
     """
+    policy = as_tensor(policy)
     if not isinstance(policy, Tensor):
-        raise MDPTypeError(f"{name} must be a torch.Tensor; got {type(policy).__name__}")
+        raise MDPTypeError(f"{name} must be a torch.Tensor or NumPy array; got {type(policy).__name__}")
     S, A = mdp.num_states, mdp.num_actions
     shape = tuple(policy.shape)
     if policy.dtype in (torch.int32, torch.int64, torch.int16, torch.int8, torch.uint8):

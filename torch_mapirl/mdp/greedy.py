@@ -1,7 +1,11 @@
 """Greedy policies of action values, with the deterministic tie-breaking every solver shares.
 
-An action is *near-best* when ``q(s, a) ≥ max_b q(s, b) − rtol·max(1, max|q|)``: differences
-below that are rounding, not preference. Keeping the current action on ties and otherwise
+An action is *near-best* when ``q(s, a) ≥ max_b q(s, b) − δ`` with the tie threshold
+``δ = max(rtol·(max q − min q), 16·eps·max|q|)`` over the whole table: differences below it are
+rounding, not preference. The first term is relative to the *spread* of the values, so adding
+a constant to the reward or scaling it by a positive factor changes no tie; the second is the
+resolution of the values themselves (a large offset leaves fewer bits for the differences), so
+rounding never breaks a tie. Keeping the current action on ties and otherwise
 taking the lowest-index near-best action makes policy iteration unable to cycle, and makes two
 solvers that agree to rounding return the same policy.
 """
@@ -14,22 +18,41 @@ from torch import Tensor
 from torch_mapirl.errors import ArgumentError
 from torch_mapirl.mdp.checks import tie_tolerance
 
-__all__ = ["near_best", "greedy_policy"]
+__all__ = ["near_best", "greedy_policy", "tie_threshold"]
+
+# How many units of rounding of the largest value a difference must exceed to count.
+_RESOLUTION_ULPS = 16
 
 
-def near_best(q: Tensor, rtol: float | None = None) -> Tensor:
-    """The actions within ``rtol·max(1, max|q|)`` of each state's best.
+def tie_threshold(q: Tensor, rtol: float | None = None) -> Tensor:
+    """The absolute tie threshold ``δ`` of each table of action values.
 
     Args:
         q: ``(..., S, A)`` action values.
-        rtol: Relative tie tolerance; :func:`~torch_mapirl.mdp.checks.tie_tolerance` by default.
+        rtol: Tolerance relative to the values' spread;
+            :func:`~torch_mapirl.mdp.checks.tie_tolerance` by default.
+
+    Returns:
+        ``(..., 1, 1)`` thresholds, broadcastable against ``q``.
+    """
+    rtol = tie_tolerance(q.dtype) if rtol is None else rtol
+    q = q.detach()
+    spread = q.amax(dim=(-2, -1), keepdim=True) - q.amin(dim=(-2, -1), keepdim=True)
+    resolution = q.abs().amax(dim=(-2, -1), keepdim=True) * (_RESOLUTION_ULPS * torch.finfo(q.dtype).eps)
+    return torch.maximum(spread * rtol, resolution)
+
+
+def near_best(q: Tensor, rtol: float | None = None) -> Tensor:
+    """The actions within the tie threshold (:func:`tie_threshold`) of each state's best.
+
+    Args:
+        q: ``(..., S, A)`` action values.
+        rtol: Tolerance relative to the values' spread; the dtype's default when omitted.
 
     Returns:
         ``(..., S, A)`` boolean mask.
     """
-    rtol = tie_tolerance(q.dtype) if rtol is None else rtol
-    scale = q.detach().abs().amax(dim=(-2, -1), keepdim=True).clamp_min(1.0)
-    return q >= q.amax(-1, keepdim=True) - rtol * scale
+    return q >= q.amax(-1, keepdim=True) - tie_threshold(q, rtol)
 
 
 def greedy_policy(q: Tensor, *, current: Tensor | None = None, rtol: float | None = None) -> Tensor:
@@ -41,7 +64,7 @@ def greedy_policy(q: Tensor, *, current: Tensor | None = None, rtol: float | Non
     Args:
         q: ``(..., S, A)`` action values.
         current: Optional ``(..., S)`` current policy to keep on ties.
-        rtol: Relative tie tolerance; defaults to 1e-9 (float64) or 1e-4 (float32).
+        rtol: Tolerance relative to the values' spread; 1e-9 (float64) or 1e-4 (float32) by default.
 
     Returns:
         ``(..., S)`` int64 actions.

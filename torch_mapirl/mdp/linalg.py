@@ -72,10 +72,13 @@ class Factorization(abc.ABC):
 
 
 def _finite(x: Tensor, backend: str) -> Tensor:
-    # One reduction: NaN and ±inf propagate through a sum (and an inf − inf overflow is a
-    # failure worth reporting too); cheaper than isfinite().all() on the hot path.
-    if not math.isfinite(float(x.sum())):
-        raise SolverError(f"{backend} solve produced non-finite values; the system is singular")
+    # One reduction on the hot path: NaN and ±inf propagate through a sum, cheaper than
+    # isfinite().all(). A sum of large finite entries may overflow alone, so confirm first.
+    if not math.isfinite(float(x.sum())) and not bool(torch.isfinite(x).all()):
+        raise SolverError(
+            f"{backend} solve produced non-finite values: the system is singular, or its solution "
+            "overflows the dtype (values grow to about max|rhs|/(1−γ))"
+        )
     return x
 
 
@@ -263,11 +266,23 @@ def _nonzero(x: Tensor, tiny: float) -> Tensor:
     return torch.where(x.abs() < tiny, torch.full_like(x, tiny), x)
 
 
+def _square_matrix(matrix) -> Tensor:
+    """``matrix`` as a square dense or CSR tensor (COO converts exactly), or raise."""
+    if not isinstance(matrix, Tensor) or matrix.dim() != 2 or matrix.shape[0] != matrix.shape[1]:
+        shape = tuple(matrix.shape) if isinstance(matrix, Tensor) else type(matrix).__name__
+        raise ArgumentError(f"matrix must be a square 2-D tensor; got {shape}")
+    if matrix.layout == torch.sparse_coo:  # the solvers work on CSR
+        return matrix.coalesce().to_sparse_csr()
+    if matrix.layout not in (torch.strided, torch.sparse_csr):
+        raise ArgumentError(f"matrix must be dense, CSR or COO; got layout {matrix.layout}")
+    return matrix
+
+
 def factorize(matrix: Tensor, backend: str = "auto") -> Factorization:
     """Factor a square matrix with the requested backend.
 
     Args:
-        matrix: Square dense tensor or CSR tensor.
+        matrix: Square dense, CSR or COO tensor (COO is converted to CSR).
         backend: ``"auto"`` (dense LU for dense matrices; SuperLU for sparse on CPU; dense LU
             up to 8192 rows and BiCGSTAB beyond on other devices), ``"dense"``, ``"sparse_lu"``
             or ``"iterative"``.
@@ -276,11 +291,12 @@ def factorize(matrix: Tensor, backend: str = "auto") -> Factorization:
         A :class:`Factorization`.
 
     Raises:
-        ArgumentError: Unknown backend.
+        ArgumentError: Unknown backend, or a matrix that is not square or of another layout.
         SolverError: The factorization failed.
     """
     if backend not in BACKENDS:
         raise ArgumentError(f"backend must be one of {BACKENDS}; got {backend!r}")
+    matrix = _square_matrix(matrix)
     sparse = matrix.layout == torch.sparse_csr
     if backend == "auto":
         if not sparse:

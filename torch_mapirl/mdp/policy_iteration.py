@@ -15,7 +15,9 @@ from dataclasses import dataclass
 import torch
 from torch import Tensor
 
+from torch_mapirl.arguments import check_int
 from torch_mapirl.errors import ArgumentError, ConvergenceWarning
+from torch_mapirl.mdp.centering import CenteredReward, center_reward
 from torch_mapirl.mdp.checks import CheckedReward, check_policy, check_reward
 from torch_mapirl.mdp.evaluation import evaluate_policy
 from torch_mapirl.mdp.greedy import greedy_policy
@@ -62,9 +64,11 @@ def policy_iteration(
         A :class:`SolveResult` with the factorization of the final policy's system.
 
     Raises:
-        ArgumentError: ``initial_policy`` is stochastic or out of range.
+        ArgumentError: ``initial_policy`` is stochastic or out of range, or ``max_iterations``
+            is not a positive integer.
     """
     checked = check_reward(mdp, reward)
+    max_iterations = check_int(max_iterations, "max_iterations")
     S = mdp.num_states
     singles = checked.unbatched()
     starts = _starting_policies(mdp, initial_policy, checked.batch, len(singles))
@@ -98,11 +102,19 @@ def _starting_policies(mdp: TabularMDP, initial_policy, batch: torch.Size, count
 
 
 def _run(mdp: TabularMDP, reward: CheckedReward, policy: Tensor, backend: str, max_iterations: int) -> _Run:
+    # solved without the reward's offset so that its size moves no tie (mdp.centering)
+    centered = center_reward(reward, mdp.discount)
     for iteration in range(1, max_iterations + 1):
         factorization = factorize_policy(mdp, policy, backend, validate=False)
-        evaluated = evaluate_policy(mdp, reward, policy, factorization)
+        evaluated = evaluate_policy(mdp, centered.reward, policy, factorization)
         improved = greedy_policy(evaluated.q, current=policy)
         if torch.equal(improved, policy):
-            return _Run(evaluated.q, evaluated.values, policy, factorization, iteration, True)
+            return _restored(centered, evaluated, policy, factorization, iteration, True)
         policy = improved
-    return _Run(evaluated.q, evaluated.values, policy, factorization, max_iterations, False)
+    return _restored(centered, evaluated, policy, factorization, max_iterations, False)
+
+
+def _restored(centered: CenteredReward, evaluated, policy, factorization, iterations: int, converged: bool) -> _Run:
+    """The run's result with the reward's offset put back into the values."""
+    q, values = centered.restore_values(evaluated.q), centered.restore_values(evaluated.values)
+    return _Run(q, values, policy, factorization, iterations, converged)

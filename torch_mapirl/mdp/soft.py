@@ -7,14 +7,16 @@ iteration (evaluate the softmax policy, entropy included, with one linear solve;
 
 from __future__ import annotations
 
+import dataclasses
 import warnings
 from dataclasses import dataclass
 
 import torch
 from torch import Tensor
 
-from torch_mapirl.arguments import check_int
+from torch_mapirl.arguments import check_int, check_tolerance
 from torch_mapirl.errors import ArgumentError, ConvergenceWarning
+from torch_mapirl.mdp.centering import center_reward
 from torch_mapirl.mdp.checks import CheckedReward, check_reward
 from torch_mapirl.mdp.columns import reward_columns
 from torch_mapirl.mdp.results import SoftSolveResult
@@ -43,6 +45,11 @@ class _SoftProblem:
         q = self.mdp.expected_next(values).mul_(self.gamma)
         q = q.add_(reward[..., None] if self.reward.state_only else reward)
         return q, self.temperature * torch.logsumexp(q / self.temperature, dim=-1)
+
+    def scale(self, values: Tensor) -> Tensor:
+        """``(*batch)`` ``max(‖V‖∞, ‖R‖∞)``: what the residual is measured against."""
+        tail = tuple(range(len(self.reward.batch), self.reward.tensor.dim()))
+        return torch.maximum(values.abs().amax(-1), self.reward.tensor.abs().amax(dim=tail))
 
     def result(self, q: Tensor, values: Tensor, iterations: int, converged: bool) -> SoftSolveResult:
         """Package ``(Q, V)`` with the soft-optimal log-policy."""
@@ -101,11 +108,18 @@ def soft_value_iteration(
         raise ArgumentError(f"discount must lie in [0, 1) for the infinite horizon; got {gamma}")
     if method not in _METHODS:
         raise ArgumentError(f"method must be 'newton' or 'iteration'; got {method!r}")
-    problem = _SoftProblem(mdp, checked, temperature, gamma, SWEEP_RTOL[mdp.dtype] if rtol is None else rtol)
+    rtol = SWEEP_RTOL[mdp.dtype] if rtol is None else check_tolerance(rtol, "rtol")
+    check_int(max_iterations, "max_iterations", allow_none=True)
+    # solved without the reward's mid-range, which only shifts every value (mdp.centering)
+    centered = center_reward(checked, gamma)
+    problem = _SoftProblem(mdp, centered.reward, temperature, gamma, rtol)
     if method == "iteration":
         result = _soft_sweeps(problem, max_iterations or 100_000)
     else:
         result = _soft_newton(problem, max_iterations or 100, backend)
+    result = dataclasses.replace(
+        result, q=centered.restore_values(result.q), values=centered.restore_values(result.values)
+    )
     if not result.converged:
         warnings.warn(
             f"soft value iteration ({method}) reached max_iterations={result.iterations} before rtol={problem.rtol:g}",
@@ -176,7 +190,7 @@ def _soft_sweeps(problem: _SoftProblem, max_iterations: int) -> SoftSolveResult:
         _, updated = problem.backup(values)
         change = (updated - values).abs().amax(-1)
         values = updated
-        if bool((change <= problem.rtol * values.abs().amax(-1).clamp_min(1.0)).all()):
+        if bool((change <= problem.rtol * problem.scale(values)).all()):
             converged, iteration = True, sweep
             break
     q, values = problem.backup(values)
@@ -203,7 +217,7 @@ def _newton_single(problem: _SoftProblem, max_iterations: int, backend: str) -> 
     system_mdp = mdp if problem.gamma == mdp.discount else mdp.with_discount(problem.gamma)
     for iteration in range(1, max_iterations + 1):
         q, backed_up = problem.backup(values)
-        if float((backed_up - values).abs().max()) <= problem.rtol * max(1.0, float(backed_up.abs().max())):
+        if float((backed_up - values).abs().max()) <= problem.rtol * float(problem.scale(backed_up)):
             return problem.result(q, backed_up, iteration, True)
         policy = torch.softmax(q / problem.temperature, dim=-1)
         # B(V) − γT^πV = Σ_a π(a|s)(R(s,a) − τ log π(a|s)): reward plus entropy bonus of π.

@@ -11,6 +11,7 @@ from __future__ import annotations
 import torch
 from torch import Tensor
 
+from torch_mapirl.arguments import as_tensor
 from torch_mapirl.errors import MDPTypeError, MDPValidationError
 from torch_mapirl.mdp import csr
 from torch_mapirl.mdp.components import move_tensor, validated_features, validated_transition_matrix
@@ -293,7 +294,14 @@ class TabularMDP:
     def linear_reward(self, weight: Tensor) -> Tensor:
         r"""``R = Φ w`` for weights ``(..., K)``: ``(..., S)`` for state features, ``(..., S, A)`` otherwise."""
         if self._features is None:
-            raise MDPValidationError("linear_reward needs features, but this MDP has none")
+            raise MDPValidationError(
+                "linear_reward needs features, but this MDP has none: use a tabular reward, or give the MDP "
+                "features (TabularMDP(..., features=...) or to_tabular_mdp(env, features=...))"
+            )
+        weight = as_tensor(weight)
+        if not isinstance(weight, Tensor) or not weight.is_floating_point():
+            found = weight.dtype if isinstance(weight, Tensor) else type(weight).__name__
+            raise MDPTypeError(f"weight must be a floating torch.Tensor or NumPy array; got {found}")
         K = self.num_features
         if weight.shape[-1:] != (K,):
             raise MDPValidationError(f"weight must have shape (..., {K}) to match features; got {tuple(weight.shape)}")

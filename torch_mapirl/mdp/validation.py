@@ -76,9 +76,15 @@ def check_row_sums(sums: Tensor, name: str, suffix: str) -> None:
     tolerance = sum_tolerance(sums.dtype)
     bad = first_true((sums - 1).abs() > tolerance)
     if bad is not None:
+        hint = ""
+        if abs(sums[bad].item() - 1) <= 1e-5:  # float32 rounding (or a float32 source cast up)
+            hint = (
+                "; this looks like float32 rounding: nothing is renormalized silently, so renormalize "
+                f"explicitly in float64 first, e.g. {name} = {name}.double(); {name} /= {name}.sum(-1, keepdim=True)"
+            )
         raise MDPValidationError(
             f"{name}{format_index(bad)[:-1]}{suffix}] sums to {sums[bad].item():.12g}, "
-            f"expected 1 (tolerance {tolerance:g})"
+            f"expected 1 (tolerance {tolerance:g}){hint}"
         )
 
 

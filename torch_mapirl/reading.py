@@ -1,0 +1,143 @@
+"""Reading the files the library writes, with errors that name the file and the problem.
+
+Every ``torch.save`` file of the library (demonstrations, fit checkpoints, posterior draws) is a
+dict with a ``format`` and a ``version`` entry, read with ``weights_only=True``. ``torch.load``
+answers a damaged file with whatever its parser hits first (``OSError: [Errno 22]``, a miniz
+``RuntimeError``, ``EOFError: ''``, a page of weights-only advice for a pickle): here each case
+becomes a :class:`~torch_mapirl.errors.FileFormatError` that says which file, what kind it was
+expected to be, and what is wrong with it.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+
+import torch
+
+from torch_mapirl.errors import FileFormatError
+
+__all__ = ["read_torch_file", "require_entries", "read_text_file", "read_json_file"]
+
+
+def read_torch_file(path: str | os.PathLike, kind: str, file_format: str, versions) -> dict:
+    """Load a ``torch.save`` dict of the library and check its format and version.
+
+    Args:
+        path: The file.
+        kind: What the file should hold, for messages (e.g. ``"fit_map checkpoint"``).
+        file_format: The expected ``format`` entry.
+        versions: The ``version`` entries this reader understands.
+
+    Returns:
+        The dict (tensors on the CPU).
+
+    Raises:
+        FileNotFoundError: The file does not exist (the path is named).
+        FileFormatError: The file is empty, truncated, corrupted, not a torch file, a pickle of
+            arbitrary objects, another kind of file, or another version.
+    """
+    name = os.fspath(path)
+    if not os.path.exists(name):
+        raise FileNotFoundError(f"{kind} file {name!r} does not exist")
+    if os.path.isdir(name):
+        raise FileFormatError(f"{kind} file {name!r} is a directory")
+    if os.path.getsize(name) == 0:
+        raise FileFormatError(f"{kind} file {name!r} is empty (0 bytes): it was never written completely")
+    try:
+        payload = torch.load(name, map_location="cpu", weights_only=True)
+    except Exception as error:  # torch raises many types for truncated or foreign files
+        raise FileFormatError(
+            f"{kind} file {name!r} is unreadable — truncated, corrupted, or not a file torch_mapirl wrote "
+            f"({type(error).__name__}: {_first_line(error)})"
+        ) from error
+    if not isinstance(payload, dict) or payload.get("format") != file_format:
+        found = payload.get("format") if isinstance(payload, dict) else type(payload).__name__
+        raise FileFormatError(f"{name!r} is not a {kind} file (format {found!r}, expected {file_format!r})")
+    if payload.get("version") not in tuple(versions):
+        raise FileFormatError(
+            f"{kind} file {name!r} has version {payload.get('version')!r}; this torch_mapirl reads {tuple(versions)}"
+        )
+    return payload
+
+
+def require_entries(payload: dict, entries: dict[str, type | tuple[type, ...]], path, kind: str) -> None:
+    """Check that ``payload`` has every entry, each of the expected type.
+
+    Args:
+        payload: A dict from :func:`read_torch_file`.
+        entries: ``{name: type or tuple of types}``.
+        path: The file, for messages.
+        kind: What the file holds, for messages.
+
+    Raises:
+        FileFormatError: An entry is missing or has another type (the first one is named).
+    """
+    for entry, expected in entries.items():
+        if entry not in payload:
+            raise FileFormatError(
+                f"{kind} file {os.fspath(path)!r} has no {entry!r} entry: it is damaged or incomplete"
+            )
+        if not isinstance(payload[entry], expected):
+            names = expected.__name__ if isinstance(expected, type) else " or ".join(t.__name__ for t in expected)
+            raise FileFormatError(
+                f"{kind} file {os.fspath(path)!r} entry {entry!r} is a {type(payload[entry]).__name__}, "
+                f"expected {names}: the file was altered"
+            )
+
+
+def read_text_file(path: str | os.PathLike, kind: str) -> str:
+    """Read a UTF-8 text file.
+
+    Args:
+        path: The file.
+        kind: What it should hold, for messages (e.g. ``"racetrack map"``).
+
+    Returns:
+        Its text.
+
+    Raises:
+        FileNotFoundError: It does not exist.
+        FileFormatError: It is not UTF-8 text (e.g. a binary file), naming the first bad byte.
+    """
+    name = os.fspath(path)
+    if not os.path.exists(name):
+        raise FileNotFoundError(f"{kind} file {name!r} does not exist")
+    with open(name, "rb") as handle:
+        data = handle.read()
+    try:
+        return data.decode("utf-8")
+    except UnicodeDecodeError as error:
+        raise FileFormatError(
+            f"{kind} file {name!r} is not UTF-8 text: byte {data[error.start]:#04x} at offset {error.start} "
+            "(is it a binary file?)"
+        ) from error
+
+
+def read_json_file(path: str | os.PathLike, kind: str):
+    """Read a JSON file (a study's finished result, a summary).
+
+    Args:
+        path: The file.
+        kind: What it should hold, for messages.
+
+    Returns:
+        The parsed value.
+
+    Raises:
+        FileNotFoundError: It does not exist.
+        FileFormatError: It is not valid JSON (the line and column are named).
+    """
+    text = read_text_file(path, kind)
+    try:
+        return json.loads(text)
+    except json.JSONDecodeError as error:
+        raise FileFormatError(
+            f"{kind} file {os.fspath(path)!r} is not valid JSON ({error.msg} at line {error.lineno}, column "
+            f"{error.colno}); delete it to have it computed again"
+        ) from error
+
+
+def _first_line(error: BaseException) -> str:
+    text = str(error).strip().splitlines()
+    return text[0][:200] if text else "no message"
