@@ -206,7 +206,9 @@ def test_a_flat_prior_fit_that_runs_off_says_no_maximum(problem):
 
 def test_overflow_is_named_not_returned_as_nan(problem):
     mdp, _, truth, demos = problem
-    with pytest.raises(mi.NonFiniteError, match="BoltzmannLikelihood is nan for a finite reward.*beta=1e\\+308.*overflowed"):
+    with pytest.raises(
+        mi.NonFiniteError, match="BoltzmannLikelihood is nan for a finite reward.*beta=1e\\+308.*overflowed"
+    ):
         mi.BoltzmannLikelihood(mdp, demos, beta=1e308)(truth)
     with pytest.raises(mi.NonFiniteError, match="ValueLikelihood is -inf for a finite reward.*power=2"):
         mi.ValueLikelihood(mdp, demos, power=2)(truth * 1e200)
