@@ -5,7 +5,7 @@ posterior mean does not), saves a PNG of both posteriors with the MAP, the mean 
 optimality-region boundary (needs matplotlib: ``pip install -e ".[plot]"``), and with ``--json``
 prints one JSON object on the last line.
 
-    python scripts/reproduce_chain.py                 # β = 1.1 (SPEC §7.1)
+    python scripts/reproduce_chain.py                 # β = 1.1 (docs/math.md, The five-state chain of Figure 1)
     python scripts/reproduce_chain.py --beta 1.5 --json
 """
 
@@ -22,7 +22,9 @@ SPEC_BOUNDARY = 3.8815
 
 def main(argv=None) -> dict:
     """Reproduce Figure 1 and print it; returns the results."""
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser = argparse.ArgumentParser(
+        description=__doc__.splitlines()[0], formatter_class=argparse.ArgumentDefaultsHelpFormatter
+    )
     parser.add_argument("--beta", type=float, default=DEFAULT_BETA, help="BIRL confidence β")
     parser.add_argument("--points", type=int, default=101, help="grid points per axis")
     parser.add_argument("--out", default=os.path.join("results", "figure1.png"), help="PNG path ('' to skip)")
@@ -32,7 +34,7 @@ def main(argv=None) -> dict:
     slope = region_boundary_slope()
     figures = [chain_figure(prior, beta=args.beta, points=args.points) for prior in ("gaussian", "uniform")]
     print(f"Figure 1, 5-state chain, beta = {args.beta}, {args.points}x{args.points} grid on [0,1]^2")
-    print(f"optimality-region boundary of a1-everywhere: r5 = {slope:.4f} r1 (SPEC §2: {SPEC_BOUNDARY})")
+    print(f"optimality-region boundary of a1-everywhere: r5 = {slope:.4f} r1 (docs/math.md: {SPEC_BOUNDARY})")
     print(
         f"{'prior':9s} {'MAP (fit_map)':>16s} {'MAP (grid)':>14s} {'posterior mean':>16s} "
         f"{'MAP policy':>11s} {'mean policy':>12s}  paper's claim"
@@ -66,7 +68,7 @@ def main(argv=None) -> dict:
             "mean_policy": figure.mean_policy,
         }
     print("policies list the action per state s1..s5 (1 = a1 move right, 2 = a2 jump to s1).")
-    print("SPEC §7.1 at beta = 1.1: Gaussian mean (0.211, 0.685) -> a2 in s1; uniform (0.226, 0.654) -> a2 in s1, s2.")
+    print("Expected at beta = 1.1: Gaussian mean (0.211, 0.685) -> a2 in s1; uniform (0.226, 0.654) -> a2 in s1, s2.")
     if args.out:
         try:
             os.makedirs(os.path.dirname(os.path.abspath(args.out)), exist_ok=True)

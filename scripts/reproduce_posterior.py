@@ -34,18 +34,22 @@ def _show(path: str) -> None:
         print(handle.read())
 
 
+class _Formatter(argparse.RawDescriptionHelpFormatter, argparse.ArgumentDefaultsHelpFormatter):
+    """The module docstring as written, and every option's default."""
+
+
 def main() -> None:
     """Parse the command line and run one study."""
-    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=_Formatter)
     parser.add_argument("study", choices=("chain", "valuewalk", "table2", "figure"), help="which study to run")
-    parser.add_argument("--out", default="results/posterior", help="result folder (default: %(default)s)")
-    parser.add_argument("--processes", type=int, default=1, help="worker processes for table2 (default: 1)")
-    parser.add_argument("--columns", nargs="*", default=None, help="table2 columns as N:M (default: all six)")
+    parser.add_argument("--out", default="results/posterior", help="result folder")
+    parser.add_argument("--processes", type=int, default=1, help="worker processes for table2")
+    parser.add_argument("--columns", nargs="*", default=None, help="table2 columns as N:M (all six when omitted)")
     parser.add_argument("--priors", nargs="*", default=["gaussian", "uniform"], help="table2 priors")
     parser.add_argument("--seeds", nargs="*", type=int, default=list(range(10)), help="table2 training sets")
-    parser.add_argument("--chains", type=int, default=None, help="table2 NUTS chains (default: 4)")
-    parser.add_argument("--warmup", type=int, default=None, help="table2 NUTS warm-up per chain (default: 150)")
-    parser.add_argument("--draws", type=int, default=None, help="table2 NUTS draws per chain (default: 150)")
+    parser.add_argument("--chains", type=int, default=None, help="table2 NUTS chains (4 when omitted)")
+    parser.add_argument("--warmup", type=int, default=None, help="table2 NUTS warm-up per chain (150 when omitted)")
+    parser.add_argument("--draws", type=int, default=None, help="table2 NUTS draws per chain (150 when omitted)")
     parser.add_argument("--walk-steps", type=int, default=100_000, help="PolicyWalk steps (valuewalk)")
     args = parser.parse_args()
     torch.set_num_threads(1)

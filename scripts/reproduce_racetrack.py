@@ -34,13 +34,22 @@ def parse(argv=None) -> argparse.Namespace:
         description=__doc__.splitlines()[0], formatter_class=argparse.ArgumentDefaultsHelpFormatter
     )
     p.add_argument("--seeds", type=int, default=10, help="training sets per expert")
-    p.add_argument("--experts", nargs="+", choices=["slow", "fast"], default=["slow", "fast"])
-    p.add_argument("--processes", type=int, default=max(1, min(2, os.cpu_count() or 1)))
+    p.add_argument(
+        "--experts", nargs="+", choices=["slow", "fast"], default=["slow", "fast"], help="Table 3's two expert drivers"
+    )
+    p.add_argument(
+        "--processes", type=int, default=max(1, min(2, os.cpu_count() or 1)), help="worker processes for the fits"
+    )
     p.add_argument(
         "--out", default=None, help="results folder (default results/, results/racetrack-quick/ with --quick)"
     )
-    p.add_argument("--quick", action="store_true", help=f"small run for tests: {QUICK}")
-    p.add_argument("--no-plot", action="store_true")
+    p.add_argument(
+        "--quick",
+        action="store_true",
+        help=f"small run for tests: {QUICK['seeds']} training sets, PolicyWalk "
+        f"{QUICK['overrides']['birl_samples']} samples, MAP {QUICK['overrides']['map_steps']} steps",
+    )
+    p.add_argument("--no-plot", action="store_true", help="skip the rollout figure (no matplotlib needed)")
     return p.parse_args(argv)
 
 

@@ -1,4 +1,4 @@
-"""Reproduce Table 2: 10 methods × 6 gridworld columns × 10 training sets (SPEC §7.2).
+"""Reproduce Table 2: 10 methods × 6 gridworld columns × 10 training sets (docs/math.md, The gridworld of Table 2).
 
 Every fit writes ``results/table2/fits/<method>/<grid>-d<d>/seed<k>.json`` atomically when it
 ends and a TensorBoard run under ``runs/table2/``; a killed run resumes without redoing finished
@@ -30,19 +30,29 @@ QUICK = {
 }
 
 
+def _describe(quick: dict) -> str:
+    """The --quick settings in words."""
+    shortened = ", ".join(f"{k.replace('_', ' ')} {v}" for k, v in quick["overrides"].items())
+    return f"column {', '.join(quick['columns'])}, {quick['seeds']} training sets, {shortened}"
+
+
 def parse(argv=None) -> argparse.Namespace:
     """Parse the command line."""
     p = argparse.ArgumentParser(
         description=__doc__.splitlines()[0], formatter_class=argparse.ArgumentDefaultsHelpFormatter
     )
-    p.add_argument("--methods", nargs="+", choices=METHODS, default=list(METHODS))
-    p.add_argument("--columns", nargs="+", choices=list(COLUMN_NAMES), default=list(COLUMN_NAMES))
+    p.add_argument("--methods", nargs="+", choices=METHODS, default=list(METHODS), help="Table 2 rows to fit")
+    p.add_argument(
+        "--columns", nargs="+", choices=list(COLUMN_NAMES), default=list(COLUMN_NAMES), help="grid×features columns"
+    )
     p.add_argument("--seeds", type=int, default=10, help="training sets per cell (seeds 0..n-1)")
-    p.add_argument("--processes", type=int, default=max(1, min(2, os.cpu_count() or 1)))
+    p.add_argument(
+        "--processes", type=int, default=max(1, min(2, os.cpu_count() or 1)), help="worker processes for the fits"
+    )
     p.add_argument("--out", default=None, help="results folder (default results/, results/table2-quick/ with --quick)")
     p.add_argument("--runs", default="runs", help="TensorBoard runs root")
-    p.add_argument("--quick", action="store_true", help=f"small subset for tests: {QUICK}")
-    p.add_argument("--no-progress", action="store_true")
+    p.add_argument("--quick", action="store_true", help=f"small subset for tests: {_describe(QUICK)}")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar even on a terminal")
     return p.parse_args(argv)
 
 

@@ -34,12 +34,12 @@ def parse(argv=None) -> argparse.Namespace:
         description=__doc__.splitlines()[0], formatter_class=argparse.ArgumentDefaultsHelpFormatter
     )
     p.add_argument("--sets", type=int, default=5, help="training sets (seeds 0..n-1)")
-    p.add_argument("--prior", choices=["gaussian", "uniform"], default="gaussian")
+    p.add_argument("--prior", choices=["gaussian", "uniform"], default="gaussian", help="MAP-B's prior")
     p.add_argument("--beta", type=float, default=100.0, help="Boltzmann β (Table 2's)")
     p.add_argument("--samples", type=int, default=10_000, help="PolicyWalk chain length (Table 2's)")
-    p.add_argument("--out", default="results")
+    p.add_argument("--out", default="results", help="results folder")
     p.add_argument("--processes", type=int, default=1, help="worker processes (1 keeps the timings free of contention)")
-    p.add_argument("--no-plot", action="store_true")
+    p.add_argument("--no-plot", action="store_true", help="skip Figure 2's PNG (no matplotlib needed)")
     return p.parse_args(argv)
 
 

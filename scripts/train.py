@@ -1,10 +1,11 @@
 """The main job: one MAP fit with TensorBoard logs and the paper's metrics.
 
-Default: MAP-B-G on the 24×24 gridworld with 36 block features (SPEC §7.2): a fresh true
+Default: MAP-B-G on the 24×24 gridworld with 36 block features (docs/math.md, The gridworld of Table 2): a fresh true
 weight and 10×50 expert demonstrations from ``--seed``, the true truncated Gaussian prior, the
 BIRL likelihood, L-BFGS with projection onto the box, and the region cache. Writes
 ``runs/<experiment>/<env>/<algorithm>/seed<k>/`` (TensorBoard events, config.json, metrics.csv,
-summary.json) and prints ‖w*−w^L‖₂, V*−V^L, policy disagreement, cache hit rate and time.
+summary.json; a taken folder gets ``_2``, ``_3``, …; ``--run-name``, ``--overwrite``) and
+prints ‖w*−w^L‖₂, V*−V^L, policy disagreement, cache hit rate and time.
 
     python scripts/train.py                         # MAP-B-G, 24×24, d = 36
     python scripts/train.py --likelihood maxent --prior uniform --size 32 --block 2
@@ -29,26 +30,60 @@ PAPER_MAP_B_G = {
 }
 
 
+#: Plain words for the fit statuses printed in the first line.
+STATUS_WORDS = {
+    "converged_rtol": "converged (objective stopped changing)",
+    "converged_gtol": "converged (gradient vanished)",
+    "max_steps": "stopped at the step cap",
+    "timeout": "stopped at the time limit",
+    "no_maximum": "NO MAXIMUM (θ runs off under a flat prior)",
+}
+
+
 def parse(argv=None) -> argparse.Namespace:
     """Parse the command line."""
     p = argparse.ArgumentParser(
         description=__doc__.splitlines()[0], formatter_class=argparse.ArgumentDefaultsHelpFormatter
     )
-    p.add_argument("--env", choices=["gridworld", "chain"], default=DEFAULTS["env"])
-    p.add_argument("--size", type=int, default=DEFAULTS["size"], help="gridworld side N")
-    p.add_argument("--block", type=int, default=DEFAULTS["block"], help="feature block side M (d = (N/M)²)")
-    p.add_argument("--likelihood", choices=sorted(ALGORITHM_LETTERS["likelihood"]), default=DEFAULTS["likelihood"])
-    p.add_argument("--prior", choices=sorted(ALGORITHM_LETTERS["prior"]), default=DEFAULTS["prior"])
-    p.add_argument("--beta", type=float, default=DEFAULTS["beta"], help="likelihood confidence β")
-    p.add_argument("--optimizer", choices=sorted(OPTIMIZERS), default=DEFAULTS["optimizer"])
-    p.add_argument("--lr", type=float, default=None, help="learning rate (optimizer default when omitted)")
-    p.add_argument("--steps", type=int, default=DEFAULTS["steps"], help="step limit")
+    p.add_argument("--env", choices=["gridworld", "chain"], default=DEFAULTS["env"], help="the domain")
+    p.add_argument("--size", type=int, default=DEFAULTS["size"], help="gridworld side N (N² states)")
+    p.add_argument("--block", type=int, default=DEFAULTS["block"], help="feature block side M (d = (N/M)² features)")
+    p.add_argument(
+        "--likelihood",
+        choices=sorted(ALGORITHM_LETTERS["likelihood"]),
+        default=DEFAULTS["likelihood"],
+        help="boltzmann = BIRL (B), maxent = MaxEnt (E), policy_matching (J), value = MMP's value gap (V), "
+        "game = MWAL (G)",
+    )
+    p.add_argument(
+        "--prior",
+        choices=sorted(ALGORITHM_LETTERS["prior"]),
+        default=DEFAULTS["prior"],
+        help="prior over the weights: truncated gaussian (G), uniform box (U), laplace (L)",
+    )
+    p.add_argument("--beta", type=float, default=DEFAULTS["beta"], help="likelihood confidence β in the expert")
+    p.add_argument(
+        "--optimizer",
+        choices=sorted(OPTIMIZERS),
+        default=DEFAULTS["optimizer"],
+        help="lbfgs: L-BFGS with strong Wolfe line search, switching to projected gradient at the box",
+    )
+    p.add_argument("--lr", type=float, default=None, help="learning rate (the optimizer's default when omitted)")
+    p.add_argument(
+        "--steps", type=int, default=DEFAULTS["steps"], help="step cap (fits stop earlier on convergence, ~30–80 steps)"
+    )
     p.add_argument("--seed", type=int, default=DEFAULTS["seed"], help="seed of w* and the demonstrations")
     p.add_argument(
         "--seeds", type=int, default=1, help="run this many training sets (seeds seed..seed+n-1) and report their means"
     )
     p.add_argument("--log-dir", default=DEFAULTS["log_dir"], help="runs root")
     p.add_argument("--experiment", default=DEFAULTS["experiment"], help="experiment name in the runs path")
+    p.add_argument(
+        "--run-name",
+        default=None,
+        help="name of this run's folder (<name>-seed<k>); by default seed<k>, or seed<k>_2, _3, … when taken",
+    )
+    p.add_argument("--overwrite", action="store_true", help="replace the run folder if it exists")
     p.add_argument(
         "--cache",
         choices=CACHE_MODES,
@@ -70,7 +105,8 @@ def main(argv=None) -> dict:
     seeds = f"seed {summary['seed']}" if len(runs) == 1 else f"mean of {len(runs)} seeds from {args.seed}"
     print(
         f"{summary['algorithm']} on {summary['env']} ({seeds}): "
-        f"{summary['steps']} steps, {summary['status']}, {summary['seconds']:.2f} s"
+        f"{summary['steps']} steps, {STATUS_WORDS.get(summary['status'], summary['status'])}, "
+        f"{summary['seconds']:.2f} s"
     )
     key = summary["env"].removeprefix("gridworld")
     paper = PAPER_MAP_B_G.get(key) if summary["algorithm"] == "MAP-B-G" else None
@@ -78,9 +114,13 @@ def main(argv=None) -> dict:
     def beside(index: int) -> str:
         return f"   (paper, mean of 10 sets: {paper[index]})" if paper else ""
 
+    print("  (lower is better for the three errors)")
     print(f"  reward error ||w*-w^L||_2 : {summary['reward_error']:.4f}{beside(0)}")
     print(f"  value loss   V*-V^L       : {summary['value_loss']:.4f}{beside(1)}")
-    print(f"  policy disagreement       : {summary['policy_disagreement']:.4f}")
+    print(
+        f"  policy disagreement       : {summary['policy_disagreement']:.4f}"
+        "   (fraction of all states, visited or not, whose optimal actions differ)"
+    )
     print(
         f"  cache hit rate            : {summary['cache_hit_rate']:.3f} "
         f"({summary['cache_hits']} hits, {summary['cache_misses']} misses = MDP solves)"

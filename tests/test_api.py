@@ -1,4 +1,4 @@
-"""The public names of DESIGN §4 exist, and imports run only downwards (DESIGN §3)."""
+"""The public names exist, and imports run only downwards (the layer table below)."""
 
 from __future__ import annotations
 
@@ -88,7 +88,7 @@ def test_importing_the_core_does_not_import_gymnasium_tensorboard_or_pyro():
     assert out.stdout.strip() == "False"
 
 
-# layer of each module (DESIGN §3); a module may import only its own layer or lower ones
+# layer of each module; a module may import only its own layer or lower ones
 LAYERS = {
     "errors": 0,
     "arguments": 0,
@@ -96,6 +96,7 @@ LAYERS = {
     "truncated": 0,
     "atomic": 0,
     "reading": 0,
+    "pictures": 0,
     "demonstrations": 1,
     "data": 1,
     "rewards": 1,

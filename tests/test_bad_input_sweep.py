@@ -65,7 +65,12 @@ SWEEP = {
     "mdp.transitions.shape": (lambda: mi.TabularMDP(_T(3, 2, 4), 0.9), "transitions"),
     "mdp.transitions.type": (lambda: mi.TabularMDP("not a tensor", 0.9), "transitions"),
     "mdp.transitions.int": (lambda: mi.TabularMDP(torch.ones(2, 1, 2, dtype=torch.int64), 0.9), "transitions"),
-    "mdp.discount.one": (lambda: mi.TabularMDP(_T(3, 2, 3), 1.0), "discount"),
+    "mdp.discount.above_one": (lambda: mi.TabularMDP(_T(3, 2, 3), 1.01), "discount must lie in \\[0, 1\\]"),
+    "mdp.discount.one.infinite": (
+        lambda: mi.policy_iteration(mi.TabularMDP(_T(3, 2, 3), 1.0), torch.zeros(3, dtype=torch.float64)),
+        "policy_iteration solves the discounted infinite horizon, which needs discount < 1",
+    ),
+    "mdp.discount.one.optimal_q": (lambda: mi.OptimalQ(mi.TabularMDP(_T(3, 2, 3), 1.0)), "OptimalQ solves"),
     "mdp.discount.nan": (lambda: mi.TabularMDP(_T(3, 2, 3), NAN), "discount"),
     "mdp.discount.negative": (lambda: mi.TabularMDP(_T(3, 2, 3), -0.1), "discount"),
     "mdp.discount.str": (lambda: mi.TabularMDP(_T(3, 2, 3), "0.9"), "discount"),
@@ -192,7 +197,7 @@ SWEEP = {
     "gridworld.size": (lambda: envs.gridworld_mdp(0, 1), "size must be an int >= 1"),
     "gridworld.block": (lambda: envs.gridworld_mdp(4, 5), "block must be <= size"),
     "gridworld.slip": (lambda: envs.gridworld_mdp(4, 2, slip=1.5), "slip must lie in"),
-    "gridworld.discount": (lambda: envs.gridworld_mdp(4, 2, discount=1.0), "discount"),
+    "gridworld.discount": (lambda: envs.gridworld_mdp(4, 2, discount=1.5), "discount"),
     "racetrack.map.rows": (lambda: envs.racetrack.load_track("S..\n.G\n"), "row 1 has 2 cells"),
     "racetrack.map.cell": (lambda: envs.racetrack.load_track("S.?\n..G\n"), "unknown cell '\\?'"),
     "racetrack.map.missing": (

@@ -27,14 +27,14 @@ def check_int(
     NumPy integers are accepted and returned as Python ints.
 
     Args:
-        value: The argument to check.
+        value (object): The argument to check.
         name: Its name, as the caller spells it, for the message.
         minimum: Smallest accepted value.
         allow_none: Whether ``None`` is accepted (and returned unchanged).
         error: The exception class to raise (an :class:`ArgumentError` by default).
 
     Returns:
-        ``value`` as a Python ``int``, or ``None``.
+        (int | None): ``value`` as a Python ``int``, or ``None``.
 
     Raises:
         ArgumentError: (or ``error``) ``"<name> must be an int >= <minimum>; got <value>"``.
@@ -54,7 +54,7 @@ def check_tolerance(value, name: str, *, positive: bool = False, allow_none: boo
     comparison false, so a loop would silently run to its cap.
 
     Args:
-        value: The argument to check.
+        value (object): The argument to check.
         name: Its name, as the caller spells it, for the message.
         positive: Whether 0 is refused too.
         allow_none: Whether ``None`` is accepted (and returned unchanged).
@@ -82,10 +82,10 @@ def as_tensor(value):
     meet the entry point's own type check and its message.
 
     Args:
-        value: The argument.
+        value (object): The argument.
 
     Returns:
-        A tensor for NumPy input, else ``value``.
+        (object): A tensor for NumPy input, else ``value``.
     """
     if isinstance(value, (np.ndarray, np.generic)):
         return torch.from_numpy(np.array(value))

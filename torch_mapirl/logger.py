@@ -1,7 +1,7 @@
 r"""TensorBoard logging of MAP fits and of posterior sampling (the only module that imports tensorboard).
 
-:class:`TensorBoardLogger` is a :func:`~torch_mapirl.fit_map` callback writing the tags of
-DESIGN §5: ``train/log_posterior``, ``train/log_likelihood``, ``train/log_prior``,
+:class:`TensorBoardLogger` is a :func:`~torch_mapirl.fit_map` callback writing the tags
+``train/log_posterior``, ``train/log_likelihood``, ``train/log_prior``,
 ``train/grad_norm``, ``solver/cache_hit_rate``, ``solver/solves`` and, when the true weight is
 known, ``eval/reward_error`` (‖w* − w^L‖₂), ``eval/value_loss`` (V* − V^L) and
 ``eval/policy_disagreement``; hyperparameters and final metrics go to the HParams tab at the end.
@@ -19,6 +19,7 @@ from torch_mapirl.arguments import check_int
 from torch_mapirl.errors import ArgumentError
 from torch_mapirl.map import MAPResult, StepInfo
 from torch_mapirl.mdp.solvers import policy_iteration
+from torch_mapirl.pictures import GridPictures
 
 __all__ = ["TensorBoardLogger", "MCMCLogger", "write_series"]
 
@@ -34,6 +35,12 @@ class TensorBoardLogger:
         every: Log every this many steps (the first and last step are always logged).
         eval_every: Compute the ``eval/`` metrics (each costs an MDP solve) every this many steps.
         hparams: Hyperparameters to record at the end.
+        pictures: A :class:`~torch_mapirl.pictures.GridPictures` of the MDP's grid
+            (``envs.gridworld_pictures(size)``, ``envs.racetrack_pictures(track)``): images
+            ``pictures/learned_reward``, ``pictures/greedy_policy`` (arrows over the learned
+            reward) at the start, every ``picture_every`` steps and at the end, and
+            ``pictures/true_reward`` once.
+        picture_every: Steps between pictures (each costs an MDP solve for the greedy policy).
     """
 
     def __init__(
@@ -45,11 +52,17 @@ class TensorBoardLogger:
         every: int = 1,
         eval_every: int = 10,
         hparams: dict | None = None,
+        pictures: GridPictures | None = None,
+        picture_every: int = 25,
     ) -> None:
         from torch.utils.tensorboard import SummaryWriter
 
         check_int(every, "every")
         check_int(eval_every, "eval_every")
+        check_int(picture_every, "picture_every")
+        if pictures is not None and not isinstance(pictures, GridPictures):
+            raise ArgumentError(f"pictures must be a GridPictures or None; got {type(pictures).__name__}")
+        self.pictures, self.picture_every = pictures, picture_every
         self.log_dir = os.fspath(log_dir)
         self.writer = SummaryWriter(self.log_dir)
         self.true_weight = None if true_weight is None else torch.as_tensor(true_weight).detach()
@@ -70,10 +83,7 @@ class TensorBoardLogger:
         if self.true_weight is not None:
             self._check_true_weight(posterior.reward_model, weight)
             out["reward_error"] = metrics.reward_error(self.true_weight, weight)
-        truth = self.true_reward
-        if truth is None and self.true_weight is not None and hasattr(posterior.reward_model, "reward_at"):
-            with torch.no_grad():
-                truth = posterior.reward_model.reward_at(self.true_weight)
+        truth = self._truth(posterior)
         if truth is not None:
             with torch.no_grad():
                 learned = posterior.reward_model().detach()
@@ -82,6 +92,15 @@ class TensorBoardLogger:
             out["value_loss"] = metrics.value_loss(mdp, truth, learned, true_value=self._true_value)
             out["policy_disagreement"] = metrics.policy_disagreement(mdp, truth, learned)
         return out
+
+    def _truth(self, posterior) -> Tensor | None:
+        """The true reward: given, or from ``true_weight`` through the reward model's ``reward_at``."""
+        if self.true_reward is not None:
+            return self.true_reward
+        if self.true_weight is not None and hasattr(posterior.reward_model, "reward_at"):
+            with torch.no_grad():
+                return posterior.reward_model.reward_at(self.true_weight)
+        return None
 
     def _check_true_weight(self, model, weight: Tensor) -> None:
         """``true_weight`` needs a reward model with ``reward_at`` (linear or tabular) of θ's size."""
@@ -107,7 +126,30 @@ class TensorBoardLogger:
             self._write_training(info)
         if info.step % self.eval_every == 0:
             self._write_eval(info)
+        if self.pictures is not None and info.step % self.picture_every == 0:
+            self._write_pictures(info)
         return False
+
+    def _write_pictures(self, info: StepInfo) -> None:
+        if ("pictures", info.step) in self._written:
+            return
+        self._written.add(("pictures", info.step))
+        posterior, pictures = info.posterior, self.pictures
+        mdp = posterior.likelihood.mdp
+        with torch.no_grad():
+            learned = posterior.reward_model().detach()
+        state_reward = _state_values(learned)
+        policy = metrics.optimal_policy(mdp, learned).cpu().numpy()
+        self.writer.add_image("pictures/learned_reward", pictures.value_map(state_reward), info.step, dataformats="HWC")
+        arrows = pictures.policy_map(policy, state_reward)
+        if arrows is not None:
+            self.writer.add_image("pictures/greedy_policy", arrows, info.step, dataformats="HWC")
+        truth = self._truth(posterior)
+        if truth is not None and ("pictures", "truth") not in self._written:
+            self._written.add(("pictures", "truth"))
+            self.writer.add_image(
+                "pictures/true_reward", pictures.value_map(_state_values(truth)), 0, dataformats="HWC"
+            )
 
     def _write_training(self, info: StepInfo) -> None:
         if ("train", info.step) in self._written:
@@ -136,12 +178,20 @@ class TensorBoardLogger:
         if self._last is not None:
             self._write_training(self._last)
             self._write_eval(self._last)
+            if self.pictures is not None:
+                self._write_pictures(self._last)
         final = {"hparam/log_posterior": result.log_posterior, "hparam/steps": result.steps}
         final.update({f"hparam/{k}": v for k, v in self.last_eval.items()})
         hparams = {k: v if isinstance(v, (int, float, str, bool)) else str(v) for k, v in self.hparams.items()}
         self.writer.add_hparams(hparams, final, run_name=".")
         self.writer.flush()
         self.writer.close()
+
+
+def _state_values(reward: Tensor):
+    """A state reward ``(S,)`` (state-action rewards averaged over actions) as a numpy array."""
+    values = reward.detach().to("cpu", torch.float64)
+    return (values.mean(-1) if values.dim() == 2 else values).numpy()
 
 
 def write_series(
@@ -179,18 +229,33 @@ class MCMCLogger:
     (several chains), ``mcmc/acceptance``, ``mcmc/divergences``, ``mcmc/seconds_per_effective_sample``
     and ``solver/cache_hit_rate``.
 
+    With ``pictures`` also the images ``pictures/posterior_mean`` and ``pictures/posterior_std``:
+    the mean and standard deviation over the draws of each state's reward.
+
     Args:
         log_dir: Directory of the event files (created).
         every: Log the step size every this many iterations.
+        pictures: A :class:`~torch_mapirl.pictures.GridPictures` of the MDP's grid, or ``None``.
+        reward_of (Callable[[Tensor], Tensor] | None): Maps draws ``(n, d)`` to rewards ``(n, S)`` or ``(n, S, A)``
+            (e.g. ``mdp.linear_reward``); θ is the reward itself when omitted.
     """
 
-    def __init__(self, log_dir: str | os.PathLike, *, every: int = 10) -> None:
+    def __init__(
+        self,
+        log_dir: str | os.PathLike,
+        *,
+        every: int = 10,
+        pictures: GridPictures | None = None,
+        reward_of=None,
+    ) -> None:
         from torch.utils.tensorboard import SummaryWriter
 
         check_int(every, "every")
+        if pictures is not None and not isinstance(pictures, GridPictures):
+            raise ArgumentError(f"pictures must be a GridPictures or None; got {type(pictures).__name__}")
         self.log_dir = os.fspath(log_dir)
         self.writer = SummaryWriter(self.log_dir)
-        self.every = every
+        self.every, self.pictures, self.reward_of = every, pictures, reward_of
 
     def on_iteration(self, chain: int, iteration: int, step_size: float) -> None:
         """Record the step size of ``chain`` at global ``iteration`` (warm-up counts)."""
@@ -203,4 +268,12 @@ class MCMCLogger:
             if isinstance(value, (int, float)) and tag not in ("chains", "draws"):
                 group = "solver" if tag == "cache_hit_rate" else "mcmc"
                 self.writer.add_scalar(f"{group}/{tag}", value, samples.num_draws)
+        if self.pictures is not None:
+            draws = samples.samples.reshape(-1, samples.samples.shape[-1])
+            rewards = draws if self.reward_of is None else self.reward_of(draws)
+            rewards = rewards.detach().to("cpu", torch.float64)
+            states = rewards.mean(-1) if rewards.dim() == 3 else rewards
+            for name, values in (("posterior_mean", states.mean(0)), ("posterior_std", states.std(0))):
+                image = self.pictures.value_map(values.numpy())
+                self.writer.add_image(f"pictures/{name}", image, samples.num_draws, dataformats="HWC")
         self.writer.close()

@@ -1,7 +1,8 @@
-r"""MAP estimation by (projected) gradient ascent with standard torch optimizers (SPEC §5).
+r"""MAP estimation by (projected) gradient ascent with standard torch optimizers.
 
+The method is in docs/math.md, Algorithm 1: the region cache.
 ``fit_map`` minimizes ``−log P(R_θ | X)`` with any ``torch.optim`` optimizer (SGD, Adam, LBFGS,
-…), projects θ onto the prior's box after every step (exact for a box, SPEC §4), and stops on a
+…), projects θ onto the prior's box after every step (exact for a box; docs/math.md, Projection), and stops on a
 step limit, on the relative change of the objective, on the projected-gradient norm, on a time
 limit, or on any stopping criterion of :mod:`torch_mapirl.fitting.stopping`. The
 region cache lives in the likelihood's :class:`~torch_mapirl.OptimalQ`, so Algorithm 1 is this
@@ -50,8 +51,9 @@ def default_optimizer(parameters, bounds=None) -> torch.optim.Optimizer:
     which for one iteration per step would leave the line search a single evaluation.
 
     Args:
-        parameters: The parameters to optimize.
-        bounds: One ``(low, high)`` pair per parameter, or ``None`` without a box.
+        parameters (Iterable[Tensor]): The parameters to optimize.
+        bounds (Sequence[tuple[Tensor, Tensor] | None] | None): One ``(low, high)`` pair per parameter,
+            or ``None`` without a box.
 
     Returns:
         The optimizer.

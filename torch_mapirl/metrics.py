@@ -1,4 +1,4 @@
-r"""The paper's evaluation metrics (SPEC §7.2), always against the TRUE reward.
+r"""The paper's evaluation metrics (docs/math.md, Metrics), always against the TRUE reward.
 
 * :func:`reward_error` — ``‖w* − w^L‖₂``, unnormalized.
 * :func:`value_loss` — ``V* − V^L = αᵀV^{π*(w*)}(w*) − αᵀV^{π*(w^L)}(w*)``: the learned reward's
@@ -42,7 +42,7 @@ def reward_error(true_weight: Tensor, learned_weight: Tensor) -> float:
 
 
 def optimal_policy(mdp: TabularMDP, reward: Tensor) -> Tensor:
-    """π*(R) with ties broken by the lowest action index (SPEC §7.2), ``(S,)`` int64."""
+    """π*(R) with ties broken by the lowest action index (docs/math.md, Metrics), ``(S,)`` int64."""
     checked = check_reward(mdp, reward)
     return greedy_policy(policy_iteration(mdp, checked.tensor.detach()).q)
 

@@ -1,4 +1,7 @@
-r"""The log posterior ``log P(R | X) = log P(R) + log P(X | R) + const`` as a drop-in loss (SPEC §3, §5)."""
+r"""The log posterior ``log P(R | X) = log P(R) + log P(X | R) + const`` as a drop-in loss (Eq. 5).
+
+The MAP objective is in docs/math.md, Algorithm 1: the region cache.
+"""
 
 from __future__ import annotations
 
@@ -26,7 +29,7 @@ class LogPosterior(nn.Module):
     The prior is over the reward model's parameters θ, flattened in ``parameters()`` order — the
     weight ``w`` for :class:`~torch_mapirl.LinearReward`, the reward itself for
     :class:`~torch_mapirl.TabularReward`, every weight of a neural reward (a Gaussian prior is
-    then weight decay). A box prior is enforced by projection, not by ``−∞`` (SPEC §9.8):
+    then weight decay). A box prior is enforced by projection, not by ``−∞`` (docs/math.md, Projection):
     ``forward`` uses the smooth density everywhere, and :meth:`in_support` tells whether θ
     is inside the box.
 

@@ -1,7 +1,7 @@
-r"""Priors over reward parameters, as ``nn.Module``s returning 0-dim log densities (SPEC §4).
+r"""Priors over reward parameters, as ``nn.Module``s returning 0-dim log densities (Eq. 3; docs/math.md, Priors).
 
 Each prior is i.i.d. over the coordinates of the parameter θ (the reward weights ``w`` in every
-experiment of the paper, SPEC §9.9), optionally truncated to a box ``[low, high]`` — the
+experiment of the paper; docs/math.md, Priors), optionally truncated to a box ``[low, high]`` — the
 paper's ``|R| ≤ Rmax``. The box is part of the prior: outside it the log density is ``−∞`` and
 :func:`~torch_mapirl.fit_map` projects onto it after every step. Truncation changes only the
 normalizer, so gradients inside the box are those of the untruncated density.
@@ -47,8 +47,8 @@ class Prior(nn.Module):
     """Base class: an i.i.d. log density over θ, optionally truncated to ``[low, high]``.
 
     Args:
-        low: Lower bound of the box (scalar or per-coordinate), or ``None``.
-        high: Upper bound, or ``None``. Both or neither must be given.
+        low (float | Tensor | None): Lower bound of the box (scalar or per-coordinate), or ``None``.
+        high (float | Tensor | None): Upper bound, or ``None``. Both or neither must be given.
     """
 
     def __init__(self, low=None, high=None) -> None:
@@ -87,7 +87,7 @@ class Prior(nn.Module):
             theta: The parameter vector.
             enforce_support: Return ``−∞`` when a coordinate lies outside the box (the true
                 truncated density). With ``False`` the smooth density with the same normalizer
-                is returned everywhere: the objective of projected optimization (SPEC §9.8),
+                is returned everywhere: the objective of projected optimization (docs/math.md, Projection),
                 where the box is enforced by projection rather than by ``−∞``.
         """
         theta = as_tensor(theta)
@@ -150,8 +150,8 @@ class UniformPrior(Prior):
     """Uniform on the box ``[low, high]``: log density ``−Σ log(high − low)`` inside, ``−∞`` outside.
 
     Args:
-        low: Lower bound (scalar or per-coordinate).
-        high: Upper bound.
+        low (float | Tensor): Lower bound (scalar or per-coordinate).
+        high (float | Tensor): Upper bound.
     """
 
     def __init__(self, low, high) -> None:
@@ -169,8 +169,8 @@ class UniformPrior(Prior):
         """Draw θ of ``shape`` uniformly on the box (no truncation is needed).
 
         Args:
-            shape: Sample shape.
-            generator: Source of randomness.
+            shape (Sequence[int]): Sample shape.
+            generator (torch.Generator | None): Source of randomness.
             truncation: Validated only: ``"reject"`` or ``"clip"``.
         """
         self._check_truncation(truncation)
@@ -201,11 +201,11 @@ class GaussianPrior(_LocationScalePrior):
     """``N(loc, scale²)`` per coordinate, optionally truncated to ``[low, high]``.
 
     Args:
-        loc: Mean.
-        scale: Standard deviation (> 0). SPEC §4: the paper's "variance 0.1" is read as
-            ``scale = 0.1`` because Table 2's error scale ≈ 0.1·√d matches it.
-        low: Optional lower bound of the truncation box.
-        high: Optional upper bound.
+        loc (float | Tensor): Mean.
+        scale (float | Tensor): Standard deviation (> 0). The paper's "variance 0.1" is read as
+            ``scale = 0.1`` because Table 2's error scale ≈ 0.1·√d matches it (docs/math.md, Gaussian).
+        low (float | Tensor | None): Optional lower bound of the truncation box.
+        high (float | Tensor | None): Optional upper bound.
     """
 
     def __init__(self, loc=0.0, scale=1.0, low=None, high=None) -> None:
@@ -226,8 +226,8 @@ class GaussianPrior(_LocationScalePrior):
         """Draw θ of ``shape``, truncated to the box when there is one.
 
         Args:
-            shape: Sample shape.
-            generator: Source of randomness.
+            shape (Sequence[int]): Sample shape.
+            generator (torch.Generator | None): Source of randomness.
             truncation: ``"reject"`` (redraw outside the box) or ``"clip"``.
         """
         self._check_truncation(truncation)
@@ -249,13 +249,13 @@ class GaussianPrior(_LocationScalePrior):
 class LaplacePrior(_LocationScalePrior):
     """``Laplace(loc, scale)`` per coordinate (``−|x − μ|/b − log 2b``), optionally truncated.
 
-    The gradient at ``x = μ`` is taken as 0 (SPEC §4).
+    The gradient at ``x = μ`` is taken as 0 (docs/math.md, Laplace).
 
     Args:
-        loc: Location μ.
-        scale: Scale b (> 0).
-        low: Optional lower bound.
-        high: Optional upper bound.
+        loc (float | Tensor): Location μ.
+        scale (float | Tensor): Scale b (> 0).
+        low (float | Tensor | None): Optional lower bound.
+        high (float | Tensor | None): Optional upper bound.
     """
 
     def __init__(self, loc=0.0, scale=1.0, low=None, high=None) -> None:
@@ -263,7 +263,7 @@ class LaplacePrior(_LocationScalePrior):
 
     def log_density(self, theta: Tensor) -> Tensor:
         """Per-coordinate ``−|θ − μ|/b − log 2b`` (subgradient 0 at ``θ = μ``)."""
-        # torch's abs has subgradient 0 at 0, as SPEC §4 asks
+        # torch's abs has subgradient 0 at 0 (docs/math.md, Laplace)
         return -(theta - self.loc).abs() / self.scale - torch.log(2 * self.scale)
 
     def log_normalizer(self, theta: Tensor) -> Tensor:
@@ -276,8 +276,8 @@ class LaplacePrior(_LocationScalePrior):
         """Draw θ of ``shape`` by inverse CDF, truncated to the box when there is one.
 
         Args:
-            shape: Sample shape.
-            generator: Source of randomness.
+            shape (Sequence[int]): Sample shape.
+            generator (torch.Generator | None): Source of randomness.
             truncation: ``"reject"`` (redraw outside the box) or ``"clip"``.
             max_rounds: Rejection rounds before giving up.
         """

@@ -1,6 +1,7 @@
 r"""Projected gradient descent with Armijo backtracking: a box-aware ``torch.optim`` optimizer.
 
-SPEC §5 (iii): ``θ ← clip(θ − t ∇loss, low, high)`` with ``t`` halved until the Armijo condition
+The step of docs/math.md, Algorithm 1: the region cache
+(``θ ← clip(θ − t ∇loss, low, high)``) with ``t`` halved until the Armijo condition
 ``loss(θ_new) ≤ loss(θ) − c·∇loss·(θ − θ_new)`` holds, then grown for the next step. Unlike
 L-BFGS followed by projection, every trial point is feasible and every accepted step decreases
 the loss, so it stays well behaved when the prior's box is active at the MAP (uniform priors).
@@ -21,9 +22,10 @@ class ProjectedGradient(torch.optim.Optimizer):
     """Projected gradient descent with backtracking; ``step`` needs a closure (like L-BFGS).
 
     Args:
-        params: Parameters.
+        params (Iterable[Tensor]): Parameters.
         lr: Initial trial step.
-        bounds: Per-parameter ``(low, high)`` tensors (or ``None`` for no box), in ``params`` order.
+        bounds (Sequence[tuple[Tensor, Tensor] | None] | None): Per-parameter ``(low, high)`` tensors (or
+            ``None`` for no box), in ``params`` order.
         shrink: Backtracking factor.
         grow: Step growth after an accepted step.
         armijo: Sufficient-decrease constant c.
@@ -66,7 +68,19 @@ class ProjectedGradient(torch.optim.Optimizer):
                 candidate = torch.maximum(low, torch.minimum(high, candidate))
             p.copy_(candidate)
 
-    def step(self, closure):  # noqa: D102 - documented on the class
+    def step(self, closure):
+        """Take one projected step with Armijo backtracking.
+
+        Args:
+            closure (Callable[[], Tensor]): Re-evaluates the loss with gradients (as for L-BFGS).
+
+        Returns:
+            (float): The loss after the accepted step, or the starting loss when no trial step was
+                accepted within ``max_backtracks`` (the parameters are then unchanged).
+
+        Raises:
+            ArgumentError: ``closure`` is ``None``.
+        """
         if closure is None:
             raise ArgumentError("ProjectedGradient.step needs a closure that returns the loss")
         with torch.enable_grad():
@@ -105,8 +119,8 @@ class BoundedLBFGS(torch.optim.Optimizer):
     outside the box, then switches for good to :class:`ProjectedGradient`.
 
     Args:
-        params: Parameters.
-        bounds: Per-parameter ``(low, high)`` tensors, in ``params`` order.
+        params (Iterable[Tensor]): Parameters.
+        bounds (Sequence[tuple[Tensor, Tensor]]): Per-parameter ``(low, high)`` tensors, in ``params`` order.
         history_size: L-BFGS memory.
     """
 
@@ -124,7 +138,15 @@ class BoundedLBFGS(torch.optim.Optimizer):
         parameters = [p for group in self.param_groups for p in group["params"]]
         return any(bool(((p < low) | (p > high)).any()) for p, (low, high) in zip(parameters, self.bounds, strict=True))
 
-    def step(self, closure):  # noqa: D102 - documented on the class
+    def step(self, closure):
+        """One L-BFGS step, or one projected-gradient step once a step has left the box.
+
+        Args:
+            closure (Callable[[], Tensor]): Re-evaluates the loss with gradients.
+
+        Returns:
+            (float | Tensor): The loss the inner optimizer returned.
+        """
         if self.switched:
             return self.projected.step(closure)
         loss = self.lbfgs.step(closure)

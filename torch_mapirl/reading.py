@@ -27,7 +27,7 @@ def read_torch_file(path: str | os.PathLike, kind: str, file_format: str, versio
         path: The file.
         kind: What the file should hold, for messages (e.g. ``"fit_map checkpoint"``).
         file_format: The expected ``format`` entry.
-        versions: The ``version`` entries this reader understands.
+        versions (Collection[int]): The ``version`` entries this reader understands.
 
     Returns:
         The dict (tensors on the CPU).
@@ -67,7 +67,7 @@ def require_entries(payload: dict, entries: dict[str, type | tuple[type, ...]], 
     Args:
         payload: A dict from :func:`read_torch_file`.
         entries: ``{name: type or tuple of types}``.
-        path: The file, for messages.
+        path (str | os.PathLike): The file, for messages.
         kind: What the file holds, for messages.
 
     Raises:
@@ -122,7 +122,7 @@ def read_json_file(path: str | os.PathLike, kind: str):
         kind: What it should hold, for messages.
 
     Returns:
-        The parsed value.
+        (object): The parsed value.
 
     Raises:
         FileNotFoundError: It does not exist.

@@ -1,6 +1,6 @@
 r"""Reward models: ``nn.Module``s whose ``forward()`` returns a reward tensor ``(S,)`` or ``(S, A)``.
 
-:class:`LinearReward` is ``R = Φw`` (SPEC §1), the model of every experiment in the paper;
+:class:`LinearReward` is ``R = Φw`` (docs/math.md, Shapes and conventions), the model of every experiment in the paper;
 :class:`TabularReward` holds the reward itself. Any other module whose ``forward()`` returns a
 reward tensor (for example a small network over the features) works with
 :class:`~torch_mapirl.LogPosterior` in the same way.
@@ -22,7 +22,7 @@ class LinearReward(nn.Module):
     r"""``R = Φ w`` with a learnable weight ``w`` of shape ``(K,)``.
 
     Args:
-        features: An MDP (its features are used) or a feature tensor: ``(S, K)`` state features
+        features (TabularMDP | Tensor): An MDP (its features are used) or a feature tensor: ``(S, K)`` state features
             (dense or sparse) or ``(S, A, K)`` dense state-action features.
         weight: Initial weight ``(K,)``; zeros by default.
 

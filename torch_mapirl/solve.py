@@ -1,6 +1,6 @@
 r"""Differentiable optimal action values ``Q*(R)`` with the reward-optimality-region cache.
 
-This is Algorithm 1 of the paper (SPEC §2, §3, §5) as a ``torch.autograd.Function``:
+This is Algorithm 1 of the paper (docs/math.md, Algorithm 1: the region cache) as a ``torch.autograd.Function``:
 
 * **Region test (Corollary 1).** ``π`` is optimal for ``R`` iff ``Q^π(s, a) ≤ V^π(s)`` for all
   ``(s, a)``. With a cached factorization of ``I − γT^π`` the test costs one solve and one
@@ -168,6 +168,9 @@ class OptimalQ(nn.Module):
             raise ArgumentError(f"mode must be one of {CACHE_MODES}; got {mode!r}")
         check_int(cache_size, "cache_size")
         check_int(scan_limit, "scan_limit")
+        if not isinstance(mdp, TabularMDP):
+            raise ArgumentError(f"mdp must be a TabularMDP; got {type(mdp).__name__}")
+        mdp.require_discounted("OptimalQ")
         self.mdp = mdp
         self.mode = mode
         self.scan_limit = scan_limit
@@ -185,7 +188,7 @@ class OptimalQ(nn.Module):
             return_values: Also return ``V*`` of shape ``(..., S)``.
 
         Returns:
-            ``q`` or ``(q, values)``, in the MDP's dtype.
+            (Tensor | tuple[Tensor, Tensor]): ``q`` or ``(q, values)``, in the MDP's dtype.
         """
         q, values = _OptimalQ.apply(as_tensor(reward), self)
         return (q, values) if return_values else q
@@ -370,6 +373,6 @@ def optimal_q(mdp: TabularMDP, reward: Tensor, *, return_values: bool = False, m
             so a cache only helps within a batch.
 
     Returns:
-        ``q`` or ``(q, values)``, differentiable with respect to ``reward``.
+        (Tensor | tuple[Tensor, Tensor]): ``q`` or ``(q, values)``, differentiable with respect to ``reward``.
     """
     return OptimalQ(mdp, mode=mode)(reward, return_values=return_values)

@@ -1,4 +1,4 @@
-"""Sampling a normal distribution truncated to a box, by rejection or by clipping (SPEC §4).
+"""Sampling a normal distribution truncated to a box, by rejection or by clipping (docs/math.md, Truncation).
 
 The paper draws true weights from a zero-mean Gaussian with |w_i| ≤ 1; the authors' code
 clips (``max(lb, min(ub, mu + sigma*randn))``), which piles mass on the bounds. Rejection
@@ -69,7 +69,7 @@ def truncate(draw, low: Tensor, high: Tensor, *, mode: str = "reject", max_round
     """Restrict samples from ``draw()`` to ``[low, high]``: redraw entries outside, or clip them.
 
     Args:
-        draw: Callable returning a fresh sample of the full shape.
+        draw (Callable[[], Tensor]): Callable returning a fresh sample of the full shape.
         low: Lower bounds (broadcast against the sample).
         high: Upper bounds.
         mode: ``"reject"`` or ``"clip"``.

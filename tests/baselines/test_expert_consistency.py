@@ -49,7 +49,8 @@ def test_baseline_policies_are_near_the_expert(problems, name, fit):
 
 
 def test_natpm_is_usually_near_the_expert(problems):
-    # NatPM's metric is a pseudo-metric (SPEC §6.4): typically close, occasionally far (Table 2's V gap)
+    # NatPM's metric is a pseudo-metric (docs/math.md, PlainPM and NatPM): typically close, occasionally far
+    # (Table 2's V gap)
     losses = _losses(problems, lambda p: natpm(p.mdp, p.demonstrations, policy_beta=10.0, steps=50).weight)
     assert statistics.median(losses) < 0.2 and sum(loss < 0.2 for loss in losses) >= 3, losses
 

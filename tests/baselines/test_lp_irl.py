@@ -41,7 +41,7 @@ def test_lp_irl_recovers_an_expert_consistent_policy(problem):
 
 
 def test_infinite_horizon_is_pushed_to_the_lower_corner(problem):
-    # SPEC §6.5 read literally: μ^π over 1/(1−γ) = 100 steps against the data's 39.5 makes every
+    # LP-IRL read literally (horizon="infinite"): μ^π over 1/(1−γ) = 100 steps against the data's 39.5 makes every
     # cᵢ negative along 1, so the LP drives w to −1 — why "match_data" is the default
     result = lp_irl(problem.mdp, problem.demonstrations, iterations=5, horizon="infinite")
     assert bool((result.weight == -1).all())

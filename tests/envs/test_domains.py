@@ -73,7 +73,7 @@ def test_gridworld_dense_and_sparse_agree(generator):
         ({"size": 0}, "size must be an int >= 1"),
         ({"size": 4, "block": 5}, "block must be <= size"),
         ({"slip": 1.5}, r"slip must lie in \[0, 1\]"),
-        ({"discount": 1.0}, r"discount must lie in \[0, 1\)"),
+        ({"discount": 1.5}, r"discount must lie in \[0, 1\]"),
     ],
 )
 def test_gridworld_argument_errors(kwargs, message):

@@ -71,3 +71,53 @@ def test_taxi_converts_sparse_and_solves():
 def test_envs_without_a_model_are_rejected():
     with pytest.raises(mi.ArgumentError, match="no FrozenLake-style transition model P"):
         envs.to_tabular_mdp(gym.make("CartPole-v1"))
+
+
+def test_toy_text_envs_get_one_hot_features_by_default_and_a_linear_reward_fits():
+    model = envs.to_tabular_mdp(gym.make("FrozenLake-v1"))
+    features = model.mdp.features.to_dense()
+    assert torch.equal(features, torch.eye(16, dtype=torch.float64))
+    assert envs.to_tabular_mdp(gym.make("FrozenLake-v1"), features=None).mdp.features is None
+    own = envs.to_tabular_mdp(gym.make("torch_mapirl/GridWorld-v0", size=6, block=3)).mdp
+    assert own.num_features == 4  # our envs keep their block features under "auto"
+    reward = mi.LinearReward(model.mdp, torch.zeros(16, dtype=torch.float64))
+    assert tuple(reward().shape) == (16,)
+    with pytest.raises(mi.ArgumentError, match="features must be 'auto', 'one_hot', a tensor or None"):
+        envs.to_tabular_mdp(gym.make("FrozenLake-v1"), features="onehot")
+
+
+@pytest.mark.parametrize("name", ["FrozenLake-v1", "Taxi-v4"])
+def test_sampling_with_the_terminal_mask_ends_at_the_terminal_state(name):
+    model = envs.to_tabular_mdp(gym.make(name))
+    policy = mi.policy_iteration(model.mdp, model.reward).policy
+    free = mi.Demonstrations.sample(model.mdp, policy, 100, 50, 0)
+    ended = mi.Demonstrations.sample(model.mdp, policy, 100, 50, 0, terminal=model.terminal)
+    idle_before = int(sum(int(model.terminal[free.states[m]].sum()) for m in range(100)))
+    assert idle_before > 0  # without the mask the expert idles in absorbing states
+    for m in range(100):
+        length = int(ended.lengths[m])
+        steps = ended.states[m, :length]
+        assert not bool(model.terminal[steps].any())  # no step is taken in a terminal state
+        assert torch.equal(steps, free.states[m, :length])  # the same draws, cut
+        if length < 50:  # it ended because the next state is terminal
+            assert bool(model.terminal[free.states[m, length]])
+    with pytest.raises(mi.ArgumentError, match=r"terminal must be a \(\d+,\) bool mask"):
+        mi.Demonstrations.sample(model.mdp, policy, 2, 5, 0, terminal=model.terminal.float())
+
+
+def test_env_ids_resolve_in_a_fresh_interpreter_through_the_module_prefix():
+    # gymnasium 1.x has no plugin entry points (load_plugin_envs was removed in 1.0); its
+    # "module:id" form imports the module that registers the ids
+    import subprocess
+    import sys
+
+    code = (
+        "import gymnasium as gym; "
+        "env = gym.make('torch_mapirl.envs:torch_mapirl/GridWorld-v0', size=4, block=2); "
+        "print(env.unwrapped.mdp.num_states)"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120, check=True)
+    assert out.stdout.strip() == "16"
+    import gymnasium.envs.registration as registration
+
+    assert not hasattr(registration, "load_plugin_envs")

@@ -1,4 +1,7 @@
-"""The racetrack domain (SPEC §7.3): the map, the model, the gymnasium env, episode statistics."""
+"""The racetrack domain: the map, the model, the gymnasium env, episode statistics.
+
+The domain is described in docs/math.md, The racetrack of Tables 3 and 4.
+"""
 
 from __future__ import annotations
 

@@ -172,7 +172,7 @@ def test_row_sum_tolerance_depends_on_dtype(generator):
 @pytest.mark.parametrize(
     "discount, error, message",
     [
-        (1.0, mi.MDPValidationError, r"discount must lie in \[0, 1\); got 1.0"),
+        (1.5, mi.MDPValidationError, r"discount must lie in \[0, 1\] \(1 for finite-horizon use only\); got 1.5"),
         (-0.1, mi.MDPValidationError, r"got -0.1"),
         (float("nan"), mi.MDPValidationError, r"got nan"),
         (True, mi.MDPTypeError, r"discount must be a real number; got bool"),

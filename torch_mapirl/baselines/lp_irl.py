@@ -1,4 +1,4 @@
-r"""LP-IRL from sampled trajectories (Ng & Russell 2000, §5; SPEC §6.5).
+r"""LP-IRL from sampled trajectories (Ng & Russell 2000, §5; docs/math.md, LP-IRL).
 
 Start from a random policy π₁. At iteration k solve the linear program
 
@@ -14,8 +14,8 @@ concave piecewise-linear objective becomes an LP with one epigraph variable per 
 
 The LP is solved by SciPy's HiGHS (``scipy.optimize.linprog``): an LP needs a simplex or
 interior-point solver, torch has none, and writing one by hand would be worse than the
-well-kept one already installed with our SciPy dependency (the one departure from
-DESIGN §3's "SciPy only for sparse LU").
+well-kept one already installed with our SciPy dependency (the one use of SciPy outside
+the sparse LU of :mod:`torch_mapirl.mdp.linalg`).
 """
 
 from __future__ import annotations
@@ -95,7 +95,7 @@ def lp_irl(
         generator: Source of the random first policy (an int seeds a new generator).
         horizon: Horizon of the policies' feature counts μ^{π_i}. ``"match_data"`` (default)
             uses the data's trajectory length, so that μ^{π_i} and μ̂_E count the same number
-            of discounted steps; ``"infinite"`` is the literal SPEC §6.5 reading, under which
+            of discounted steps; ``"infinite"`` is the literal reading of the method, under which
             partition features give ``Σμ^π = 1/(1−γ) = 100`` against the 50-step data's 39.5 and
             the LP is pushed to ``w = −1`` (measured on the 8×8 grid: V gap 8.7); or an int.
 

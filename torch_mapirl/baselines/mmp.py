@@ -1,4 +1,4 @@
-r"""Maximum margin planning (Ratliff, Bagnell & Zinkevich 2006) by projected subgradient (SPEC §6.2).
+r"""Maximum margin planning (Ratliff, Bagnell & Zinkevich 2006) by projected subgradient (docs/math.md, MMP).
 
 Minimizes ``c(w) = λ/2‖w‖² + ξ(w)^q`` with the slack
 ``ξ(w) = max(0, max_π (Φw + l)ᵀρ^π − wᵀμ̂_E)``, where ``l`` is the loss (zero: "MMP without the
@@ -113,8 +113,8 @@ def mmp(
         initial: Starting weight (zeros by default).
         horizon: Horizon of the planner's counts ``Φᵀρ^π̂`` and ``lᵀρ^π̂``. ``"match_data"``
             (default, as MWAL and LP-IRL) or an int: the counts of the loss-augmented optimal
-            policy over that many steps, comparable with 50-step data; ``"infinite"`` is SPEC
-            §6.2 as written, under which partition features count 100 steps against μ̂_E's
+            policy over that many steps, comparable with 50-step data; ``"infinite"`` is MMP
+            as written, under which partition features count 100 steps against μ̂_E's
             39.5 and the subgradient is biased along 1 (with the Hamming loss on the 8×8 grid
             its policies were worse than the zero reward's). The planner stays the
             infinite-horizon optimum, so with a finite horizon the step is an approximate

@@ -1,6 +1,6 @@
-r"""MWAL: multiplicative weights for apprenticeship learning (Syed & Schapire 2008; SPEC §6.6).
+r"""MWAL: multiplicative weights for apprenticeship learning (Syed & Schapire 2008; docs/math.md, MWAL).
 
-The game value ``f_G`` of Table 1 has a zero gradient almost everywhere (SPEC §3.3), so it is
+The game value ``f_G`` of Table 1 has a zero gradient almost everywhere (docs/math.md, MWAL game value f_G), so it is
 optimized here by MWAL's own algorithm: weights on the simplex over the features ``(φ, −φ)``
 (signed rewards), ``ψ_t = π*(Φ' w_t)``, and the multiplicative update
 ``W_i ← W_i · β_mw^{G_i}`` with ``G_i = ((1−γ)(μ_i^{(t)} − μ̂_{E,i}) + 2)/4``,
@@ -68,7 +68,7 @@ def mwal(
         horizon: Horizon of the policies' feature expectations μ^{(t)}. ``"match_data"`` (default)
             uses the longest demonstration, like μ̂_E: with 50-step data at γ = 0.99 the
             infinite-horizon μ of partition features sums to 100 against μ̂_E's 39.5, and no
-            mixture can match it. ``"infinite"`` follows SPEC §6.6 literally.
+            mixture can match it. ``"infinite"`` follows Syed & Schapire literally.
 
     Returns:
         An :class:`MWALResult`.

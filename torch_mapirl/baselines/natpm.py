@@ -1,4 +1,4 @@
-r"""NatPM: policy matching with the natural gradient (Neu & Szepesvári 2007; SPEC §6.4).
+r"""NatPM: policy matching with the natural gradient (Neu & Szepesvári 2007; docs/math.md, PlainPM and NatPM).
 
 The objective is ``f_J(w) = −Σ μ̂_E(s)(J(s, a; w) − π̂_E(s, a))²`` with ``J = softmax(β_J Q*(Φw))``
 (as :class:`~torch_mapirl.PolicyMatchingLikelihood`). The natural gradient preconditions the
@@ -67,7 +67,7 @@ def policy_matching_step(
     """``f_J``, its gradient and the natural direction at ``weight``.
 
     Returns:
-        ``(f_J, gradient, natural_direction, optimal_policy)``.
+        (tuple[Tensor, Tensor, Tensor, Tensor]): ``(f_J, gradient, natural_direction, optimal_policy)``.
     """
     features = _dense_state_features(mdp)
     visitation = demonstrations.visitation(mdp)

@@ -1,4 +1,4 @@
-r"""BIRL by PolicyWalk (Ramachandran & Amir 2007; SPEC §6.1): Metropolis–Hastings on a reward grid.
+r"""BIRL by PolicyWalk (Ramachandran & Amir 2007; docs/math.md, PolicyWalk): Metropolis–Hastings on a reward grid.
 
 The chain lives on the lattice ``w ∈ (δℤ)^d ∩ [low, high]^d`` (offset to the box's lower corner).
 Each step proposes one coordinate moved by ``±δ``; a proposal outside the box is rejected (the
@@ -92,7 +92,7 @@ class PolicyWalk:
     Args:
         posterior: Posterior whose reward model has ``reward_at(weight)`` (e.g.
             :class:`~torch_mapirl.LinearReward`) and whose prior has a box.
-        step_size: Lattice spacing δ; default ``0.05·(high − low)/2`` (SPEC §6.1).
+        step_size: Lattice spacing δ; default ``0.05·(high − low)/2`` (docs/math.md, PolicyWalk).
         num_samples: Chain length n.
         burn_in: Fraction (in [0, 1)) or number of leading samples dropped from the mean.
         generator: The only source of randomness (an int seeds a new generator).

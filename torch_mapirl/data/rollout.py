@@ -10,8 +10,8 @@ from __future__ import annotations
 import torch
 from torch import Tensor
 
-from torch_mapirl.arguments import check_int
-from torch_mapirl.errors import DemonstrationError
+from torch_mapirl.arguments import as_tensor, check_int
+from torch_mapirl.errors import ArgumentError, DemonstrationError
 from torch_mapirl.mdp.checks import check_policy
 from torch_mapirl.mdp.tabular import TabularMDP
 from torch_mapirl.mdp.validation import check_initial
@@ -27,7 +27,8 @@ def sample_trajectories(
     generator: torch.Generator | int,
     *,
     initial: Tensor | None = None,
-) -> tuple[Tensor, Tensor]:
+    terminal: Tensor | None = None,
+) -> tuple[Tensor, Tensor, Tensor]:
     """Roll out a policy in the exact model, on the generator's device.
 
     Args:
@@ -37,15 +38,20 @@ def sample_trajectories(
         horizon: H ≥ 1 steps per trajectory.
         generator: A ``torch.Generator`` or an int seed; the only source of randomness.
         initial: Optional start distribution overriding ``mdp.initial``.
+        terminal: Optional ``(S,)`` bool mask (e.g. ``to_tabular_mdp``'s): a trajectory ends
+            with the step that enters a terminal state, as a gymnasium episode does. The draws
+            are the same as without the mask; only the lengths change.
 
     Returns:
-        ``(states, actions)``, each an ``(M, H)`` int64 tensor on the generator's device.
+        ``(states, actions, lengths)``: ``(M, H)`` int64 tensors (padded past each length) and
+        the ``(M,)`` lengths, on the generator's device.
 
     Raises:
         DemonstrationError: ``num_trajectories`` or ``horizon`` is not an int ≥ 1, or
             ``generator`` is neither a generator nor an int.
         ArgumentError: The policy does not fit the MDP.
         MDPValidationError: ``initial`` is not a distribution over the MDP's states.
+        ArgumentError: ``terminal`` is not an ``(S,)`` bool mask.
     """
     num_trajectories = check_int(num_trajectories, "num_trajectories", error=DemonstrationError)
     horizon = check_int(horizon, "horizon", error=DemonstrationError)
@@ -57,6 +63,14 @@ def sample_trajectories(
     values, columns = _padded_rows(model)
     S = model.num_states
     state = _categorical(start.expand(num_trajectories, S), _uniform(num_trajectories, generator))
+    ends = None if terminal is None else _terminal_mask(terminal, S, device)
+    if ends is not None and bool(ends[state].any()):
+        m = int(ends[state].nonzero()[0])
+        raise DemonstrationError(
+            f"trajectory {m} starts in terminal state {int(state[m])}: give a start distribution (initial=) "
+            "without mass on terminal states"
+        )
+    lengths = torch.full((num_trajectories,), horizon, dtype=torch.int64, device=device)
     states, actions = [], []
     for _ in range(horizon):
         if deterministic:
@@ -67,7 +81,18 @@ def sample_trajectories(
         actions.append(action)
         rows = action * S + state
         state = columns[rows, _categorical(values[rows], _uniform(num_trajectories, generator))]
-    return torch.stack(states, 1), torch.stack(actions, 1)
+        if ends is not None:  # the first step that enters a terminal state is the last one
+            lengths = torch.where(ends[state] & (lengths == horizon), len(states), lengths)
+    return torch.stack(states, 1), torch.stack(actions, 1), lengths
+
+
+def _terminal_mask(terminal, num_states: int, device) -> Tensor:
+    """``terminal`` as an ``(S,)`` bool tensor on ``device``, or raise."""
+    terminal = as_tensor(terminal)
+    if not isinstance(terminal, Tensor) or terminal.dtype != torch.bool or tuple(terminal.shape) != (num_states,):
+        found = f"{terminal.dtype} {tuple(terminal.shape)}" if isinstance(terminal, Tensor) else type(terminal).__name__
+        raise ArgumentError(f"terminal must be a ({num_states},) bool mask; got {found}")
+    return terminal.to(device)
 
 
 def _as_generator(generator: torch.Generator | int) -> torch.Generator:

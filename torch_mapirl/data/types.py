@@ -27,9 +27,11 @@ class Demonstrations:
     """M state-action trajectories of equal or ragged lengths.
 
     Args:
-        states: ``(M, H)`` integer tensor, or a sequence of M 1-D integer sequences.
-        actions: Same layout as ``states``; ``actions[m][h]`` is taken in ``states[m][h]``.
-        lengths: Optional ``(M,)`` integer lengths for padded ``(M, H)`` tensors: trajectory
+        states (Tensor | Sequence[Sequence[int]]): ``(M, H)`` integer tensor, or a sequence of M 1-D
+            integer sequences.
+        actions (Tensor | Sequence[Sequence[int]]): Same layout as ``states``; ``actions[m][h]`` is taken
+            in ``states[m][h]``.
+        lengths (Tensor | None): Optional ``(M,)`` integer lengths for padded ``(M, H)`` tensors: trajectory
             ``m`` is then ``states[m, :lengths[m]]`` and entries past it are ignored. Without it,
             every row of a tensor is a full trajectory.
 
@@ -143,6 +145,7 @@ class Demonstrations:
         generator: torch.Generator | int,
         *,
         initial: Tensor | None = None,
+        terminal: Tensor | None = None,
     ) -> Demonstrations:
         """Roll out a policy in the exact model: ``s_1 ∼ α``, ``a_h ∼ π(s_h)``, ``s_{h+1} ∼ T``.
 
@@ -156,19 +159,22 @@ class Demonstrations:
             horizon: H ≥ 1 steps per trajectory.
             generator: A ``torch.Generator`` or an int seed; the only source of randomness.
             initial: Optional start distribution overriding ``mdp.initial``.
+            terminal: Optional ``(S,)`` bool mask of terminal states (``to_tabular_mdp``'s
+                ``terminal``): a trajectory ends with the step that enters one, so the data
+                hold no idling in absorbing states (ragged lengths ≤ H).
 
         Returns:
-            ``(M, H)`` demonstrations on the generator's device.
+            ``(M, H)`` demonstrations (ragged with ``terminal``) on the generator's device.
 
         Raises:
             DemonstrationError: ``num_trajectories`` or ``horizon`` is not an int ≥ 1, or
                 ``generator`` is neither a generator nor an int.
             ArgumentError: The policy does not fit the MDP.
         """
-        states, actions = rollout.sample_trajectories(
-            mdp, policy, num_trajectories, horizon, generator, initial=initial
+        states, actions, lengths = rollout.sample_trajectories(
+            mdp, policy, num_trajectories, horizon, generator, initial=initial, terminal=terminal
         )
-        return cls(states, actions)
+        return cls(states, actions, lengths=lengths)
 
     # ------------------------------------------------------------------ statistics
     def counts(self, mdp: TabularMDP) -> Tensor:

@@ -1,7 +1,9 @@
 """The paper's domains as tabular MDPs and gymnasium envs (the only place that imports gymnasium).
 
 Importing this package registers ``torch_mapirl/Chain-v0``, ``torch_mapirl/GridWorld-v0`` and
-``torch_mapirl/RaceTrack-v0``.
+``torch_mapirl/RaceTrack-v0``. In a fresh interpreter, ``gymnasium.make`` imports it itself when
+the id names the module: ``gymnasium.make("torch_mapirl.envs:torch_mapirl/GridWorld-v0")``
+(gymnasium 1.x has no plugin entry points; this ``module:id`` form is its way).
 """
 
 from gymnasium.envs.registration import register, registry
@@ -9,7 +11,7 @@ from gymnasium.envs.registration import register, registry
 from torch_mapirl.envs.base import TabularEnv
 from torch_mapirl.envs.chain import CHAIN_TRUE_REWARD, ChainEnv, chain_mdp
 from torch_mapirl.envs.export import TabularModel, to_tabular_mdp
-from torch_mapirl.envs.gridworld import GridWorldEnv, gridworld_mdp, sample_gridworld_weights
+from torch_mapirl.envs.gridworld import GridWorldEnv, gridworld_mdp, gridworld_pictures, sample_gridworld_weights
 from torch_mapirl.envs.racetrack import (
     FAST_EXPERT,
     SLOW_EXPERT,
@@ -17,13 +19,16 @@ from torch_mapirl.envs.racetrack import (
     episode_statistics,
     load_track,
     racetrack_mdp,
+    racetrack_pictures,
     sample_episodes,
 )
 
 __all__ = [
     "chain_mdp",
     "gridworld_mdp",
+    "gridworld_pictures",
     "racetrack_mdp",
+    "racetrack_pictures",
     "load_track",
     "episode_statistics",
     "sample_episodes",

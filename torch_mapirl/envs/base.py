@@ -26,7 +26,7 @@ class TabularEnv(gym.Env):
 
     Args:
         mdp: The exact model; its initial distribution is the reset distribution.
-        reward: ``(S,)`` state reward or ``(S, A)`` state-action reward, received for the
+        reward (Tensor | None): ``(S,)`` state reward or ``(S, A)`` state-action reward, received for the
             state-action pair the step starts from.
         render_mode: ``None``, ``"ansi"`` or ``"rgb_array"``.
 
@@ -71,7 +71,7 @@ class TabularEnv(gym.Env):
             options: Unused.
 
         Returns:
-            ``(state, {"prob": p})`` with ``p`` the start probability of ``state``.
+            (tuple[int, dict]): ``(state, {"prob": p})`` with ``p`` the start probability of ``state``.
         """
         super().reset(seed=seed)
         self.s = int(categorical_sample(self.initial_state_distrib, self.np_random))
@@ -82,8 +82,8 @@ class TabularEnv(gym.Env):
         """Take ``action`` from the current state, sampling the next one from ``P``.
 
         Returns:
-            ``(next_state, reward, terminated, False, {"prob": p})`` with ``p`` the probability of
-            the sampled transition.
+            (tuple[int, float, bool, bool, dict]): ``(next_state, reward, terminated, False, {"prob": p})``
+                with ``p`` the probability of the sampled transition.
         """
         transitions = self.P[self.s][int(action)]
         index = categorical_sample([t[0] for t in transitions], self.np_random)

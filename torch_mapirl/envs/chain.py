@@ -1,4 +1,4 @@
-r"""The 5-state chain of Figure 1 (SPEC §7.1).
+r"""The 5-state chain of Figure 1 (docs/math.md, The five-state chain of Figure 1).
 
 States s1..s5 left to right, two actions, γ = 0.9. ``a1`` moves right with probability 0.6
 and left with 0.4 (a left move at s1 and a right move at s5 stay put); ``a2`` jumps to s1.
@@ -59,7 +59,7 @@ class ChainEnv(TabularEnv):
     """Gymnasium view of :func:`chain_mdp` (id ``torch_mapirl/Chain-v0``).
 
     Args:
-        reward: ``(5,)`` state reward; the true reward of the experiment by default.
+        reward (Tensor | None): ``(5,)`` state reward; the true reward of the experiment by default.
         discount: γ of the underlying model.
         render_mode: ``None``, ``"ansi"`` or ``"rgb_array"``.
     """

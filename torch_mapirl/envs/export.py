@@ -45,7 +45,7 @@ def to_tabular_mdp(
     *,
     discount: float | None = None,
     initial=None,
-    features=None,
+    features="auto",
     sparse: bool | None = None,
     dtype: torch.dtype = torch.float64,
 ) -> TabularModel:
@@ -55,8 +55,16 @@ def to_tabular_mdp(
         env: A gymnasium env (wrappers are looked through) with Discrete observation and
             action spaces and a ``P[s][a] = [(prob, next_state, reward, terminated), ...]`` model.
         discount: γ; the env's own model discount when it has one, else 0.99.
-        initial: Start distribution; defaults to the env's ``initial_state_distrib``.
-        features: Reward features; defaults to those of the env's own model, if any.
+        initial (Tensor | None): Start distribution; defaults to the env's ``initial_state_distrib``.
+        features (Tensor | None): Reward features Φ for :class:`~torch_mapirl.LinearReward`:
+
+            * ``"auto"`` (default): the env's own model's state features if it has them
+              (this library's envs), else ``"one_hot"``;
+            * ``"one_hot"``: one indicator per state (``Φ = I``, d = S, stored sparse): a
+              linear reward is then one free reward per state, as ``TabularReward`` gives;
+            * an ``(S, K)`` state-feature or ``(S, A, K)`` state-action-feature tensor of your
+              own (e.g. a FrozenLake "hole" and "goal" indicator, K = 2);
+            * ``None``: no features (``TabularReward`` only).
         sparse: Store transitions sparse; chosen by size when ``None``.
         dtype: float32 or float64.
 
@@ -83,8 +91,7 @@ def to_tabular_mdp(
     own = getattr(base, "mdp", None)
     if discount is None:
         discount = own.discount if isinstance(own, TabularMDP) else 0.99
-    if features is None and isinstance(own, TabularMDP):
-        features = own.features if own.feature_kind == "state" or own.features is None else None
+    features = _choose_features(features, own, S)
     if initial is None:
         initial = getattr(base, "initial_state_distrib", None)
         if initial is None:
@@ -103,6 +110,19 @@ def to_tabular_mdp(
     transitions = matrix if sparse else matrix.to_dense().view(A, S, S).transpose(0, 1)
     mdp = TabularMDP(transitions, discount, torch.as_tensor(np.asarray(initial, dtype=np.float64)), features)
     return TabularModel(mdp.to(dtype=dtype), torch.from_numpy(reward).to(dtype), torch.from_numpy(terminal))
+
+
+def _choose_features(features, own, num_states: int):
+    """Resolve the ``features`` argument (see :func:`to_tabular_mdp`)."""
+    if isinstance(features, str):
+        if features not in ("auto", "one_hot"):
+            raise ArgumentError(f"features must be 'auto', 'one_hot', a tensor or None; got {features!r}")
+        if features == "auto" and isinstance(own, TabularMDP) and own.features is not None:
+            if own.feature_kind == "state":
+                return own.features
+        index = torch.arange(num_states)
+        return csr.csr_from_coo(index, index, torch.ones(num_states, dtype=torch.float64), (num_states, num_states))
+    return features
 
 
 def _read_model(model: dict, S: int, A: int):

@@ -1,4 +1,4 @@
-r"""The N×N region gridworld of Table 2 (SPEC §7.2, Abbeel & Ng 2004 style).
+r"""The N×N region gridworld of Table 2 (Abbeel & Ng 2004 style; docs/math.md, The gridworld of Table 2).
 
 State ``s = row·N + col``; actions 0..3 = north (row − 1), south, west (col − 1), east. With
 probability ``1 − slip`` the intended move happens; with probability ``slip`` the agent moves in
@@ -20,8 +20,9 @@ from torch_mapirl.envs.base import TabularEnv
 from torch_mapirl.errors import ArgumentError
 from torch_mapirl.mdp import csr
 from torch_mapirl.mdp.tabular import TabularMDP
+from torch_mapirl.pictures import GridPictures
 
-__all__ = ["gridworld_mdp", "GridWorldEnv", "sample_gridworld_weights", "ACTION_NAMES", "MOVES"]
+__all__ = ["gridworld_mdp", "gridworld_pictures", "GridWorldEnv", "sample_gridworld_weights", "ACTION_NAMES", "MOVES"]
 
 ACTION_NAMES = ("north", "south", "west", "east")
 #: (row, col) displacement of each action.
@@ -82,6 +83,20 @@ def gridworld_mdp(
     return TabularMDP(transitions, discount, None, features).to(device=device, dtype=dtype)
 
 
+def gridworld_pictures(size: int, *, cell: int = 12) -> GridPictures:
+    """Pictures of the ``size × size`` gridworld's rewards and policies (for TensorBoard).
+
+    Args:
+        size: N, the grid side.
+        cell: Pixels per cell.
+
+    Returns:
+        A :class:`~torch_mapirl.pictures.GridPictures` with arrows for the four moves.
+    """
+    size = check_int(size, "size")
+    return GridPictures(size, size, np.arange(size * size), MOVES, cell)
+
+
 def sample_gridworld_weights(
     num_features: int,
     generator: torch.Generator,
@@ -91,10 +106,10 @@ def sample_gridworld_weights(
     mode: str = "reject",
     dtype: torch.dtype = torch.float64,
 ) -> torch.Tensor:
-    """Draw true block weights ``w_i ∼ N(0, std²)`` truncated to ``|w_i| ≤ bound`` (SPEC §4, §7.2).
+    """Draw true block weights ``w_i ∼ N(0, std²)`` truncated to ``|w_i| ≤ bound`` (Table 2's setting).
 
-    ``std = 0.1`` is a standard deviation: Table 2's error scale ≈ 0.1·√d supports it over the
-    paper's literal "variance 0.1" (SPEC §4).
+    See docs/math.md, The gridworld of Table 2. ``std = 0.1`` is a standard deviation: Table 2's
+    error scale ≈ 0.1·√d supports it over the paper's literal "variance 0.1" (docs/math.md, Gaussian).
     """
     return truncated.sample_truncated_normal(
         (num_features,), 0.0, std, -bound, bound, generator=generator, mode=mode, dtype=dtype
@@ -109,7 +124,7 @@ class GridWorldEnv(TabularEnv):
         block: M.
         slip: Slip probability.
         discount: γ of the underlying model.
-        weights: ``(d,)`` block weights of the state reward ``r = Φ w``. When omitted they are
+        weights (Tensor | None): ``(d,)`` block weights of the state reward ``r = Φ w``. When omitted they are
             drawn from the paper's truncated Gaussian with ``weight_seed``.
         weight_seed: Seed for the drawn weights.
         render_mode: ``None``, ``"ansi"`` or ``"rgb_array"``.

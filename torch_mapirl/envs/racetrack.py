@@ -1,5 +1,6 @@
-r"""The car-race domain of Tables 3–4 (SPEC §7.3; modified from Boularias & Chaib-draa 2010).
+r"""The car-race domain of Tables 3–4 (modified from Boularias & Chaib-draa 2010).
 
+The setting is in docs/math.md, The racetrack of Tables 3 and 4.
 The track is an ASCII map (``envs/maps/racetrack.txt`` by default) whose location cells are
 on-track ``.``, start ``S`` (on-track), goal ``G`` and off-track ``#`` (shaded, enterable);
 ``x`` marks grid cells that are *not* locations ("outside the racetrack"). The paper's map
@@ -11,7 +12,7 @@ Actions: 0 increase v_x, 1 decrease v_x, 2 increase v_y, 3 decrease v_y, 4 keep 
 ``v_x² + v_y²`` is zero or low (≤ 2) and 0.6 when it is high; a failed control keeps the
 velocity. The car then moves by the new velocity; if it would land outside the racetrack it
 stays where it was with velocity 0. Goal states return to the start distribution
-(``goal="reset"``, SPEC option B, the default) or are absorbing (``goal="absorbing"``, option A).
+(``goal="reset"``, the default) or are absorbing (``goal="absorbing"``).
 
 Features (state-only): goal location; off-track location; on-track (non-goal) with zero, low or
 high net velocity, in that order. γ = 0.99; episodes start on an ``S`` cell at velocity 0.
@@ -31,10 +32,12 @@ from torch_mapirl.envs.racetrack_episodes import STATISTICS, episode_statistics,
 from torch_mapirl.errors import ArgumentError
 from torch_mapirl.mdp import csr
 from torch_mapirl.mdp.tabular import TabularMDP
+from torch_mapirl.pictures import GridPictures
 from torch_mapirl.reading import read_text_file
 
 __all__ = [
     "racetrack_mdp",
+    "racetrack_pictures",
     "RaceTrack",
     "RaceTrackEnv",
     "load_track",
@@ -123,6 +126,23 @@ def load_track(source: str | os.PathLike | None = None) -> RaceTrack:
         if not (kinds == needed).any():
             raise ArgumentError(f"the racetrack map has no {name} cell {needed!r}")
     return RaceTrack(len(lines), width, located, kinds, index)
+
+
+def racetrack_pictures(track: RaceTrack | None = None, *, cell: int = 12) -> GridPictures:
+    """Pictures of rewards on the track's cells, each averaged over the nine velocities.
+
+    Actions are accelerations, not moves on the grid, so there is no policy picture.
+
+    Args:
+        track: The track (the default map when omitted).
+        cell: Pixels per grid cell.
+
+    Returns:
+        A :class:`~torch_mapirl.pictures.GridPictures`.
+    """
+    track = load_track() if track is None else track
+    flat = track.cells[:, 0] * track.cols + track.cells[:, 1]
+    return GridPictures(track.rows, track.cols, np.repeat(flat, VELOCITIES * VELOCITIES), None, cell)
 
 
 def _net(vx: int, vy: int) -> int:
@@ -230,9 +250,9 @@ def racetrack_mdp(
 
     Args:
         track: A :class:`RaceTrack`, a map path or map text; the default map when omitted.
-        goal: ``"reset"`` (default: a goal state returns to the start distribution, SPEC option
-            B, the option under which the default map matches Table 4's fast expert) or
-            ``"absorbing"`` (option A).
+        goal: ``"reset"`` (default: a goal state returns to the start distribution,
+            the option under which the default map matches Table 4's fast expert) or
+            ``"absorbing"``.
         low_success: Control success at zero or low net velocity.
         high_success: Control success at high net velocity.
         discount: γ.
@@ -263,8 +283,8 @@ class RaceTrackEnv(TabularEnv):
     Episodes terminate on reaching a goal cell (the statistics of Table 4 run start to goal).
 
     Args:
-        weights: ``(5,)`` feature weights of the reward (default: the fast expert's).
-        track: Map path or text (default map when omitted).
+        weights (Tensor | None): ``(5,)`` feature weights of the reward (default: the fast expert's).
+        track (str | os.PathLike | None): Map path or text (default map when omitted).
         goal: Goal handling of the model (``"absorbing"`` or ``"reset"``).
         render_mode: ``None``, ``"ansi"`` or ``"rgb_array"``.
     """

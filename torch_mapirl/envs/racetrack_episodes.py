@@ -24,7 +24,7 @@ def episode_statistics(mdp: TabularMDP, policy: torch.Tensor, *, max_steps: int 
 
     An episode starts from ``mdp.initial`` and ends on its first goal state, which counts as
     one step: ``steps_to_goal = steps_offtrack + steps_ontrack + 1`` and
-    ``steps_zero + steps_low + steps_high = steps_ontrack`` (SPEC §7.3). The state distribution
+    ``steps_zero + steps_low + steps_high = steps_ontrack`` (Table 4). The state distribution
     is propagated with the goal mass removed, for at most ``max_steps`` steps; an episode that
     has not arrived by then is counted as ``max_steps`` long (``reach_probability`` says how
     many arrive).

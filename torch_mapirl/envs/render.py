@@ -4,23 +4,12 @@ from __future__ import annotations
 
 import numpy as np
 
+from torch_mapirl.pictures import reward_colors
+
+__all__ = ["reward_colors", "draw_agent", "AGENT", "GRID_LINE"]
+
 AGENT = np.array([20, 20, 20], dtype=np.uint8)
 GRID_LINE = np.array([150, 150, 150], dtype=np.uint8)
-
-
-def reward_colors(values: np.ndarray) -> np.ndarray:
-    """Map rewards to a white-centred diverging palette: red positive, blue negative.
-
-    Returns:
-        ``(n, 3)`` uint8 colours.
-    """
-    scale = float(np.abs(values).max()) or 1.0
-    t = np.clip(values / scale, -1.0, 1.0)[:, None]
-    white = np.array([255.0, 255.0, 255.0])
-    red = np.array([214.0, 39.0, 40.0])
-    blue = np.array([31.0, 119.0, 180.0])
-    colors = np.where(t >= 0, white + t * (red - white), white - t * (blue - white))
-    return colors.round().astype(np.uint8)
 
 
 def draw_agent(image: np.ndarray, top: int, left: int, cell: int) -> None:

@@ -1,5 +1,6 @@
-r"""Figure 1: the posterior over ``(R(s1), R(s5))`` on the 5-state chain (SPEC §7.1).
+r"""Figure 1: the posterior over ``(R(s1), R(s5))`` on the 5-state chain.
 
+The setting is in docs/math.md, The five-state chain of Figure 1.
 The chain's reward is ``r = (r1, 0, 0, 0, r5)`` with ``(r1, r5) ∈ [0, 1]²`` and the data are one
 optimal action (a1) per state. For each prior the posterior is evaluated on a grid; its MAP
 (by :func:`~torch_mapirl.fit_map` and by the grid), its mean (by quadrature) and the optimal
@@ -19,7 +20,7 @@ from torch_mapirl.metrics import optimal_policy
 
 __all__ = ["ChainFigure", "chain_figure", "region_boundary_slope", "DEFAULT_BETA"]
 
-#: SPEC §7.1: the paper's claims hold for β ≈ 1.05–1.15 under our reading of the setup.
+#: The paper's claims hold for β ≈ 1.05–1.15 under our reading (docs/math.md, The five-state chain of Figure 1).
 DEFAULT_BETA = 1.1
 
 
@@ -39,7 +40,9 @@ class ChainFigure:
 
 
 def region_boundary_slope(beta_free_mdp=None, *, iterations: int = 60) -> float:
-    """The slope k of the a1-everywhere region's binding boundary ``r5 = k·r1`` (SPEC §2: 3.8815).
+    """The slope k of the a1-everywhere region's binding boundary ``r5 = k·r1`` (k = 3.8815).
+
+    See docs/math.md, The optimality region test.
 
     Found by bisection on "the optimal policy is a1 everywhere" along ``r1 = 1``.
     """

@@ -1,4 +1,4 @@
-"""The paper's reported numbers (SPEC §8), for printing beside ours."""
+"""The paper's reported numbers (Tables 2–4), for printing beside ours."""
 
 from __future__ import annotations
 

@@ -1,10 +1,11 @@
-r"""The paper's problems and MAP configurations (SPEC §7.1, §7.2), built the same way everywhere.
+r"""The paper's problems and MAP configurations (docs/math.md, Experiment settings), built the same way everywhere.
 
 A *problem* is a domain, a true reward and the expert's demonstrations drawn from one seed: for
 the gridworld a fresh ``w* ∼ N(0, 0.1²)`` truncated to ``|w| ≤ 1`` and 10 trajectories of 50
-steps from the expert's optimal policy with ``s₁ ∼ α`` (SPEC §7.2, one generator per seed as in
-the authors' harness); for the chain the true ``(r1, r5) = (0.1, 1)`` and one optimal action per
-state (SPEC §7.1). A *configuration* is ``MAP-<likelihood>-<prior>``, e.g. ``MAP-B-G``.
+steps from the expert's optimal policy with ``s₁ ∼ α`` (one generator per seed as in the authors'
+harness; docs/math.md, The gridworld of Table 2); for the chain the true ``(r1, r5) = (0.1, 1)``
+and one optimal action per state (docs/math.md, The five-state chain of Figure 1). A
+*configuration* is ``MAP-<likelihood>-<prior>``, e.g. ``MAP-B-G``.
 """
 
 from __future__ import annotations
@@ -80,9 +81,9 @@ class Problem:
     generator: torch.Generator
 
 
-#: The racetrack's experts (SPEC §7.3).
+#: The racetrack's experts (docs/math.md, The racetrack of Tables 3 and 4).
 RACETRACK_EXPERTS = {"slow": SLOW_EXPERT, "fast": FAST_EXPERT}
-#: The racetrack prior's box: SPEC §7.3 states none; PolicyWalk's lattice needs one (Rmax = 2).
+#: The racetrack prior's box: the paper states none; PolicyWalk's lattice needs one (Rmax = 2).
 RACETRACK_BOX = 2.0
 
 
@@ -97,7 +98,7 @@ def make_problem(
     weight_std: float = 0.1,
     expert: str = "fast",
 ) -> Problem:
-    """Build the chain, a gridworld or a racetrack problem from one seed (SPEC §7.1–§7.3).
+    """Build the chain, a gridworld or a racetrack problem from one seed (docs/math.md, Experiment settings).
 
     Args:
         env: ``"chain"``, ``"gridworld"`` or ``"racetrack"``.
@@ -152,9 +153,9 @@ def make_prior(problem: Problem, prior: str, *, std: float | None = None) -> Pri
     """The prior of a configuration: the "true" one of each domain for ``gaussian``.
 
     gridworld: ``N(0, 0.1²)``, ``Laplace(0, 0.1)`` or uniform, all on ``[−1, 1]^d``;
-    chain: ``N((0.1, 1), 1)`` or uniform on ``[0, 1]²`` (SPEC §7.1);
+    chain: ``N((0.1, 1), 1)`` or uniform on ``[0, 1]²`` (docs/math.md, The five-state chain of Figure 1);
     racetrack: ``N(1, 1)`` on the goal weight and ``N(0, 1)`` on the rest, or uniform, on
-    ``[−2, 2]^5`` (SPEC §7.3).
+    ``[−2, 2]^5`` (docs/math.md, The racetrack of Tables 3 and 4).
     """
     loc, default_std, low, high = _prior_setting(problem.env)
     scale = default_std if std is None else std

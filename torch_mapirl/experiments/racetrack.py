@@ -1,5 +1,6 @@
-r"""Tables 3–4 (SPEC §7.3): BIRL vs MAP-B on the racetrack, slow and fast experts, 10 sets × 5 episodes.
+r"""Tables 3–4: BIRL vs MAP-B on the racetrack, slow and fast experts, 10 sets × 5 episodes.
 
+The setting is in docs/math.md, The racetrack of Tables 3 and 4.
 Both methods share the prior (``N(1, 1)`` on the goal weight, ``N(0, 1)`` on the rest, on
 ``[−2, 2]^5``) and the Boltzmann likelihood, and start from the same prior draw. A learned
 weight is scored by its greedy policy's *exact* expected per-episode counts
@@ -41,9 +42,9 @@ __all__ = [
 RACETRACK_HYPERPARAMETERS = {
     "beta": 100.0,  # the gridworld study's β: the paper gives none for either domain
     "map_steps": 500,
-    "birl_samples": 10_000,  # as in Table 2 (SPEC §6.1's default): ≈1.5–2 min per set at 9–12 ms per sample
+    "birl_samples": 10_000,  # as in Table 2 (PolicyWalk's default): ≈1.5–2 min per set at 9–12 ms per sample
     "birl_burn_in": 0.2,
-    "birl_step": 0.1,  # SPEC §6.1 default 0.05·(high − low)/2 on [−2, 2]
+    "birl_step": 0.1,  # PolicyWalk's default 0.05·(high − low)/2 on [−2, 2]
 }
 WEIGHT_QUANTITIES = ("w_goal", "w_offtrack", "w_zero", "w_low", "w_high")
 CSV_COLUMNS = ("expert", "method", "quantity", "mean", "std", "n", "paper")

@@ -1,11 +1,22 @@
-"""Run directories ``runs/<experiment>/<env>/<algorithm>/seed<k>/`` with atomic result files."""
+"""Run directories ``runs/<experiment>/<env>/<algorithm>/<name>/`` with atomic result files.
+
+Runs never collide: every run claims a folder of its own. Its name is ``seed<k>`` (or
+``<run_name>-seed<k>`` with a chosen name); when that folder is taken, an unnamed run gets the
+next free ``_2``, ``_3``, … (as stable-baselines3 numbers its runs), so a rerun with other
+settings never overlays its TensorBoard events on an earlier run's or overwrites its
+``config.json``, ``metrics.csv`` and ``summary.json``. A named run refuses a taken folder unless
+``overwrite=True``, which empties it first. The folder is claimed with an exclusive
+``mkdir``, so two runs started at once cannot get the same one.
+"""
 
 from __future__ import annotations
 
 import json
 import os
+import shutil
 
 from torch_mapirl.atomic import atomic_write_csv, atomic_write_text
+from torch_mapirl.errors import ArgumentError
 
 __all__ = ["RunDirectory"]
 
@@ -19,11 +30,32 @@ class RunDirectory:
         env: Environment name, e.g. ``gridworld24x24-d36``.
         algorithm: e.g. ``MAP-B-G``.
         seed: The training-set seed.
+        run_name: A chosen name; the folder is ``<run_name>-seed<k>``.
+        overwrite: Reuse a taken folder, emptied first (a named run refuses one otherwise; an
+            unnamed run takes the next free increment).
+
+    Raises:
+        ArgumentError: ``run_name`` is empty or holds a path separator, or a named run's folder
+            is taken and ``overwrite`` is false.
     """
 
-    def __init__(self, root: str, experiment: str, env: str, algorithm: str, seed: int) -> None:
-        self.path = os.path.join(root, experiment, env, algorithm, f"seed{seed}")
-        os.makedirs(self.path, exist_ok=True)
+    def __init__(
+        self,
+        root: str,
+        experiment: str,
+        env: str,
+        algorithm: str,
+        seed: int,
+        *,
+        run_name: str | None = None,
+        overwrite: bool = False,
+    ) -> None:
+        if run_name is not None and (not run_name or os.sep in run_name or run_name in (".", "..")):
+            raise ArgumentError(f"run_name must be a plain folder name; got {run_name!r}")
+        parent = os.path.join(root, experiment, env, algorithm)
+        os.makedirs(parent, exist_ok=True)
+        name = f"seed{seed}" if run_name is None else f"{run_name}-seed{seed}"
+        self.path = _claim(parent, name, named=run_name is not None, overwrite=overwrite)
         self.rows: list[dict] = []
 
     def file(self, name: str) -> str:
@@ -44,3 +76,25 @@ class RunDirectory:
         for row in self.rows:
             columns.extend(key for key in row if key not in columns)
         atomic_write_csv(self.file("metrics.csv"), self.rows, columns)
+
+
+def _claim(parent: str, name: str, *, named: bool, overwrite: bool) -> str:
+    """Create and return a folder of ``parent`` for this run (see the module docstring)."""
+    path = os.path.join(parent, name)
+    if overwrite and os.path.isdir(path):
+        shutil.rmtree(path)
+    try:
+        os.mkdir(path)
+        return path
+    except FileExistsError:
+        if named:
+            raise ArgumentError(
+                f"run folder {path!r} exists: choose another run name, or pass overwrite (--overwrite) to replace it"
+            ) from None
+    number = 2
+    while True:
+        try:
+            os.mkdir(f"{path}_{number}")
+            return f"{path}_{number}"
+        except FileExistsError:
+            number += 1

@@ -110,7 +110,7 @@ def run_tasks(tasks: list[Task], *, processes: int = 1, progress: bool | None = 
         tasks: The study.
         processes: Worker processes; 1 runs in this process (no pool).
         progress: tqdm bar; default only on a terminal.
-        on_done: Called with each result path as it is written.
+        on_done (Callable[[str], None] | None): Called with each result path as it is written.
 
     Returns:
         The result paths written by this call (finished tasks are skipped).

@@ -1,4 +1,4 @@
-r"""The Table 2 methods: one function per row, each fitting one training set (SPEC §6, §7.2).
+r"""The Table 2 methods: one function per row, each fitting one training set (docs/math.md, The gridworld of Table 2).
 
 Every method sees the same :class:`~torch_mapirl.experiments.problems.Problem` (a fresh ``w*``
 and 10×50 demonstrations from the set's seed) and returns the learned weight. The
@@ -45,7 +45,7 @@ HYPERPARAMETERS = {
     "mmp_step_size": 1e-3,
     # NatPM: Armijo steps along the natural gradient, β_J as PlainPM.
     "natpm_steps": 100,
-    # PolicyWalk: δ = 0.05 (SPEC §6.1 default), 10⁴ samples, 20% burn-in, started at a prior
+    # PolicyWalk: δ = 0.05 (its default), 10⁴ samples, 20% burn-in, started at a prior
     # draw like the MAP fits.
     "birl_samples": 10_000,
     "birl_burn_in": 0.2,

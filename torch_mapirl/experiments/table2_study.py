@@ -1,5 +1,6 @@
-r"""The Table 2 study (SPEC §7.2): 10 methods × 6 columns × 10 training sets, resumable and parallel.
+r"""The Table 2 study: 10 methods × 6 columns × 10 training sets, resumable and parallel.
 
+The setting is in docs/math.md, The gridworld of Table 2.
 Each fit is a :class:`~torch_mapirl.experiments.study.Task` whose result is
 ``<out>/table2/fits/<method>/<grid>-d<d>/seed<k>.json``; its TensorBoard run goes to
 ``<runs>/table2/gridworld<grid>-d<d>/<method>/seed<k>/``. :func:`write_table2` turns whatever
@@ -44,7 +45,8 @@ def fit_cell(
     problem = make_problem("gridworld", size=size, block=block, seed=seed)
     run = None
     if runs_root is not None:
-        run = RunDirectory(runs_root, "table2", problem.name, method, seed)
+        # a task owns its folder: a rerun of an unfinished fit replaces what it left
+        run = RunDirectory(runs_root, "table2", problem.name, method, seed, overwrite=True)
     is_map = method in ("PlainPM", "MaxEnt") or method.startswith("MAP-")
     fit = fit_method(method, problem, log_dir=run.path if (run is not None and is_map) else None, overrides=overrides)
     learned = problem.mdp.linear_reward(fit.weight)
@@ -192,7 +194,7 @@ def _markdown(rows: list[dict], cells: dict, order: list[tuple]) -> str:
     if claims:
         mark = {True: "yes", False: "**no**", None: "–"}
         lines += [
-            "## The paper's qualitative claims (SPEC §8), per column",
+            "## The paper's qualitative claims (its Section 5), per column",
             "",
             "yes = the first method's mean is lower; in brackets the same comparison on the paper's numbers.",
             "",
@@ -222,7 +224,7 @@ def _markdown(rows: list[dict], cells: dict, order: list[tuple]) -> str:
     return "\n".join(lines)
 
 
-#: SPEC §8's qualitative claims as (name, metric, better method, worse method) comparisons of means.
+#: The paper's qualitative claims (its Section 5) as (name, metric, better method, worse method) comparisons of means.
 CLAIMS = (
     ("MMP has a poor V gap (worse than MAP-B-G)", "value_loss", "MAP-B-G", "MMP"),
     ("NatPM has a poor V gap (worse than MAP-B-G)", "value_loss", "MAP-B-G", "NatPM"),

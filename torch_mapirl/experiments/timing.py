@@ -1,4 +1,4 @@
-r"""Figure 2 and the caching claim (SPEC §8 "Timing"): error against CPU time, and cache speed-ups.
+r"""Figure 2 and the caching claim (docs/math.md, Timing of Figure 2): error against CPU time, and cache speed-ups.
 
 * :func:`map_trace` — a MAP-B fit's ‖w*−w^L‖₂ and V*−V^L against the seconds since its start;
 * :func:`birl_trace` — the same for PolicyWalk's running posterior mean (20% burn-in of the

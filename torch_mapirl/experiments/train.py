@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import functools
+import math
 import sys
 import time
 
@@ -15,6 +16,8 @@ from torch_mapirl.logger import TensorBoardLogger
 from torch_mapirl.map import StepInfo, default_optimizer, fit_map
 
 __all__ = ["train", "OPTIMIZERS", "DEFAULTS"]
+
+_BAR = "{desc}: {percentage:3.0f}%|{bar}| [{elapsed}<{remaining}{postfix}]"
 
 OPTIMIZERS = {
     "lbfgs": lambda lr: (
@@ -46,6 +49,8 @@ DEFAULTS = {
     "horizon": 50,
     "eval_every": 10,
     "progress": None,
+    "run_name": None,
+    "overwrite": False,
 }
 
 
@@ -74,10 +79,17 @@ class _MetricsRecorder:
 
 
 class _Progress:
-    """A tqdm bar on a terminal; silent otherwise (or without tqdm)."""
+    """A tqdm bar on a terminal (silent otherwise, or without tqdm), measured in convergence.
 
-    def __init__(self, total: int, enabled: bool | None) -> None:
-        self.bar = None
+    Fits stop on the relative-change rule long before the step cap, so the bar counts the
+    orders of magnitude the relative change has fallen, out of the orders it must fall to
+    reach ``rtol`` (0–100 %); tqdm's ETA then follows the convergence rate, not the cap.
+    """
+
+    def __init__(self, total: int, enabled: bool | None, rtol: float = 1e-9) -> None:
+        self.bar, self.rtol, self.cap = None, rtol, total
+        self._previous: float | None = None
+        self._first_change: float | None = None
         if enabled is None:
             enabled = sys.stderr.isatty()
         if enabled:
@@ -85,17 +97,39 @@ class _Progress:
                 from tqdm import tqdm
             except ImportError:  # tqdm is an optional extra
                 return
-            self.bar = tqdm(total=total, desc="MAP", unit="step", leave=False)
+            self.bar = tqdm(total=100, desc="MAP (converging)", unit="%", leave=False, bar_format=_BAR)
 
     def __call__(self, info: StepInfo) -> bool:
-        if self.bar is not None and info.step > 0:
-            self.bar.update(1)
-            self.bar.set_postfix(log_post=f"{info.log_posterior:.2f}")
+        previous, self._previous = self._previous, info.log_posterior
+        if self.bar is None or previous is None:
+            return False
+        change = abs(info.log_posterior - previous) / max(1.0, abs(info.log_posterior))
+        self.bar.n = round(100 * self.fraction(change))
+        self.bar.set_postfix(step=f"{info.step}/{self.cap}", log_post=f"{info.log_posterior:.2f}")
+        self.bar.refresh()
         return False
+
+    def fraction(self, change: float) -> float:
+        """How far ``change`` has fallen from the first step's toward ``rtol``, on a log scale."""
+        if self._first_change is None:
+            self._first_change = max(change, self.rtol * 10)
+        if change <= self.rtol:
+            return 1.0
+        span = math.log(self._first_change / self.rtol)
+        return min(1.0, max(0.0, math.log(self._first_change / max(change, 1e-300)) / span))
 
     def on_end(self, result) -> None:
         if self.bar is not None:
             self.bar.close()
+
+
+def _pictures(config: dict):
+    """Reward and policy pictures for a gridworld run (``None`` for the chain)."""
+    if config["env"] != "gridworld":
+        return None
+    from torch_mapirl.envs import gridworld_pictures  # gymnasium is imported only here
+
+    return gridworld_pictures(config["size"])
 
 
 def train(**options) -> dict:
@@ -119,13 +153,22 @@ def train(**options) -> dict:
     posterior = build_posterior(
         problem, config["likelihood"], config["prior"], beta=config["beta"], cache=config["cache"]
     )
-    run = RunDirectory(config["log_dir"], config["experiment"], problem.name, algorithm, config["seed"])
+    run = RunDirectory(
+        config["log_dir"],
+        config["experiment"],
+        problem.name,
+        algorithm,
+        config["seed"],
+        run_name=config["run_name"],
+        overwrite=config["overwrite"],
+    )
     run.write_json("config.json", {**config, "algorithm": algorithm, "env_name": problem.name})
     logger = TensorBoardLogger(
         run.path,
         true_weight=problem.true_weight,
         eval_every=config["eval_every"],
         hparams={k: v for k, v in config.items() if v is not None},
+        pictures=_pictures(config),
     )
     callbacks = [logger, _MetricsRecorder(run, logger), _Progress(config["steps"], config["progress"])]
     start = time.perf_counter()

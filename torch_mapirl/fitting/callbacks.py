@@ -27,7 +27,7 @@ class ReadOnlyCallbacks:
     """Several callbacks as one: all are called in order; any of them may stop the fit.
 
     Args:
-        callbacks: Callables taking a :class:`StepInfo`; an object with an ``on_end(result)``
+        callbacks (Sequence[Callable]): Callables taking a :class:`StepInfo`; an object with an ``on_end(result)``
             method also gets the :class:`MAPResult`.
         unchanged: Returns whether θ still holds the values the last :class:`StepInfo` was
             computed at.
@@ -52,7 +52,7 @@ class ReadOnlyCallbacks:
         """The ``callback`` argument of ``fit_map`` (one, a list or tuple, or ``None``) as one object.
 
         Args:
-            callback: The argument.
+            callback (Callable | Sequence[Callable] | None): The argument.
             unchanged: See the class.
 
         Returns:

@@ -36,7 +36,7 @@ def fit_fingerprint(posterior, optimizer: torch.optim.Optimizer) -> dict[str, di
     """``{part: {"summary": ..., "digest": ...}}`` for every part of the fit.
 
     Args:
-        posterior: The :class:`~torch_mapirl.LogPosterior` being fitted.
+        posterior (LogPosterior): The :class:`~torch_mapirl.LogPosterior` being fitted.
         optimizer: Its optimizer.
 
     Returns:
@@ -66,9 +66,9 @@ def check_fingerprint(saved, current: dict[str, dict[str, str]], path) -> None:
     """Raise unless ``saved`` (from a checkpoint) matches ``current`` in every part.
 
     Args:
-        saved: The checkpoint's fingerprint.
+        saved (dict): The checkpoint's fingerprint.
         current: :func:`fit_fingerprint` of the fit being resumed.
-        path: The checkpoint, for the message.
+        path (str | os.PathLike): The checkpoint, for the message.
 
     Raises:
         ArgumentError: A part differs (each one is named with its saved and current summary),

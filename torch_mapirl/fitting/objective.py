@@ -130,7 +130,7 @@ def evaluate(objective: Objective, bounds, step: int, elapsed: float) -> StepInf
 
     Args:
         objective: The objective.
-        bounds: Per-parameter ``(low, high)`` pairs of the box, or ``None``.
+        bounds (list[tuple[Tensor, Tensor] | None] | None): Per-parameter ``(low, high)`` pairs of the box, or ``None``.
         step: Steps taken so far.
         elapsed: Seconds of fitting so far.
 
@@ -167,7 +167,7 @@ def projected_gradient_norm(parameters: list[Tensor], grads: list[Tensor], bound
     Args:
         parameters: The trainable parameters.
         grads: The loss gradient of each.
-        bounds: Per-parameter ``(low, high)`` pairs of the box, or ``None``.
+        bounds (list[tuple[Tensor, Tensor] | None] | None): Per-parameter ``(low, high)`` pairs of the box, or ``None``.
 
     Returns:
         The norm (the plain gradient norm without a box).

@@ -86,8 +86,8 @@ def make_optimizer(optimizer, parameters: list[Tensor]) -> torch.optim.Optimizer
     """Check a given optimizer, or call a factory with the parameters.
 
     Args:
-        optimizer: A ``torch.optim.Optimizer`` over exactly ``parameters``, or a factory (an
-            optimizer class, a ``functools.partial``) called with them.
+        optimizer (torch.optim.Optimizer | Callable): A ``torch.optim.Optimizer`` over exactly
+            ``parameters``, or a factory (an optimizer class, a ``functools.partial``) called with them.
         parameters: The trainable parameters.
 
     Returns:

@@ -245,7 +245,8 @@ def stopping_rules(
         max_steps: Step limit.
         rtol: Relative tolerance on the objective, or ``None``.
         gtol: Tolerance on the projected-gradient norm, or ``None``.
-        stopping: A user criterion, a list or tuple of them, or ``None``.
+        stopping (StoppingCriterion | Sequence[StoppingCriterion] | None): A user criterion, a list or
+            tuple of them, or ``None``.
         timeout_sec: Time limit in seconds, or ``None``.
 
     Returns:

@@ -84,7 +84,7 @@ def sample_posterior(
             here). Draws are the same either way; each worker starts with an empty region
             cache, and ``callback.on_iteration`` is not called from workers.
         progress: Show Pyro's progress bar; by default only on a terminal.
-        callback: An object with ``on_iteration(chain, iteration, step_size)`` and/or
+        callback (object | None): An object with ``on_iteration(chain, iteration, step_size)`` and/or
             ``on_end(samples)`` (e.g. :class:`~torch_mapirl.logger.MCMCLogger`).
 
     Returns:

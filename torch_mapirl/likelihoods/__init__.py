@@ -1,4 +1,4 @@
-"""Likelihoods ``P(X | R) ∝ exp(β f(X; R))`` of the paper's framework (Table 1, SPEC §3)."""
+"""Likelihoods ``P(X | R) ∝ exp(β f(X; R))`` of the paper's framework (Table 1; docs/math.md, Likelihoods)."""
 
 from torch_mapirl.likelihoods.base import Likelihood
 from torch_mapirl.likelihoods.boltzmann import BoltzmannLikelihood

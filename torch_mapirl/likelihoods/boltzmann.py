@@ -1,4 +1,4 @@
-r"""The BIRL likelihood (Ramachandran & Amir 2007; Eq. 4, SPEC §3.1).
+r"""The BIRL likelihood (Ramachandran & Amir 2007; Eq. 4; docs/math.md, Boltzmann likelihood f_B).
 
 ``log P(X | R) = Σ_{s,a} n(s, a) [β Q*(s, a) − log Σ_b exp(β Q*(s, b))]``
 
@@ -21,10 +21,10 @@ class BoltzmannLikelihood(Likelihood):
     """BIRL's Boltzmann likelihood of the demonstrated state-action counts.
 
     Args:
-        mdp: The MDP.
-        demonstrations: Expert data; every step counts (SPEC §9.7).
+        mdp (TabularMDP): The MDP.
+        demonstrations (Demonstrations): Expert data; every step counts (docs/math.md, Shapes and conventions).
         beta: Boltzmann inverse temperature β (the authors' ``eta``).
-        **kwargs: ``optimal_q``, ``cache_size``, ``cache_mode`` (see :class:`Likelihood`).
+        **kwargs (object): ``optimal_q``, ``cache_size``, ``cache_mode`` (see :class:`Likelihood`).
     """
 
     def __init__(self, mdp, demonstrations, *, beta: float = 1.0, **kwargs) -> None:

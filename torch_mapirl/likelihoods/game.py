@@ -1,4 +1,4 @@
-r"""f_G: the MWAL game value (Syed & Schapire 2008; SPEC §3.3).
+r"""f_G: the MWAL game value (Syed & Schapire 2008; docs/math.md, MWAL game value f_G).
 
 ``f_G(R) = min_i [V_i^{π*(R)} − V̂_i^E]`` with ``V_i^π = (Φᵀρ^π)_i``. It depends on ``R`` only
 through ``π*(R)``, so it is **piecewise constant and its gradient is zero almost everywhere**:
@@ -25,10 +25,10 @@ class GameLikelihood(Likelihood):
     """The MWAL game value as a likelihood ``exp(β f_G)``; zero gradient almost everywhere.
 
     Args:
-        mdp: The MDP; must have features.
-        demonstrations: Expert data.
+        mdp (TabularMDP): The MDP; must have features.
+        demonstrations (Demonstrations): Expert data.
         beta: β.
-        **kwargs: ``optimal_q``, ``cache_size``, ``cache_mode``.
+        **kwargs (object): ``optimal_q``, ``cache_size``, ``cache_mode``.
     """
 
     def __init__(self, mdp, demonstrations, *, beta: float = 1.0, **kwargs) -> None:

@@ -1,9 +1,9 @@
-r"""f_E: maximum (causal) entropy IRL (Ziebart et al. 2008; SPEC §3.5).
+r"""f_E: maximum (causal) entropy IRL (Ziebart et al. 2008; docs/math.md, MaxEnt f_E).
 
 Implemented as the MaxEnt dual ``f_E(R) = Σ ρ̂_E R − αᵀV_soft(R)``, whose gradient is the classic
 "empirical minus expected" visitation ``ρ̂_E − D_sa``, and ``log P(X | R) = β f_E``:
 
-* ``horizon="match_data"`` (default, SPEC variant (a)): ``H`` = the longest demonstration;
+* ``horizon="match_data"`` (default): ``H`` = the longest demonstration;
   ``H`` soft backups from ``V_H = 0`` and the discounted forward pass ``Σ_{t<H} γ^t D_{sa,t}``, so
   that ``D_sa`` and ``ρ̂_E`` carry the same discounting and horizon.
 * ``horizon="infinite"`` (variant (b), the authors' ``calLogLLH_MaxEnt.m``): the discounted soft
@@ -35,10 +35,10 @@ class MaxEntLikelihood(Likelihood):
     """The maximum-entropy likelihood ``exp(β f_E)``.
 
     Args:
-        mdp: The MDP (its ``initial`` is α).
-        demonstrations: Expert data.
+        mdp (TabularMDP): The MDP (its ``initial`` is α).
+        demonstrations (Demonstrations): Expert data.
         beta: β.
-        horizon: ``"match_data"``, ``"infinite"`` or a positive int.
+        horizon (str | int): ``"match_data"``, ``"infinite"`` or a positive int.
     """
 
     uses_optimal_q = False

@@ -1,4 +1,4 @@
-r"""Policy matching f_J (Neu & Szepesvári 2007; SPEC §3.4).
+r"""Policy matching f_J (Neu & Szepesvári 2007; docs/math.md, Policy matching f_J).
 
 ``f_J(R) = −Σ_{s,a} μ̂_E(s) (J(s, a; R) − π̂_E(s, a))²`` with ``J = softmax_a(β_J Q*)``, and
 ``log P(X | R) = β f_J``. PlainPM is this likelihood under the uniform prior.
@@ -19,11 +19,11 @@ class PolicyMatchingLikelihood(Likelihood):
     """Squared distance between the Boltzmann policy of ``Q*`` and the empirical policy.
 
     Args:
-        mdp: The MDP.
-        demonstrations: Expert data.
+        mdp (TabularMDP): The MDP.
+        demonstrations (Demonstrations): Expert data.
         beta: β multiplying f_J in ``exp(β f_J)``.
         policy_beta: β_J inside the softmax ``J = softmax(β_J Q*)`` (the authors' ``eta = 1``).
-        **kwargs: ``optimal_q``, ``cache_size``, ``cache_mode``.
+        **kwargs (object): ``optimal_q``, ``cache_size``, ``cache_mode``.
     """
 
     def __init__(self, mdp, demonstrations, *, beta: float = 1.0, policy_beta: float = 1.0, **kwargs) -> None:

@@ -1,4 +1,4 @@
-r"""f_V: Ng & Russell's value gap from trajectories, and MMP (SPEC §3.2).
+r"""f_V: Ng & Russell's value gap from trajectories, and MMP (docs/math.md, Value gap f_V and MMP).
 
 ``f_V(R) = V̂^E(R) − V*(α; R) = Σ ρ̂_E R − αᵀV*(R)`` is concave and normally ≤ 0 (the
 empirical value is a truncated, hence low, estimate). The likelihood term is
@@ -25,11 +25,11 @@ class ValueLikelihood(Likelihood):
     """The (MMP) value-gap likelihood ``exp(−β ξ^q)``.
 
     Args:
-        mdp: The MDP (its ``initial`` is α).
-        demonstrations: Expert data (discounted with the MDP's γ).
+        mdp (TabularMDP): The MDP (its ``initial`` is α).
+        demonstrations (Demonstrations): Expert data (discounted with the MDP's γ).
         beta: β.
         power: Slack power q ∈ {1, 2}.
-        **kwargs: ``optimal_q``, ``cache_size``, ``cache_mode``.
+        **kwargs (object): ``optimal_q``, ``cache_size``, ``cache_mode``.
     """
 
     def __init__(self, mdp, demonstrations, *, beta: float = 1.0, power: int = 1, **kwargs) -> None:

@@ -64,7 +64,7 @@ def check_reward(mdp, reward: Tensor, name: str = "reward") -> CheckedReward:
     of state rewards must have a leading batch dim of size != S or be passed one at a time.
 
     Args:
-        mdp: The MDP the reward belongs to.
+        mdp (TabularMDP): The MDP the reward belongs to.
         reward: The reward tensor.
         name: The argument's name, for messages.
 
@@ -101,7 +101,7 @@ def check_policy(mdp, policy: Tensor, name: str = "policy") -> tuple[Tensor, boo
     """Validate a deterministic ``(..., S)`` or stochastic ``(..., S, A)`` policy.
 
     Args:
-        mdp: The MDP the policy acts in.
+        mdp (TabularMDP): The MDP the policy acts in.
         policy: Integer actions ``(..., S)`` or probabilities ``(..., S, A)``.
         name: The argument's name, for messages.
 

@@ -35,7 +35,7 @@ def validated_transition_matrix(transitions) -> tuple[Tensor, int, int]:
     """Check the transitions and return the action-major ``(S·A, S)`` matrix, S and A.
 
     Args:
-        transitions: ``(S, A, S)`` dense or COO, or an action-major ``(S·A, S)`` CSR matrix.
+        transitions (Tensor): ``(S, A, S)`` dense or COO, or an action-major ``(S·A, S)`` CSR matrix.
 
     Returns:
         The ``(S·A, S)`` matrix (dense, or CSR with int32 indices where they fit), S and A.
@@ -116,11 +116,11 @@ def validated_features(features, S: int, A: int, dtype, device) -> tuple[Tensor 
     """Check reward features and return them in the stored layout with their kind.
 
     Args:
-        features: ``None``, ``(S, K)`` or ``(S, A, K)``; dense, COO or (2-D) CSR.
+        features (Tensor | None): ``None``, ``(S, K)`` or ``(S, A, K)``; dense, COO or (2-D) CSR.
         S: Number of states.
         A: Number of actions.
-        dtype: The MDP's floating dtype.
-        device: The MDP's device.
+        dtype (torch.dtype): The MDP's floating dtype.
+        device (torch.device): The MDP's device.
 
     Returns:
         ``(features, kind)``: dense features or a CSR matrix (``(S, K)``, or action-major

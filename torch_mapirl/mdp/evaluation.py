@@ -126,6 +126,7 @@ def policy_evaluation(mdp: TabularMDP, reward: Tensor, policy: Tensor, *, backen
     Returns:
         ``(..., S)`` values.
     """
+    mdp.require_discounted("policy_evaluation")
     checked = check_reward(mdp, reward)
     policy, deterministic = check_policy(mdp, policy)
     policy_batch = policy.shape[:-1] if deterministic else policy.shape[:-2]

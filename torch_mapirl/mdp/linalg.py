@@ -1,4 +1,4 @@
-r"""Linear-solve backends for policy evaluation and the adjoint (SPEC §1, §3, §5).
+r"""Linear-solve backends for policy evaluation and the adjoint (docs/math.md, Bellman equations and policy evaluation).
 
 Policy evaluation solves ``(I − γT^π) V = R^π`` and the adjoint of Theorem 3 solves
 ``(I − γT^π)ᵀ y = b``. Both use one :class:`Factorization` of ``I − γT^π``, an object that

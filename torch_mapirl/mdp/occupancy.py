@@ -1,10 +1,10 @@
-r"""Discounted occupancy (visitation) measures of a policy (SPEC §1).
+r"""Discounted occupancy (visitation) measures of a policy (docs/math.md, Bellman equations and policy evaluation).
 
 ``d^π = (I − γ(T^π)ᵀ)^{-1} α`` over states and ``ρ^π(s, a) = d^π(s) π(a|s)`` over state-action
 pairs, so that ``V^π(α) = Σ ρ^π R`` and ``Σ ρ^π = 1/(1−γ)``. The infinite-horizon measure is one
 transposed solve with the factorization of ``I − γT^π`` (which callers may pass in to reuse);
 the finite-horizon measure ``Σ_{t<H} γ^t D_t`` runs the forward pass, also for time-varying
-policies (MaxEnt, SPEC §3.5).
+policies (docs/math.md, MaxEnt f_E).
 """
 
 from __future__ import annotations

@@ -67,6 +67,7 @@ def policy_iteration(
         ArgumentError: ``initial_policy`` is stochastic or out of range, or ``max_iterations``
             is not a positive integer.
     """
+    mdp.require_discounted("policy_iteration")
     checked = check_reward(mdp, reward)
     max_iterations = check_int(max_iterations, "max_iterations")
     S = mdp.num_states

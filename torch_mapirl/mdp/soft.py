@@ -105,7 +105,9 @@ def soft_value_iteration(
             raise ArgumentError(f"discount must lie in [0, 1] for a finite horizon; got {gamma}")
         return _soft_finite(mdp, checked, horizon, temperature, gamma)
     if not 0.0 <= gamma < 1.0:
-        raise ArgumentError(f"discount must lie in [0, 1) for the infinite horizon; got {gamma}")
+        raise ArgumentError(
+            f"discount must lie in [0, 1) for the infinite horizon; got {gamma} (pass horizon=H for γ = 1)"
+        )
     if method not in _METHODS:
         raise ArgumentError(f"method must be 'newton' or 'iteration'; got {method!r}")
     rtol = SWEEP_RTOL[mdp.dtype] if rtol is None else check_tolerance(rtol, "rtol")

@@ -75,6 +75,7 @@ def factorize_policy(mdp: TabularMDP, policy: Tensor, backend: str = "auto", *, 
     Returns:
         A :class:`~torch_mapirl.mdp.linalg.Factorization` that can be cached and reused.
     """
+    mdp.require_discounted("factorize_policy (I − γT^π is singular at γ = 1)")
     if validate:
         policy, _ = check_policy(mdp, policy)
     if not mdp.is_sparse:

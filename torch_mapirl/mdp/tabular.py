@@ -1,7 +1,7 @@
-r"""The tabular MDP ``<S, A, T, γ, α>`` with optional reward features (SPEC §1).
+r"""The tabular MDP ``<S, A, T, γ, α>`` with optional reward features (docs/math.md, Shapes and conventions).
 
 Transitions are stored once, as the action-major matrix ``T`` of shape ``(S·A, S)`` with
-``T[a·S + s, s'] = P(s' | s, a)`` (SPEC §1's index convention), either dense or as an int32
+``T[a·S + s, s'] = P(s' | s, a)`` (docs/math.md, Shapes and conventions), either dense or as an int32
 CSR matrix. Every product the solvers need (``T V``, ``Tᵀ d``, ``T^π``) goes through that one
 matrix, so dense and sparse MDPs share all the code above this file.
 """
@@ -24,13 +24,14 @@ class TabularMDP:
     r"""A finite MDP with an exact transition model, validated on construction.
 
     Args:
-        transitions: Either a dense tensor ``(S, A, S)`` with
+        transitions (Tensor): Either a dense tensor ``(S, A, S)`` with
             ``transitions[s, a, s'] = P(s' | s, a)``; a sparse COO tensor of the same shape; or
             a sparse CSR matrix ``(S·A, S)`` whose row ``a·S + s`` is ``P(· | s, a)``
-            (action-major, SPEC §1). float32 or float64; the MDP takes this dtype and device.
-        discount: γ in [0, 1).
-        initial: Initial-state distribution α, shape ``(S,)``. ``None`` means uniform.
-        features: Optional reward features: ``(S, K)`` state features or ``(S, A, K)``
+            (action-major; docs/math.md, Shapes and conventions). float32 or float64; the MDP takes
+            this dtype and device.
+        discount (float): γ in [0, 1).
+        initial (Tensor | None): Initial-state distribution α, shape ``(S,)``. ``None`` means uniform.
+        features (Tensor | None): Optional reward features: ``(S, K)`` state features or ``(S, A, K)``
             state-action features, dense or sparse (COO or CSR for ``(S, K)``, COO for
             ``(S, A, K)``). Integer or boolean indicators are cast to the MDP's dtype.
             Partition features such as grid blocks should stay sparse.
@@ -97,7 +98,7 @@ class TabularMDP:
         that moving the module moves its MDP too.
 
         Args:
-            fn: A tensor-to-tensor function.
+            fn (Callable[[Tensor], Tensor]): A tensor-to-tensor function.
 
         Returns:
             A :class:`TabularMDP` on ``fn``'s device and in its floating dtype.
@@ -114,7 +115,7 @@ class TabularMDP:
         """Where ``fn`` would move this MDP, checked without copying anything.
 
         Args:
-            fn: A tensor-to-tensor function, as in :meth:`moved_by`.
+            fn (Callable[[Tensor], Tensor]): A tensor-to-tensor function, as in :meth:`moved_by`.
 
         Returns:
             The target device and dtype.
@@ -126,6 +127,22 @@ class TabularMDP:
         if probe.dtype not in (torch.float32, torch.float64):
             raise MDPTypeError(f"dtype must be torch.float32 or torch.float64; got {probe.dtype}")
         return probe.device, probe.dtype
+
+    def require_discounted(self, what: str) -> None:
+        """Raise unless γ < 1: ``what`` solves the discounted infinite horizon.
+
+        Args:
+            what: The caller, named in the message.
+
+        Raises:
+            MDPValidationError: ``discount == 1``.
+        """
+        if self.discount >= 1.0:
+            raise MDPValidationError(
+                f"{what} solves the discounted infinite horizon, which needs discount < 1; this MDP has "
+                "discount = 1, which serves finite horizons only (soft_value_iteration(..., horizon=H), "
+                "MaxEntLikelihood(..., horizon=H), state_occupancy(..., horizon=H))"
+            )
 
     def with_discount(self, discount: float) -> TabularMDP:
         """The same MDP (sharing its tensors) under another discount factor.
@@ -177,7 +194,7 @@ class TabularMDP:
 
     @property
     def transition_matrix(self) -> Tensor:
-        """The action-major ``(S·A, S)`` matrix ``T`` of SPEC §1, dense or CSR."""
+        """The action-major ``(S·A, S)`` matrix ``T`` (docs/math.md, Shapes and conventions), dense or CSR."""
         return self._matrix
 
     @property
@@ -318,7 +335,7 @@ class TabularMDP:
         r"""``Φᵀ ρ``: features weighted by an occupancy; returns ``(..., K)``.
 
         The occupancy is ``(..., S, A)`` (or a state measure ``(..., S)`` for state features).
-        This is ``V_i^π = ρ^{πT} Φ e_i`` (SPEC §1).
+        This is ``V_i^π = ρ^{πT} Φ e_i`` (docs/math.md, Bellman equations and policy evaluation).
         """
         if self._features is None:
             raise MDPValidationError("feature_expectations needs features, but this MDP has none")

@@ -89,7 +89,7 @@ def check_row_sums(sums: Tensor, name: str, suffix: str) -> None:
 
 
 def check_discount(discount) -> float:
-    """Return the discount as a float in [0, 1) or raise."""
+    """Return the discount as a float in [0, 1] or raise (γ = 1 serves finite horizons only)."""
     if isinstance(discount, Tensor):
         if discount.numel() != 1:
             raise MDPValidationError(f"discount must be a scalar; got a tensor of shape {tuple(discount.shape)}")
@@ -97,8 +97,8 @@ def check_discount(discount) -> float:
     if isinstance(discount, bool) or not isinstance(discount, numbers.Real):
         raise MDPTypeError(f"discount must be a real number; got {type(discount).__name__}")
     discount = float(discount)
-    if not (0.0 <= discount < 1.0):
-        raise MDPValidationError(f"discount must lie in [0, 1); got {discount}")
+    if not (0.0 <= discount <= 1.0):
+        raise MDPValidationError(f"discount must lie in [0, 1] (1 for finite-horizon use only); got {discount}")
     return discount
 
 

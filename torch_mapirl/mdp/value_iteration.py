@@ -57,6 +57,7 @@ def value_iteration(
     Returns:
         A :class:`SolveResult` (no factorizations).
     """
+    mdp.require_discounted("value_iteration")
     checked = check_reward(mdp, reward)
     max_iterations = check_int(max_iterations, "max_iterations")
     S, A = mdp.num_states, mdp.num_actions

@@ -1,0 +1,77 @@
+site_name: torch_mapirl
+site_description: MAP inference for Bayesian inverse reinforcement learning (Choi & Kim, NIPS 2011) in PyTorch
+docs_dir: docs
+site_dir: site
+strict: true
+# Broken links and anchors fail the strict build, not only missing pages.
+validation:
+  omitted_files: warn
+  absolute_links: warn
+  unrecognized_links: warn
+  anchors: warn
+
+theme:
+  name: material
+  features:
+    - navigation.sections
+    - navigation.top
+    - content.code.copy
+    - toc.follow
+
+nav:
+  - Home: index.md
+  - Guide: guide.md
+  - Mathematics: math.md
+  - Examples: examples.md
+  - Results: results.md
+  - Benchmarks: benchmarks.md
+  - API reference:
+      - torch_mapirl: api/index.md
+      - torch_mapirl.mdp: api/mdp.md
+      - Likelihoods: api/likelihoods.md
+      - Priors: api/priors.md
+      - Rewards, posterior, fit_map: api/fitting.md
+      - Inference: api/inference.md
+      - Baselines: api/baselines.md
+      - Environments: api/envs.md
+      - Metrics: api/metrics.md
+      - Experiments: api/experiments.md
+      - Errors: api/errors.md
+
+markdown_extensions:
+  - admonition
+  - attr_list
+  - md_in_html
+  - tables
+  - toc:
+      permalink: true
+  - pymdownx.arithmatex:
+      generic: true
+  - pymdownx.highlight
+  - pymdownx.superfences
+  - pymdownx.snippets:
+      base_path: ["."]
+      check_paths: true
+
+extra_javascript:
+  - javascripts/mathjax.js
+  - https://unpkg.com/mathjax@3/es5/tex-mml-chtml.js
+
+plugins:
+  - search
+  - mkdocstrings:
+      default_handler: python
+      handlers:
+        python:
+          paths: ["."]
+          options:
+            docstring_style: google
+            show_source: false
+            show_root_heading: true
+            show_root_full_path: true
+            show_signature_annotations: true
+            separate_signature: true
+            members_order: source
+            merge_init_into_class: true
+            filters: ["!^_"]
+            heading_level: 2

@@ -1,0 +1,117 @@
+"""The API reference is complete and the documentation site builds in strict mode.
+
+(a) Every public name — in ``torch_mapirl.__all__`` and in the ``__all__`` of every public
+submodule (no path component starting with ``_``) — is documented: functions, classes and the
+public methods of public classes carry a non-empty docstring. (b) ``mkdocs build --strict``
+succeeds (griffe's docstring warnings and broken links fail it), when MkDocs is installed
+(``pip install -e ".[docs]"``).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import importlib
+import importlib.util
+import inspect
+import os
+import pathlib
+import pkgutil
+import subprocess
+import sys
+
+import pytest
+
+import torch_mapirl
+
+ROOT = pathlib.Path(__file__).resolve().parents[1]
+# Packages an optional extra brings; a module that needs one at import time is skipped without it.
+OPTIONAL = {"matplotlib", "tqdm", "ray"}
+
+
+def _public_modules():
+    """``torch_mapirl`` and every submodule without a private path component, imported."""
+    modules, skipped = [torch_mapirl], []
+    for info in pkgutil.walk_packages(torch_mapirl.__path__, "torch_mapirl."):
+        if any(part.startswith("_") for part in info.name.split(".")):
+            continue
+        try:
+            modules.append(importlib.import_module(info.name))
+        except ModuleNotFoundError as error:
+            if (error.name or "").split(".")[0] not in OPTIONAL:
+                raise
+            skipped.append(info.name)
+    return modules, skipped
+
+
+def _has_docstring(obj) -> bool:
+    """A real docstring (not the signature a dataclass writes when there is none)."""
+    doc = (getattr(obj, "__doc__", None) or "").strip()
+    if inspect.isclass(obj) and dataclasses.is_dataclass(obj) and doc.startswith(f"{obj.__name__}("):
+        return "\n" in doc or not doc.endswith(")")
+    return bool(doc)
+
+
+def _public_methods(cls):
+    """``(name, function)`` of the public methods and properties a class defines itself."""
+    for name, member in vars(cls).items():
+        if name.startswith("_"):
+            continue
+        if isinstance(member, (staticmethod, classmethod)):
+            member = member.__func__
+        elif isinstance(member, property):
+            member = member.fget
+        if inspect.isfunction(member):
+            yield name, member
+
+
+def _undocumented(module) -> list[str]:
+    """The public names of ``module`` (and methods of its public classes) without a docstring."""
+    missing = []
+    for name in getattr(module, "__all__", ()):
+        obj = getattr(module, name)
+        where = f"{module.__name__}.{name}"
+        if inspect.ismodule(obj):
+            if not _has_docstring(obj):
+                missing.append(f"{where} (module)")
+            continue
+        if not (inspect.isclass(obj) or inspect.isroutine(obj)):
+            continue  # constants and instances carry no docstring of their own
+        if not _has_docstring(obj):
+            missing.append(where)
+        if inspect.isclass(obj) and obj.__module__.startswith("torch_mapirl"):
+            missing += [
+                f"{where}.{method}" for method, function in _public_methods(obj) if not _has_docstring(function)
+            ]
+    return missing
+
+
+def test_every_public_name_is_documented():
+    modules, _ = _public_modules()
+    assert len(modules) > 10, [m.__name__ for m in modules]
+    missing = sorted({entry for module in modules for entry in _undocumented(module)})
+    assert not missing, "public names without a docstring:\n" + "\n".join(missing)
+
+
+def test_the_documentation_pages_exist():
+    config = (ROOT / "mkdocs.yml").read_text(encoding="utf-8")
+    for page in ("index.md", "guide.md", "math.md", "results.md", "benchmarks.md", "api/index.md"):
+        assert (ROOT / "docs" / page).is_file(), page
+        assert page in config, f"mkdocs.yml's nav does not list {page}"
+    assert "strict: true" in config
+
+
+@pytest.mark.skipif(
+    importlib.util.find_spec("mkdocs") is None, reason='mkdocs is installed by the docs extra: pip install -e ".[docs]"'
+)
+def test_mkdocs_build_is_strict_clean(tmp_path):
+    result = subprocess.run(
+        [sys.executable, "-m", "mkdocs", "build", "--strict", "--site-dir", str(tmp_path / "site")],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        env={**os.environ, "NO_MKDOCS_2_WARNING": "1"},
+        timeout=600,
+    )
+    assert result.returncode == 0, result.stdout + result.stderr
+    assert (tmp_path / "site" / "api" / "index.html").is_file()
+    assert (tmp_path / "site" / "math" / "index.html").is_file()

@@ -1,0 +1,49 @@
+"""Every script in examples/ runs end to end at a small size and reaches its point."""
+
+from __future__ import annotations
+
+import importlib.util
+import pathlib
+
+import pytest
+
+EXAMPLES = pathlib.Path(__file__).resolve().parent.parent / "examples"
+
+
+def _main(name: str):
+    spec = importlib.util.spec_from_file_location(f"example_{name}", EXAMPLES / f"{name}.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module.main
+
+
+@pytest.mark.parametrize(
+    "argv",
+    [
+        ["--env", "FrozenLake-v1", "--trajectories", "30"],
+        ["--env", "Taxi-v4", "--trajectories", "15", "--horizon", "40"],
+    ],
+    ids=["frozenlake", "taxi"],
+)
+def test_toy_text_irl_recovers_the_experts_policy_on_visited_states(argv, capsys):
+    assert _main("toy_text_irl")(argv) == 1.0
+    assert "visited states" in capsys.readouterr().out
+
+
+def test_neural_reward_loop_lowers_the_value_loss():
+    assert _main("neural_reward_loop")(["--size", "8", "--block", "2", "--steps", "60"]) < 1.0
+
+
+def test_choose_beta_prefers_a_beta_near_the_experts():
+    chosen = _main("choose_beta")(["--betas", "0.3", "3.0", "30.0", "--expert-beta", "3.0"])
+    assert chosen == 3.0
+
+
+def test_posterior_sampling_runs_and_reports_diagnostics():
+    summary = _main("posterior_sampling")(["--size", "4", "--chains", "2", "--warmup", "20", "--draws", "20"])
+    assert summary["chains"] == 2 and summary["draws"] == 20 and summary["ess_min"] > 0
+
+
+def test_every_example_is_tested():
+    tested = {"toy_text_irl", "neural_reward_loop", "choose_beta", "posterior_sampling"}
+    assert {path.stem for path in EXAMPLES.glob("*.py")} == tested

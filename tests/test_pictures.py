@@ -1,0 +1,60 @@
+"""Reward maps and policy arrows drawn as images, and written to TensorBoard by both loggers."""
+
+from __future__ import annotations
+
+import numpy as np
+import torch
+from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+import torch_mapirl as mi
+from tests.helpers import gridworld_problem
+from torch_mapirl import envs
+from torch_mapirl.logger import MCMCLogger
+
+
+def test_value_map_colours_each_cell_and_arrows_point_along_the_moves():
+    pictures = envs.gridworld_pictures(2, cell=8)
+    image = pictures.value_map(np.array([1.0, -1.0, 0.0, 0.5]))
+    assert image.shape == (16, 16, 3) and image.dtype == np.uint8
+    assert tuple(image[0, 0]) == (214, 39, 40) and tuple(image[0, 8]) == (31, 119, 180)  # red +, blue −
+    assert tuple(image[8, 0]) == (255, 255, 255)
+    arrows = pictures.policy_map(np.array([0, 1, 2, 3]))  # up, down, left, right
+    centre = 4
+    assert (arrows[centre - 2, centre] == 20).all() and (arrows[centre + 2, centre] == 255).all()  # up from cell 0
+    assert (arrows[centre + 2, 8 + centre] == 20).all()  # down from cell 1
+    track = envs.load_track()
+    racetrack = envs.racetrack_pictures(track)
+    assert racetrack.policy_map(np.zeros(3150, dtype=np.int64)) is None  # accelerations are not moves
+    assert racetrack.value_map(np.arange(3150.0)).shape == (track.rows * 12, track.cols * 12, 3)
+
+
+def _images(log_dir):
+    events = EventAccumulator(str(log_dir), size_guidance={"images": 0})
+    events.Reload()
+    return {tag: [event.step for event in events.Images(tag)] for tag in events.Tags()["images"]}
+
+
+def test_fit_and_posterior_loggers_write_the_pictures(tmp_path):
+    mdp, weight, _, _, demos = gridworld_problem(8, 2)
+    posterior = mi.LogPosterior(
+        mi.LinearReward(mdp), mi.GaussianPrior(0.0, 0.1, -1.0, 1.0), mi.BoltzmannLikelihood(mdp, demos, beta=10.0)
+    )
+    logger = mi.TensorBoardLogger(
+        tmp_path / "fit", true_weight=weight, pictures=envs.gridworld_pictures(8), picture_every=5
+    )
+    result = mi.fit_map(posterior, callback=logger)
+    images = _images(tmp_path / "fit")
+    assert set(images) == {"pictures/learned_reward", "pictures/greedy_policy", "pictures/true_reward"}
+    assert images["pictures/learned_reward"][0] == 0 and images["pictures/learned_reward"][-1] == result.steps
+    assert images["pictures/true_reward"] == [0]
+    draws = mi.PosteriorSamples(
+        samples=torch.randn(2, 5, mdp.num_features, dtype=torch.float64, generator=torch.Generator().manual_seed(0)),
+        kernel="nuts",
+        acceptance=torch.ones(2),
+        divergences=torch.zeros(2),
+        step_size=torch.ones(2),
+        elapsed=1.0,
+    )
+    sampler_log = MCMCLogger(tmp_path / "mcmc", pictures=envs.gridworld_pictures(8), reward_of=mdp.linear_reward)
+    sampler_log.on_end(draws)
+    assert set(_images(tmp_path / "mcmc")) == {"pictures/posterior_mean", "pictures/posterior_std"}
