@@ -18,6 +18,8 @@ from __future__ import annotations
 import argparse
 import json
 
+import torch
+
 from torch_mapirl.experiments.paper import TABLE2, TABLE2_COLUMNS
 from torch_mapirl.experiments.problems import ALGORITHM_LETTERS
 from torch_mapirl.experiments.train import DEFAULTS, OPTIMIZERS, train
@@ -90,6 +92,12 @@ def parse(argv=None) -> argparse.Namespace:
         default=DEFAULTS["cache"],
         help="Q* solve mode: region cache, warm-started or cold policy iteration",
     )
+    p.add_argument(
+        "--threads",
+        type=int,
+        default=1,
+        help="torch intra-op threads; the sparse solves of small MDPs gain nothing from more (README: Threads)",
+    )
     p.add_argument("--no-progress", action="store_true", help="no progress bar even on a terminal")
     p.add_argument("--json", action="store_true", help="print the summary as one JSON object on the last line")
     return p.parse_args(argv)
@@ -98,7 +106,8 @@ def parse(argv=None) -> argparse.Namespace:
 def main(argv=None) -> dict:
     """Train, print the summary and return it (the mean over training sets with ``--seeds``)."""
     args = parse(argv)
-    options = {k: v for k, v in vars(args).items() if k not in ("json", "no_progress", "seeds")}
+    torch.set_num_threads(args.threads)
+    options = {k: v for k, v in vars(args).items() if k not in ("json", "no_progress", "seeds", "threads")}
     options["progress"] = False if args.no_progress else None
     runs = [train(**{**options, "seed": args.seed + k}) for k in range(max(1, args.seeds))]
     summary = runs[0] if len(runs) == 1 else _mean_summary(runs)

@@ -233,3 +233,20 @@ def test_a_damaged_study_result_is_named_and_says_how_to_redo_it(tmp_path):
     assert read_results([str(good)]) == {str(good): {"reward_error": 0.5}}
     with pytest.raises(mi.FileFormatError, match="study result file '.*bad.json' is not valid JSON.*delete it"):
         read_results([str(good), str(bad)])
+
+
+def test_a_learning_rate_changed_mid_fit_does_not_make_the_checkpoint_foreign(tmp_path):
+    path = tmp_path / "scheduled.pt"
+    posterior = _problem()
+    optimizer = torch.optim.SGD(posterior.parameters(), lr=0.01)
+
+    def schedule(info):
+        if info.step == 2:  # a callback may anneal the step size; the fingerprint is the fit's start
+            optimizer.param_groups[0]["lr"] = 0.005
+
+    mi.fit_map(posterior, optimizer, max_steps=4, rtol=None, gtol=None, checkpoint=path, callback=schedule)
+    resumed = _problem()
+    result = mi.fit_map(
+        resumed, torch.optim.SGD(resumed.parameters(), lr=0.01), max_steps=6, rtol=None, gtol=None, checkpoint=path
+    )
+    assert result.steps == 6

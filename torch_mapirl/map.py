@@ -30,6 +30,7 @@ from torch_mapirl.errors import ArgumentError, NoMaximumWarning
 from torch_mapirl.fitting.callbacks import ReadOnlyCallbacks
 from torch_mapirl.fitting.checkpoint import FitState, load_checkpoint, save_checkpoint
 from torch_mapirl.fitting.existence import rises_along_ray
+from torch_mapirl.fitting.fingerprint import fit_fingerprint
 from torch_mapirl.fitting.objective import Objective, evaluate, take_step
 from torch_mapirl.fitting.optimizers import make_optimizer, parameter_bounds, project, trainable_parameters
 from torch_mapirl.fitting.records import MAPResult, MAPStatus, StepInfo
@@ -141,12 +142,18 @@ class _Fit:
         self.posterior, self.parameters, self.bounds, self.optimizer = posterior, parameters, bounds, optimizer
         self.objective = Objective(posterior, parameters)
         self.callbacks = ReadOnlyCallbacks.from_argument(callback, self.objective.is_current)
+        self.fingerprint: dict | None = None
 
     def resume(self, checkpoint, max_steps: int) -> FitState:
         """The checkpointed state (loaded into the model and optimizer), or a fresh one."""
-        if checkpoint is None or not os.path.exists(checkpoint):
+        if checkpoint is None:
             return FitState()
-        state = load_checkpoint(checkpoint, self.posterior, self.optimizer)
+        # once, before any step: hashing a large MDP at every save would cost, and settings a
+        # callback changes mid-fit (a learning-rate schedule) must not make the file foreign
+        self.fingerprint = fit_fingerprint(self.posterior, self.optimizer)
+        if not os.path.exists(checkpoint):
+            return FitState()
+        state = load_checkpoint(checkpoint, self.posterior, self.optimizer, fingerprint=self.fingerprint)
         timed_out = state.status == MAPStatus.TIMEOUT.value
         stepped_out = state.status == MAPStatus.MAX_STEPS.value and state.step < max_steps
         if timed_out or stepped_out:
@@ -177,11 +184,11 @@ class _Fit:
                 status = criteria(info)
             if status is None and checkpoint is not None and state.step % checkpoint_every == 0:
                 state.elapsed = info.elapsed
-                save_checkpoint(checkpoint, self.posterior, self.optimizer, state)
+                save_checkpoint(checkpoint, self.posterior, self.optimizer, state, fingerprint=self.fingerprint)
         status = self._check_existence(status)
         state.elapsed, state.status = time.perf_counter() - started, status.value
         if checkpoint is not None:
-            save_checkpoint(checkpoint, self.posterior, self.optimizer, state)
+            save_checkpoint(checkpoint, self.posterior, self.optimizer, state, fingerprint=self.fingerprint)
         return self._finish(info, state, status)
 
     def _step(self, state: FitState, started: float) -> StepInfo:

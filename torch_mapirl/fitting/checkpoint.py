@@ -61,7 +61,12 @@ class FitState:
 
 
 def save_checkpoint(
-    path: str | os.PathLike, posterior: LogPosterior, optimizer: torch.optim.Optimizer, state: FitState
+    path: str | os.PathLike,
+    posterior: LogPosterior,
+    optimizer: torch.optim.Optimizer,
+    state: FitState,
+    *,
+    fingerprint: dict | None = None,
 ) -> None:
     """Write a checkpoint atomically.
 
@@ -70,6 +75,8 @@ def save_checkpoint(
         posterior: The posterior being fitted (its reward model's state is saved).
         optimizer: The optimizer (its state is saved).
         state: Step, history, elapsed time and status.
+        fingerprint: The fit's :func:`~torch_mapirl.fitting.fingerprint.fit_fingerprint`, taken
+            when the fit started (computed now when omitted).
     """
     payload = {
         "format": CHECKPOINT_FORMAT,
@@ -80,18 +87,25 @@ def save_checkpoint(
         "status": state.status,
         "reward_model": posterior.reward_model.state_dict(),
         "optimizer": optimizer.state_dict(),
-        "fingerprint": fit_fingerprint(posterior, optimizer),
+        "fingerprint": fit_fingerprint(posterior, optimizer) if fingerprint is None else fingerprint,
     }
     atomic_torch_save(payload, path)
 
 
-def load_checkpoint(path: str | os.PathLike, posterior: LogPosterior, optimizer: torch.optim.Optimizer) -> FitState:
+def load_checkpoint(
+    path: str | os.PathLike,
+    posterior: LogPosterior,
+    optimizer: torch.optim.Optimizer,
+    *,
+    fingerprint: dict | None = None,
+) -> FitState:
     """Load a checkpoint into the reward model and the optimizer.
 
     Args:
         path: The checkpoint file.
         posterior: The posterior being fitted; its reward model receives the saved state.
         optimizer: The optimizer; it receives the saved state.
+        fingerprint: This fit's fingerprint, taken when it started (computed now when omitted).
 
     Returns:
         The saved :class:`FitState`.
@@ -118,7 +132,8 @@ def load_checkpoint(path: str | os.PathLike, posterior: LogPosterior, optimizer:
             stacklevel=3,
         )
     else:
-        check_fingerprint(payload.get("fingerprint"), fit_fingerprint(posterior, optimizer), os.fspath(path))
+        current = fit_fingerprint(posterior, optimizer) if fingerprint is None else fingerprint
+        check_fingerprint(payload.get("fingerprint"), current, os.fspath(path))
     try:
         posterior.reward_model.load_state_dict(payload["reward_model"])
     except (RuntimeError, KeyError) as error:
