@@ -52,6 +52,9 @@ def parse(argv=None) -> argparse.Namespace:
     p.add_argument("--out", default=None, help="results folder (default results/, results/table2-quick/ with --quick)")
     p.add_argument("--runs", default="runs", help="TensorBoard runs root")
     p.add_argument("--quick", action="store_true", help=f"small subset for tests: {_describe(QUICK)}")
+    p.add_argument(
+        "--restarts", type=int, default=1, help="fit_map restarts from prior draws for the MAP methods (best kept)"
+    )
     p.add_argument("--no-progress", action="store_true", help="no progress bar even on a terminal")
     return p.parse_args(argv)
 
@@ -65,6 +68,8 @@ def main(argv=None) -> list[dict]:
     if args.quick:
         columns, seeds, overrides = QUICK["columns"], QUICK["seeds"], QUICK["overrides"]
         out = args.out or os.path.join("results", "table2-quick")
+    if args.restarts != 1:
+        overrides = {**(overrides or {}), "map_restarts": args.restarts}
     fits_dir = os.path.join(out, "table2")
     tasks = table2_tasks(
         fits_dir,

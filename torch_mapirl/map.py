@@ -18,6 +18,7 @@ objective and the read-only callbacks; this module puts them together.
 
 from __future__ import annotations
 
+import dataclasses
 import os
 import time
 import warnings
@@ -34,6 +35,7 @@ from torch_mapirl.fitting.fingerprint import fit_fingerprint
 from torch_mapirl.fitting.objective import Objective, evaluate, take_step
 from torch_mapirl.fitting.optimizers import make_optimizer, parameter_bounds, project, trainable_parameters
 from torch_mapirl.fitting.records import MAPResult, MAPStatus, StepInfo
+from torch_mapirl.fitting.restarts import check_restarts, set_theta, starting_points
 from torch_mapirl.fitting.stopping import AnyOf, stopping_rules
 from torch_mapirl.posterior import LogPosterior, flat_parameters
 from torch_mapirl.projected import BoundedLBFGS
@@ -79,6 +81,8 @@ def fit_map(
     project: bool = True,
     stopping: Callable[[StepInfo], MAPStatus | bool | None] | list | tuple | None = None,
     timeout_sec: float | None = None,
+    restarts: int = 1,
+    generator: torch.Generator | None = None,
 ) -> MAPResult:
     r"""Maximize the log posterior; returns a :class:`MAPResult`.
 
@@ -108,6 +112,13 @@ def fit_map(
             (``STOPPED_BY_CRITERION``), or ``None``/``False`` to go on.
         timeout_sec: Stop with ``MAPStatus.TIMEOUT`` after this many seconds of this call,
             checked after every evaluation; ``None`` disables.
+        restarts: Fit this many times — from the current θ, then from ``restarts − 1`` points
+            drawn from the prior with ``generator`` — and return the fit with the highest log
+            posterior (all of them in ``MAPResult.restarts``; θ is left at the best). Each fit
+            gets a fresh optimizer from ``optimizer`` (a factory or ``None``); callbacks see
+            every fit's steps (each counted from 0) and ``on_end`` once, with the best result.
+            See :mod:`torch_mapirl.fitting.restarts`.
+        generator: The ``torch.Generator`` the restarts' starting points are drawn with.
 
     Returns:
         The :class:`MAPResult`.
@@ -121,6 +132,12 @@ def fit_map(
     """
     if not isinstance(posterior, LogPosterior):
         raise ArgumentError(f"posterior must be a LogPosterior; got {type(posterior).__name__}")
+    if check_restarts(restarts, generator, posterior, checkpoint) > 1:
+        if isinstance(optimizer, torch.optim.Optimizer):
+            raise ArgumentError("restarts > 1 need a fresh optimizer per fit: pass a factory (a class or partial)")
+        options = {"max_steps": max_steps, "rtol": rtol, "gtol": gtol, "project": project}
+        options.update(stopping=stopping, timeout_sec=timeout_sec)
+        return _fit_restarts(posterior, optimizer, callback, restarts, generator, options)
     max_steps = check_int(max_steps, "max_steps", minimum=0)
     checkpoint_every = check_int(checkpoint_every, "checkpoint_every")
     criteria = stopping_rules(max_steps=max_steps, rtol=rtol, gtol=gtol, stopping=stopping, timeout_sec=timeout_sec)
@@ -133,6 +150,35 @@ def fit_map(
     if state.status is not None:  # the checkpointed fit had finished
         return fit.reload(state)
     return fit.run(state, criteria, checkpoint, checkpoint_every)
+
+
+def _fit_restarts(posterior: LogPosterior, optimizer, callback, restarts: int, generator, options: dict) -> MAPResult:
+    """``restarts`` fits from the current θ and the prior's draws; the best, with all recorded."""
+    parameters = trainable_parameters(posterior)
+    first = flat_parameters(posterior.reward_model).detach().clone()
+    starts = [first, *starting_points(posterior, first.numel(), restarts - 1, generator)]
+    callbacks = ReadOnlyCallbacks.from_argument(callback, lambda: True)
+    during = None if callbacks is None else [_StepsOnly(c) for c in callbacks.callbacks]
+    results = []
+    for theta in starts:
+        set_theta(parameters, theta)
+        results.append(fit_map(posterior, optimizer, callback=during, **options))
+    best = max(results, key=lambda result: result.log_posterior)
+    set_theta(parameters, best.weight)
+    chosen = dataclasses.replace(best, restarts=results)
+    if callbacks is not None:
+        callbacks.on_end(chosen)
+    return chosen
+
+
+class _StepsOnly:
+    """A callback seen through during one restart: its steps, not its ``on_end``."""
+
+    def __init__(self, callback) -> None:
+        self.callback = callback
+
+    def __call__(self, info: StepInfo):
+        return self.callback(info)
 
 
 class _Fit:

@@ -11,6 +11,7 @@ from __future__ import annotations
 import time
 from dataclasses import dataclass, field
 
+import torch
 from torch import Tensor
 
 from torch_mapirl.baselines import PolicyWalk, mmp, natpm
@@ -39,6 +40,9 @@ HYPERPARAMETERS = {
     # MAP fits: fit_map's default optimizer (L-BFGS, projected gradient once the box binds),
     # up to 1000 steps (uniform-prior fits need ~350 to converge at 24×24, d = 36).
     "map_steps": 1000,
+    # fit_map restarts from prior draws (1: the paper's single fit; issue 11 reruns PlainPM and
+    # MAP-J-G with 4 to see whether their poor local optima go)
+    "map_restarts": 1,
     # MMP: λ = 1/σ² with the true σ = 0.1, no loss augmentation (Table 1's MMP), α_t = α₀/√t.
     "mmp_lambda": 100.0,
     "mmp_steps": 200,
@@ -93,7 +97,11 @@ def _map(problem: Problem, likelihood: str, prior: str, log_dir: str | None, hp:
                 hparams={"likelihood": likelihood, "prior": prior, "beta": beta},
             )
         )
-    result = fit_map(posterior, max_steps=hp["map_steps"], callback=callbacks or None)
+    restarts = hp["map_restarts"]
+    starts = torch.Generator().manual_seed(10_000 + problem.seed) if restarts > 1 else None
+    result = fit_map(
+        posterior, max_steps=hp["map_steps"], callback=callbacks or None, restarts=restarts, generator=starts
+    )
     cache = result.solver
     extra = {} if cache is None else {"cache_hits": cache.hits, "cache_misses": cache.misses}
     return Fit(

@@ -95,6 +95,9 @@ class MAPResult:
         runtime: Seconds spent fitting (across resumes).
         solver: Region-cache counters at the end (``None`` if the likelihood needs no ``Q*``).
         history: Log posterior after every step, starting with the initial point.
+        restarts: With ``fit_map(..., restarts=k)``, the ``k`` fits in the order they ran (the
+            first from the given θ, the others from the prior's draws); this result is the best
+            of them. Empty for a single fit.
     """
 
     weight: Tensor
@@ -106,3 +109,4 @@ class MAPResult:
     runtime: float
     solver: CacheInfo | None
     history: list[float] = field(default_factory=list)
+    restarts: list[MAPResult] = field(default_factory=list)

@@ -1,0 +1,81 @@
+r"""Restarts of :func:`~torch_mapirl.fit_map` from starting points drawn from the prior.
+
+Some likelihoods are not concave in θ (policy matching's ``f_J``, MaxEnt under some
+horizons), and a single L-BFGS run can end in a poor local optimum. ``fit_map(...,
+restarts=k, generator=g)`` fits from the current θ and from ``k − 1`` points drawn from the
+prior with ``g`` (in its box), and keeps the fit with the highest log posterior; every fit is
+recorded in ``MAPResult.restarts``. The draws come from ``g`` alone, so the same generator
+state gives the same starts and the same answer.
+"""
+
+from __future__ import annotations
+
+import torch
+from torch import Tensor
+
+from torch_mapirl.arguments import check_int
+from torch_mapirl.errors import ArgumentError
+from torch_mapirl.posterior import LogPosterior
+
+__all__ = ["check_restarts", "starting_points", "set_theta"]
+
+
+def check_restarts(restarts, generator, posterior: LogPosterior, checkpoint) -> int:
+    """Validate the ``restarts`` and ``generator`` arguments of ``fit_map``.
+
+    Args:
+        restarts: The number of fits, ≥ 1.
+        generator: The ``torch.Generator`` the starts are drawn with (needed for ``restarts > 1``).
+        posterior: The posterior (its prior draws the starts).
+        checkpoint: ``fit_map``'s checkpoint argument.
+
+    Returns:
+        ``restarts`` as an int.
+
+    Raises:
+        ArgumentError: ``restarts`` is not an int ≥ 1; with ``restarts > 1``, no generator, no
+            prior to draw from, or a checkpoint (one file cannot hold several fits).
+    """
+    restarts = check_int(restarts, "restarts")
+    if restarts == 1:
+        return restarts
+    if not isinstance(generator, torch.Generator):
+        raise ArgumentError(
+            f"restarts={restarts} draws starting points: pass generator=torch.Generator().manual_seed(...); "
+            f"got {type(generator).__name__}"
+        )
+    if posterior.prior is None:
+        raise ArgumentError("restarts > 1 draw starting points from the prior, but posterior.prior is None")
+    if checkpoint is not None:
+        raise ArgumentError("restarts > 1 cannot share one checkpoint file; checkpoint each fit_map call yourself")
+    return restarts
+
+
+def starting_points(posterior: LogPosterior, dimension: int, count: int, generator: torch.Generator) -> list[Tensor]:
+    """``count`` flat θ drawn from the prior (truncated to its box).
+
+    Args:
+        posterior: The posterior.
+        dimension: The number of coordinates of θ.
+        count: How many starts.
+        generator: The source of randomness.
+
+    Returns:
+        ``count`` tensors of shape ``(dimension,)``.
+    """
+    return [posterior.prior.sample((dimension,), generator) for _ in range(count)]
+
+
+@torch.no_grad()
+def set_theta(parameters: list[Tensor], theta: Tensor) -> None:
+    """Write a flat θ into the trainable parameters, in order.
+
+    Args:
+        parameters: The trainable parameters.
+        theta: ``(Σ numel,)`` values.
+    """
+    offset = 0
+    for p in parameters:
+        n = p.numel()
+        p.copy_(theta[offset : offset + n].reshape(p.shape).to(p.dtype))
+        offset += n
