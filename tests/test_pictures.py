@@ -58,3 +58,20 @@ def test_fit_and_posterior_loggers_write_the_pictures(tmp_path):
     sampler_log = MCMCLogger(tmp_path / "mcmc", pictures=envs.gridworld_pictures(8), reward_of=mdp.linear_reward)
     sampler_log.on_end(draws)
     assert set(_images(tmp_path / "mcmc")) == {"pictures/posterior_mean", "pictures/posterior_std"}
+
+
+def test_logger_eval_metrics_equal_the_metrics_functions_from_one_warm_solve(tmp_path):
+    mdp, weight, truth, _, demos = gridworld_problem(12, 3)
+    posterior = mi.LogPosterior(
+        mi.LinearReward(mdp), mi.GaussianPrior(0.0, 0.1, -1.0, 1.0), mi.BoltzmannLikelihood(mdp, demos, beta=10.0)
+    )
+    logger = mi.TensorBoardLogger(tmp_path, true_weight=weight, eval_every=1)
+    gaps = []
+
+    def compare(info):
+        learned = posterior.reward_model().detach()
+        gaps.append(abs(logger.last_eval["value_loss"] - mi.metrics.value_loss(mdp, truth, learned)))
+        gaps.append(abs(logger.last_eval["policy_disagreement"] - mi.metrics.policy_disagreement(mdp, truth, learned)))
+
+    mi.fit_map(posterior, callback=[logger, compare])
+    assert len(gaps) > 10 and max(gaps) <= 1e-12

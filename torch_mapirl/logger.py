@@ -18,7 +18,7 @@ from torch_mapirl import metrics
 from torch_mapirl.arguments import check_int
 from torch_mapirl.errors import ArgumentError
 from torch_mapirl.map import MAPResult, StepInfo
-from torch_mapirl.mdp.solvers import policy_iteration
+from torch_mapirl.mdp.solvers import greedy_policy, near_best, policy_evaluation, policy_iteration
 from torch_mapirl.pictures import GridPictures
 
 __all__ = ["TensorBoardLogger", "MCMCLogger", "write_series"]
@@ -69,7 +69,8 @@ class TensorBoardLogger:
         self.true_reward = None if true_reward is None else torch.as_tensor(true_reward).detach()
         self.every, self.eval_every = every, eval_every
         self.hparams = dict(hparams or {})
-        self._true_value: float | None = None
+        self._true_solution: tuple[float, Tensor] | None = None
+        self._learned: tuple[int, Tensor, Tensor] | None = None
         self._last: StepInfo | None = None
         self._written: set[tuple[str, int]] = set()
         self.last_eval: dict[str, float] = {}
@@ -85,13 +86,29 @@ class TensorBoardLogger:
             out["reward_error"] = metrics.reward_error(self.true_weight, weight)
         truth = self._truth(posterior)
         if truth is not None:
-            with torch.no_grad():
-                learned = posterior.reward_model().detach()
-            if self._true_value is None:
-                self._true_value = float(mdp.initial @ policy_iteration(mdp, truth.to(mdp.dtype)).values)
-            out["value_loss"] = metrics.value_loss(mdp, truth, learned, true_value=self._true_value)
-            out["policy_disagreement"] = metrics.policy_disagreement(mdp, truth, learned)
+            # the metrics of metrics.value_loss / policy_disagreement, from one warm-started solve
+            # of the learned reward (shared with the pictures) and one cached solve of the truth
+            truth = truth.to(mdp.dtype)
+            if self._true_solution is None:
+                solved = policy_iteration(mdp, truth)
+                self._true_solution = (float(mdp.initial @ solved.values), near_best(solved.q))
+            true_value, true_sets = self._true_solution
+            q = self._learned_q(info)
+            learned_value = float(mdp.initial @ policy_evaluation(mdp, truth, greedy_policy(q)))
+            out["value_loss"] = true_value - learned_value
+            out["policy_disagreement"] = float((true_sets != near_best(q)).any(-1).to(torch.float64).mean())
         return out
+
+    def _learned_q(self, info: StepInfo) -> Tensor:
+        """Q* of the learned reward at ``info.step``, solved once per step, warm-started from the last."""
+        if self._learned is None or self._learned[0] != info.step:
+            mdp = info.posterior.likelihood.mdp
+            with torch.no_grad():
+                learned = info.posterior.reward_model().detach()
+            start = None if self._learned is None else self._learned[1]
+            solved = policy_iteration(mdp, learned, initial_policy=start)
+            self._learned = (info.step, solved.policy, solved.q)
+        return self._learned[2]
 
     def _truth(self, posterior) -> Tensor | None:
         """The true reward: given, or from ``true_weight`` through the reward model's ``reward_at``."""
@@ -135,11 +152,10 @@ class TensorBoardLogger:
             return
         self._written.add(("pictures", info.step))
         posterior, pictures = info.posterior, self.pictures
-        mdp = posterior.likelihood.mdp
         with torch.no_grad():
             learned = posterior.reward_model().detach()
         state_reward = _state_values(learned)
-        policy = metrics.optimal_policy(mdp, learned).cpu().numpy()
+        policy = greedy_policy(self._learned_q(info)).cpu().numpy()
         self.writer.add_image("pictures/learned_reward", pictures.value_map(state_reward), info.step, dataformats="HWC")
         arrows = pictures.policy_map(policy, state_reward)
         if arrows is not None:
