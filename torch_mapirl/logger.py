@@ -70,7 +70,7 @@ class TensorBoardLogger:
         self.every, self.eval_every = every, eval_every
         self.hparams = dict(hparams or {})
         self._true_solution: tuple[float, Tensor] | None = None
-        self._learned: tuple[int, Tensor, Tensor] | None = None
+        self._solved: tuple[int, Tensor, Tensor, Tensor] | None = None
         self._last: StepInfo | None = None
         self._written: set[tuple[str, int]] = set()
         self.last_eval: dict[str, float] = {}
@@ -93,22 +93,22 @@ class TensorBoardLogger:
                 solved = policy_iteration(mdp, truth)
                 self._true_solution = (float(mdp.initial @ solved.values), near_best(solved.q))
             true_value, true_sets = self._true_solution
-            q = self._learned_q(info)
+            _, q = self._learned(info)
             learned_value = float(mdp.initial @ policy_evaluation(mdp, truth, greedy_policy(q)))
             out["value_loss"] = true_value - learned_value
             out["policy_disagreement"] = float((true_sets != near_best(q)).any(-1).to(torch.float64).mean())
         return out
 
-    def _learned_q(self, info: StepInfo) -> Tensor:
-        """Q* of the learned reward at ``info.step``, solved once per step, warm-started from the last."""
-        if self._learned is None or self._learned[0] != info.step:
+    def _learned(self, info: StepInfo) -> tuple[Tensor, Tensor]:
+        """The learned reward at ``info.step`` and its Q*: once per step, warm-started from the last solve."""
+        if self._solved is None or self._solved[0] != info.step:
             mdp = info.posterior.likelihood.mdp
             with torch.no_grad():
                 learned = info.posterior.reward_model().detach()
-            start = None if self._learned is None else self._learned[1]
+            start = None if self._solved is None else self._solved[1]
             solved = policy_iteration(mdp, learned, initial_policy=start)
-            self._learned = (info.step, solved.policy, solved.q)
-        return self._learned[2]
+            self._solved = (info.step, solved.policy, learned, solved.q)
+        return self._solved[2], self._solved[3]
 
     def _truth(self, posterior) -> Tensor | None:
         """The true reward: given, or from ``true_weight`` through the reward model's ``reward_at``."""
@@ -152,10 +152,9 @@ class TensorBoardLogger:
             return
         self._written.add(("pictures", info.step))
         posterior, pictures = info.posterior, self.pictures
-        with torch.no_grad():
-            learned = posterior.reward_model().detach()
+        learned, q = self._learned(info)
         state_reward = _state_values(learned)
-        policy = greedy_policy(self._learned_q(info)).cpu().numpy()
+        policy = greedy_policy(q).cpu().numpy()
         self.writer.add_image("pictures/learned_reward", pictures.value_map(state_reward), info.step, dataformats="HWC")
         arrows = pictures.policy_map(policy, state_reward)
         if arrows is not None:

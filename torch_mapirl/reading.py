@@ -37,9 +37,7 @@ def read_torch_file(path: str | os.PathLike, kind: str, file_format: str, versio
         FileFormatError: The file is empty, truncated, corrupted, not a torch file, a pickle of
             arbitrary objects, another kind of file, or another version.
     """
-    name = os.fspath(path)
-    if not os.path.exists(name):
-        raise FileNotFoundError(f"{kind} file {name!r} does not exist")
+    name = _existing(path, kind)
     if os.path.isdir(name):
         raise FileFormatError(f"{kind} file {name!r} is a directory")
     if os.path.getsize(name) == 0:
@@ -100,9 +98,7 @@ def read_text_file(path: str | os.PathLike, kind: str) -> str:
         FileNotFoundError: It does not exist.
         FileFormatError: It is not UTF-8 text (e.g. a binary file), naming the first bad byte.
     """
-    name = os.fspath(path)
-    if not os.path.exists(name):
-        raise FileNotFoundError(f"{kind} file {name!r} does not exist")
+    name = _existing(path, kind)
     with open(name, "rb") as handle:
         data = handle.read()
     try:
@@ -136,6 +132,14 @@ def read_json_file(path: str | os.PathLike, kind: str):
             f"{kind} file {os.fspath(path)!r} is not valid JSON ({error.msg} at line {error.lineno}, column "
             f"{error.colno}); delete it to have it computed again"
         ) from error
+
+
+def _existing(path, kind: str) -> str:
+    """``path`` as a string, or ``FileNotFoundError`` naming the kind of file expected."""
+    name = os.fspath(path)
+    if not os.path.exists(name):
+        raise FileNotFoundError(f"{kind} file {name!r} does not exist")
+    return name
 
 
 def _first_line(error: BaseException) -> str:

@@ -58,12 +58,9 @@ def center_reward(reward: CheckedReward, discount: float) -> CenteredReward:
         The :class:`CenteredReward`; ``value_offset = c/(1 − γ)``.
     """
     tensor = reward.tensor
-    dims = tuple(range(len(reward.batch), tensor.dim()))
-    # halves first: (max + min) would overflow near the float range
-    offset = tensor.amax(dim=dims) / 2 + tensor.amin(dim=dims) / 2
-    shape = (*reward.batch, *([1] * len(dims)))
-    centred = CheckedReward(tensor - offset.reshape(shape), reward.state_only, reward.batch)
-    return CenteredReward(centred, offset / (1.0 - discount))
+    offset = _mid_range(tensor, tuple(range(len(reward.batch), tensor.dim())))
+    centred = CheckedReward(tensor - offset, reward.state_only, reward.batch)
+    return CenteredReward(centred, offset.reshape(reward.batch) / (1.0 - discount))
 
 
 def split_offset(mdp: TabularMDP, reward: Tensor) -> tuple[Tensor, Tensor]:
@@ -84,11 +81,15 @@ def split_offset(mdp: TabularMDP, reward: Tensor) -> tuple[Tensor, Tensor]:
     """
     state_action = reward.dim() >= 2 and tuple(reward.shape[-2:]) == (mdp.num_states, mdp.num_actions)
     dims = (-2, -1) if state_action else (-1,)
-    detached = reward.detach()
-    offset = detached.amax(dim=dims, keepdim=True) / 2 + detached.amin(dim=dims, keepdim=True) / 2
+    offset = _mid_range(reward.detach(), dims)
     # a NaN or infinite entry is left for the solver's check to name, not turned into NaNs here
     offset = torch.where(torch.isfinite(offset), offset, torch.zeros_like(offset))
     return reward - offset, offset.reshape(reward.shape[: reward.dim() - len(dims)])
+
+
+def _mid_range(tensor: Tensor, dims: tuple[int, ...]) -> Tensor:
+    """``(max + min)/2`` over ``dims``, kept as size-1 dims (halves first: the sum could overflow)."""
+    return tensor.amax(dim=dims, keepdim=True) / 2 + tensor.amin(dim=dims, keepdim=True) / 2
 
 
 def without_offset(mdp: TabularMDP, reward: Tensor) -> Tensor:

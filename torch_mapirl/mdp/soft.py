@@ -8,6 +8,7 @@ iteration (evaluate the softmax policy, entropy included, with one linear solve;
 from __future__ import annotations
 
 import dataclasses
+import functools
 import warnings
 from dataclasses import dataclass
 
@@ -46,10 +47,15 @@ class _SoftProblem:
         q = q.add_(reward[..., None] if self.reward.state_only else reward)
         return q, self.temperature * torch.logsumexp(q / self.temperature, dim=-1)
 
+    @functools.cached_property
+    def reward_scale(self) -> Tensor:
+        """``(*batch)`` ``‖R‖∞``, computed once: the floor of the residual test in every iteration."""
+        tail = tuple(range(len(self.reward.batch), self.reward.tensor.dim()))
+        return self.reward.tensor.abs().amax(dim=tail)
+
     def scale(self, values: Tensor) -> Tensor:
         """``(*batch)`` ``max(‖V‖∞, ‖R‖∞)``: what the residual is measured against."""
-        tail = tuple(range(len(self.reward.batch), self.reward.tensor.dim()))
-        return torch.maximum(values.abs().amax(-1), self.reward.tensor.abs().amax(dim=tail))
+        return torch.maximum(values.abs().amax(-1), self.reward_scale)
 
     def result(self, q: Tensor, values: Tensor, iterations: int, converged: bool) -> SoftSolveResult:
         """Package ``(Q, V)`` with the soft-optimal log-policy."""
