@@ -23,6 +23,7 @@ nav:
   - Guide: guide.md
   - Mathematics: math.md
   - Examples: examples.md
+  - Studies on a cluster: cluster.md
   - Results: results.md
   - Benchmarks: benchmarks.md
   - API reference:

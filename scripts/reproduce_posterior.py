@@ -21,7 +21,7 @@ import torch
 from torch_mapirl.atomic import atomic_write_text
 from torch_mapirl.experiments.posterior import chain_study, valuewalk_study
 from torch_mapirl.experiments.posterior_table import figure_gridworld, posterior_tasks, write_posterior_table
-from torch_mapirl.experiments.study import run_tasks
+from torch_mapirl.experiments.study_cli import add_study_arguments, describe_backend, run_study
 
 
 def _write_json(path: str, payload: dict) -> None:
@@ -43,7 +43,7 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=_Formatter)
     parser.add_argument("study", choices=("chain", "valuewalk", "table2", "figure"), help="which study to run")
     parser.add_argument("--out", default="results/posterior", help="result folder")
-    parser.add_argument("--processes", type=int, default=1, help="worker processes for table2")
+    add_study_arguments(parser, 1, "worker processes for table2")
     parser.add_argument("--columns", nargs="*", default=None, help="table2 columns as N:M (all six when omitted)")
     parser.add_argument("--priors", nargs="*", default=["gaussian", "uniform"], help="table2 priors")
     parser.add_argument("--seeds", nargs="*", type=int, default=list(range(10)), help="table2 training sets")
@@ -71,7 +71,8 @@ def main() -> None:
             if value is not None
         }
         tasks = posterior_tasks(args.out, columns=columns, priors=args.priors, seeds=args.seeds, settings=settings)
-        run_tasks(tasks, processes=args.processes)
+        print(f"BIRL posterior: {len(tasks)} chains on {describe_backend(args)}", flush=True)
+        run_study(tasks, args)
         print(write_posterior_table(args.out))
     else:
         print(figure_gridworld(args.out))

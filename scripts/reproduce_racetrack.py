@@ -22,7 +22,8 @@ import torch
 from torch_mapirl.envs.racetrack import load_track, render_track, sample_episodes
 from torch_mapirl.experiments.problems import make_problem
 from torch_mapirl.experiments.racetrack import RACETRACK_HYPERPARAMETERS, racetrack_tasks, write_racetrack
-from torch_mapirl.experiments.study import read_results, run_tasks
+from torch_mapirl.experiments.study import read_results
+from torch_mapirl.experiments.study_cli import add_study_arguments, describe_backend, run_study
 from torch_mapirl.metrics import optimal_policy
 
 QUICK = {"seeds": 2, "overrides": {"birl_samples": 100, "map_steps": 60}}
@@ -37,9 +38,7 @@ def parse(argv=None) -> argparse.Namespace:
     p.add_argument(
         "--experts", nargs="+", choices=["slow", "fast"], default=["slow", "fast"], help="Table 3's two expert drivers"
     )
-    p.add_argument(
-        "--processes", type=int, default=max(1, min(2, os.cpu_count() or 1)), help="worker processes for the fits"
-    )
+    add_study_arguments(p, max(1, min(2, os.cpu_count() or 1)), "worker processes for the fits")
     p.add_argument(
         "--out", default=None, help="results folder (default results/, results/racetrack-quick/ with --quick)"
     )
@@ -97,12 +96,12 @@ def main(argv=None):
     )
     print(
         f"racetrack: {len(tasks)} fits ({sum(os.path.exists(t.path) for t in tasks)} already done), "
-        f"{args.processes} processes; { ({**RACETRACK_HYPERPARAMETERS, **(overrides or {})}) }",
+        f"on {describe_backend(args)}; { ({**RACETRACK_HYPERPARAMETERS, **(overrides or {})}) }",
         flush=True,
     )
     start = time.perf_counter()
     try:
-        run_tasks(tasks, processes=args.processes)
+        run_study(tasks, args)
     finally:
         rows, tests = write_racetrack(tasks, out)
     print(f"finished in {time.perf_counter() - start:.0f} s; wrote {os.path.join(out, 'racetrack.csv')} and .md")

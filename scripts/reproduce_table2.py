@@ -8,6 +8,7 @@ are rebuilt from the finished fits, ours beside the paper's.
     python scripts/reproduce_table2.py --processes 2         # the whole table
     python scripts/reproduce_table2.py --quick               # 24×24/d=36, 2 sets, short chains
     python scripts/reproduce_table2.py --methods MAP-B-G BIRL-G --columns 24x24-d36
+    python scripts/reproduce_table2.py --backend ray --address auto  # on a running Ray cluster
 """
 
 from __future__ import annotations
@@ -17,7 +18,7 @@ import os
 import time
 
 from torch_mapirl.experiments.paper import TABLE2_COLUMNS
-from torch_mapirl.experiments.study import run_tasks
+from torch_mapirl.experiments.study_cli import add_study_arguments, describe_backend, run_study
 from torch_mapirl.experiments.table2 import HYPERPARAMETERS, METHODS
 from torch_mapirl.experiments.table2_study import table2_tasks, write_table2
 
@@ -46,16 +47,13 @@ def parse(argv=None) -> argparse.Namespace:
         "--columns", nargs="+", choices=list(COLUMN_NAMES), default=list(COLUMN_NAMES), help="grid×features columns"
     )
     p.add_argument("--seeds", type=int, default=10, help="training sets per cell (seeds 0..n-1)")
-    p.add_argument(
-        "--processes", type=int, default=max(1, min(2, os.cpu_count() or 1)), help="worker processes for the fits"
-    )
+    add_study_arguments(p, max(1, min(2, os.cpu_count() or 1)), "worker processes for the fits")
     p.add_argument("--out", default=None, help="results folder (default results/, results/table2-quick/ with --quick)")
     p.add_argument("--runs", default="runs", help="TensorBoard runs root")
     p.add_argument("--quick", action="store_true", help=f"small subset for tests: {_describe(QUICK)}")
     p.add_argument(
         "--restarts", type=int, default=1, help="fit_map restarts from prior draws for the MAP methods (best kept)"
     )
-    p.add_argument("--no-progress", action="store_true", help="no progress bar even on a terminal")
     return p.parse_args(argv)
 
 
@@ -81,7 +79,7 @@ def main(argv=None) -> list[dict]:
     )
     done_before = sum(os.path.exists(t.path) for t in tasks)
     print(
-        f"Table 2: {len(tasks)} fits ({done_before} already done), {args.processes} processes; "
+        f"Table 2: {len(tasks)} fits ({done_before} already done) on {describe_backend(args)}; "
         f"hyperparameters {HYPERPARAMETERS if overrides is None else {**HYPERPARAMETERS, **overrides}}",
         flush=True,
     )
@@ -95,7 +93,7 @@ def main(argv=None) -> list[dict]:
             last_write[0] = time.perf_counter()
 
     try:
-        run_tasks(tasks, processes=args.processes, progress=False if args.no_progress else None, on_done=refresh)
+        run_study(tasks, args, on_done=refresh)
     finally:
         rows = write_table2(tasks, out)
     print(f"finished in {time.perf_counter() - start:.0f} s; wrote {os.path.join(out, 'table2.csv')} and table2.md")

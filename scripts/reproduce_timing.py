@@ -22,7 +22,8 @@ import time
 import torch
 
 from torch_mapirl.atomic import atomic_write_text
-from torch_mapirl.experiments.study import Task, read_results, run_tasks
+from torch_mapirl.experiments.study import Task, read_results
+from torch_mapirl.experiments.study_cli import add_study_arguments, describe_backend, run_study
 
 WORKER = "torch_mapirl.experiments.timing:trace_task"
 COLUMNS = ((24, 4), (24, 2))
@@ -38,7 +39,7 @@ def parse(argv=None) -> argparse.Namespace:
     p.add_argument("--beta", type=float, default=100.0, help="Boltzmann β (Table 2's)")
     p.add_argument("--samples", type=int, default=10_000, help="PolicyWalk chain length (Table 2's)")
     p.add_argument("--out", default="results", help="results folder")
-    p.add_argument("--processes", type=int, default=1, help="worker processes (1 keeps the timings free of contention)")
+    add_study_arguments(p, 1, "worker processes (1 keeps the timings free of contention)")
     p.add_argument("--no-plot", action="store_true", help="skip Figure 2's PNG (no matplotlib needed)")
     return p.parse_args(argv)
 
@@ -177,9 +178,10 @@ def main(argv=None) -> dict:
     # single-threaded timings, as the benchmarks (worker processes get this from the study runner)
     torch.set_num_threads(1)
     study = tasks(args)
-    print(f"Figure 2: {len(study)} fits ({sum(os.path.exists(t.path) for t in study)} already done)", flush=True)
+    done = sum(os.path.exists(t.path) for t in study)
+    print(f"Figure 2: {len(study)} fits ({done} already done) on {describe_backend(args)}", flush=True)
     start = time.perf_counter()
-    run_tasks(study, processes=args.processes)
+    run_study(study, args)
     print(f"fits finished in {time.perf_counter() - start:.0f} s", flush=True)
     records = list(read_results([t.path for t in study]).values())
     summary = summarize(records)

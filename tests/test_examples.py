@@ -44,6 +44,19 @@ def test_posterior_sampling_runs_and_reports_diagnostics():
     assert summary["chains"] == 2 and summary["draws"] == 20 and summary["ess_min"] > 0
 
 
+def test_ray_sweep_runs_a_small_grid_and_resumes_without_refitting(tmp_path, monkeypatch):
+    # the example puts its folder on the import path of the workers; undo that after the test
+    monkeypatch.setattr("sys.path", list(__import__("sys").path))
+    monkeypatch.setenv("PYTHONPATH", "")
+    argv = ["--betas", "10", "--priors", "gaussian", "uniform", "--seeds", "1", "--out", str(tmp_path)]
+    rows = _main("ray_sweep")([*argv, "--processes", "1", "--no-progress"])
+    assert [(r["beta"], r["prior"], r["seed"]) for r in rows] == [(10.0, "gaussian", 0), (10.0, "uniform", 0)]
+    assert all(r["value_loss"] < 1.0 for r in rows)
+    first = (tmp_path / "beta=10.0" / "prior=gaussian" / "seed=0.json").stat().st_mtime_ns
+    assert _main("ray_sweep")([*argv, "--processes", "1", "--no-progress"]) == rows
+    assert (tmp_path / "beta=10.0" / "prior=gaussian" / "seed=0.json").stat().st_mtime_ns == first
+
+
 def test_every_example_is_tested():
-    tested = {"toy_text_irl", "neural_reward_loop", "choose_beta", "posterior_sampling"}
+    tested = {"toy_text_irl", "neural_reward_loop", "choose_beta", "posterior_sampling", "ray_sweep"}
     assert {path.stem for path in EXAMPLES.glob("*.py")} == tested

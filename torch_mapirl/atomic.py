@@ -20,7 +20,14 @@ from collections.abc import Callable
 
 import torch
 
-__all__ = ["atomic_write", "atomic_torch_save", "atomic_write_text", "atomic_write_csv", "remove_stale_partials"]
+__all__ = [
+    "atomic_write",
+    "atomic_create_text",
+    "atomic_torch_save",
+    "atomic_write_text",
+    "atomic_write_csv",
+    "remove_stale_partials",
+]
 
 _PARTIAL = ".partial"
 
@@ -61,6 +68,13 @@ def _alive(pid: int) -> bool:
     return True
 
 
+def _plain_permissions(path: str) -> None:
+    # mkstemp creates 0600; give the file the permissions a plain open() would have
+    umask = os.umask(0)
+    os.umask(umask)
+    os.chmod(path, 0o666 & ~umask)
+
+
 def atomic_write(path: str | os.PathLike, write: Callable, mode: str = "wb") -> None:
     """Call ``write(stream)`` on a temporary file next to ``path`` and rename it into place."""
     directory = os.path.dirname(os.path.abspath(path))
@@ -74,15 +88,39 @@ def atomic_write(path: str | os.PathLike, write: Callable, mode: str = "wb") -> 
     try:
         with os.fdopen(handle, mode) as stream:
             write(stream)
-        # mkstemp creates 0600; give the file the permissions a plain open() would have
-        umask = os.umask(0)
-        os.umask(umask)
-        os.chmod(temporary, 0o666 & ~umask)
+        _plain_permissions(temporary)
         os.replace(temporary, path)
     except BaseException:
         if os.path.exists(temporary):
             os.unlink(temporary)
         raise
+
+
+def atomic_create_text(path: str | os.PathLike, text: str) -> bool:
+    """Write text atomically unless ``path`` exists; of two racing writers exactly one wins.
+
+    The complete temporary file is hard-linked to ``path``, which fails when ``path`` exists, so
+    the winner's file appears whole and the loser's text is dropped.
+
+    Returns:
+        Whether this call created ``path``.
+    """
+    directory = os.path.dirname(os.path.abspath(path))
+    os.makedirs(directory, exist_ok=True)
+    handle, temporary = tempfile.mkstemp(
+        dir=directory, prefix=f".{os.path.basename(path)}.{os.getpid()}.", suffix=_PARTIAL
+    )
+    try:
+        with os.fdopen(handle, "w") as stream:
+            stream.write(text)
+        _plain_permissions(temporary)
+        try:
+            os.link(temporary, path)
+        except FileExistsError:
+            return False
+        return True
+    finally:
+        os.unlink(temporary)
 
 
 def atomic_torch_save(payload, path: str | os.PathLike) -> None:

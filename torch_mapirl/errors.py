@@ -21,6 +21,7 @@ __all__ = [
     "NonFiniteError",
     "NotPositiveDefiniteError",
     "FileFormatError",
+    "TaskFailedError",
     "ConvergenceWarning",
     "NoMaximumWarning",
 ]
@@ -63,6 +64,10 @@ class FileFormatError(MapIRLError, ValueError):
 
     The message names the file, the kind of file expected and what is wrong with it.
     """
+
+
+class TaskFailedError(MapIRLError, RuntimeError):
+    """A study task's worker died on every attempt; the message names the task's result file."""
 
 
 class NoMaximumWarning(UserWarning):

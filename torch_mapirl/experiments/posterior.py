@@ -160,7 +160,7 @@ def valuewalk_study(
 
 
 def fit_nuts_cell(
-    prior: str, size: int, block: int, seed: int, settings: dict | None = None, draws_path: str | None = None
+    prior: str, size: int, block: int, seed: int, settings: dict | None = None, draws_dir: str | None = None
 ) -> dict:
     """One Table 2 training set: BIRL's posterior by NUTS, its mean scored like every method.
 
@@ -170,7 +170,7 @@ def fit_nuts_cell(
         block: Feature block side M.
         seed: Training set.
         settings: Overrides of :data:`NUTS_SETTINGS`.
-        draws_path: Where to save the :class:`PosteriorSamples` (optional).
+        draws_dir: Folder for the :class:`PosteriorSamples`, saved as ``seed<k>.pt`` (optional).
 
     Returns:
         The record of :func:`~torch_mapirl.experiments.table2_study.fit_cell` plus ``ess_min``,
@@ -185,8 +185,8 @@ def fit_nuts_cell(
     samples = sample_posterior(
         posterior, settings["num_samples"], generator=torch.Generator().manual_seed(seed), **_sampler_options(settings)
     )
-    if draws_path is not None:
-        samples.save(draws_path)
+    if draws_dir is not None:
+        samples.save(os.path.join(draws_dir, f"seed{seed}.pt"))
     summary = samples.summary()
     record = {
         "method": f"BIRL-{prior[0].upper()} (NUTS)",

@@ -45,12 +45,13 @@ def posterior_tasks(
                     "size": size,
                     "block": block,
                     "seed": seed,
-                    "draws_path": _fit_path(out_dir, prior, size, features, seed, "pt"),
                     "settings": settings or None,
                 }
                 cost = features * size * size
                 path = _fit_path(out_dir, prior, size, features, seed)
-                tasks.append(Task(path, "torch_mapirl.experiments.posterior:fit_nuts_cell", arguments, cost))
+                # the draws travel back with the result: ``seed<k>.pt`` beside ``seed<k>.json``
+                files = {"files_argument": "draws_dir", "files_to": os.path.dirname(path)}
+                tasks.append(Task(path, "torch_mapirl.experiments.posterior:fit_nuts_cell", arguments, cost, **files))
     return tasks
 
 

@@ -1,29 +1,42 @@
-"""Resumable, parallel studies: many independent fits, one atomic JSON file each.
+"""Resumable studies: many independent fits, one JSON result file each, on one machine or a cluster.
 
 A study is a list of :class:`Task` s. Each task names a worker function (``"module:function"``,
-importable in a fresh process) and its keyword arguments, and owns one result file. A task
-whose file exists is finished and is never run again, so a killed study picks up where it
-stopped and loses nothing that had finished: workers write their file atomically (temp file +
-rename) the moment their fit ends, whatever happens to the parent or the other workers.
+importable where it runs) and its keyword arguments, and owns one result file. A task whose
+file exists is finished and never runs again, so a killed study picks up where it stopped.
+
+:func:`run_tasks` runs the rest on one of two backends, with the same result files:
+
+* ``"processes"`` (default, embedded): spawned worker processes on this machine;
+  ``processes=1`` runs the tasks in this process.
+* ``"ray"``: Ray core tasks, on a private local Ray or a cluster (``address``).
+
+Workers only compute; the driver writes every result and file (see
+:mod:`~torch_mapirl.experiments.task_execution`), atomically, first writer wins, so a study needs
+no shared filesystem and a finished file is never rewritten. A task whose worker fails or dies
+is retried up to ``max_retries`` times. Ctrl-C cancels the tasks in flight and says how to
+resume.
 """
 
 from __future__ import annotations
 
-import importlib
-import json
+import logging
 import os
 import sys
+from collections import Counter, deque
 from collections.abc import Callable
-from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from dataclasses import dataclass, field
-from multiprocessing import get_context
 
 from torch_mapirl.arguments import check_int
-from torch_mapirl.atomic import atomic_write_text
-from torch_mapirl.errors import ArgumentError
+from torch_mapirl.errors import ArgumentError, TaskFailedError
+from torch_mapirl.experiments.backends import BACKENDS, WorkerDied
+from torch_mapirl.experiments.progress import StudyProgress
+from torch_mapirl.experiments.task_execution import land_outcome
 from torch_mapirl.reading import read_json_file
 
-__all__ = ["Task", "run_tasks", "read_results"]
+__all__ = ["Task", "run_tasks", "read_results", "BACKENDS"]
+
+_log = logging.getLogger(__name__)
+_POLL_SECONDS = 1.0
 
 
 @dataclass
@@ -35,114 +48,160 @@ class Task:
         worker: ``"module:function"``; called as ``function(**arguments)`` and returning a
             JSON-serializable dict.
         arguments: Keyword arguments (JSON-serializable, so the task can cross processes).
-        cost: A rough relative cost; the longest tasks start first.
+        cost: A rough relative cost; the longest tasks start first, and the ETA weighs by it.
+        files_argument: The worker's argument that receives a scratch folder for the files the
+            task writes (``None``: it writes none). The files travel back with the result.
+        files_to: The folder on the driver where those files land, at the same relative paths.
     """
 
     path: str
     worker: str
     arguments: dict = field(default_factory=dict)
     cost: float = 1.0
+    files_argument: str | None = None
+    files_to: str | None = None
 
 
-def _execute(path: str, worker: str, arguments: dict) -> str:
-    module, _, name = worker.partition(":")
-    result = getattr(importlib.import_module(module), name)(**arguments)
-    os.makedirs(os.path.dirname(path) or ".", exist_ok=True)
-    atomic_write_text(path, json.dumps(result, indent=1, sort_keys=True) + "\n")
-    return path
-
-
-def _init_worker() -> None:
-    import torch
-
-    # one BLAS/OpenMP thread per process: the parallelism is across fits
-    torch.set_num_threads(1)
-
-
-def _progress_bar(total: int, enabled: bool | None):
-    if enabled is None:
-        enabled = sys.stderr.isatty()
-    if not enabled:
-        return None
-    try:
-        from tqdm import tqdm
-    except ImportError:  # tqdm is an optional extra
-        return None
-    return tqdm(total=total, unit="fit")
-
-
-def _check_unique_paths(tasks: list[Task]) -> None:
-    """Raise :class:`ArgumentError` naming the first result file that two tasks share."""
+def _check_tasks(tasks: list[Task]) -> None:
     paths = [task.path for task in tasks]
     if len(set(paths)) != len(paths):
         duplicate = next(p for p in paths if paths.count(p) > 1)
         raise ArgumentError(f"two tasks write the same result file {duplicate!r}")
+    for task in tasks:
+        if (task.files_argument is None) != (task.files_to is None):
+            raise ArgumentError(f"task {task.path!r}: files_argument and files_to go together (one is None)")
 
 
-def _run_in_pool(todo: list[Task], processes: int, finished: Callable[[str], None]) -> None:
-    """Run ``todo`` in a spawn pool, calling ``finished`` with each path written.
+def _open_backend(backend: str, processes: int, address: str | None, num_cpus: int):
+    if backend == "ray":
+        from torch_mapirl.experiments.backends.ray_cluster import RayBackend
 
-    On the first failure the queued tasks are cancelled, the running ones finish (their
-    results are kept), and then the failure is raised.
-    """
-    with ProcessPoolExecutor(processes, mp_context=get_context("spawn"), initializer=_init_worker) as pool:
-        pending = {pool.submit(_execute, t.path, t.worker, t.arguments) for t in todo}
-        error = None
-        while pending:
-            done, pending = wait(pending, return_when=FIRST_COMPLETED)
-            for future in done:
-                if future.exception() is not None:
-                    if error is None:
-                        error = future.exception()
-                        for other in pending:  # stop queued tasks; running ones finish
-                            other.cancel()
-                else:
-                    finished(future.result())
-            pending = {f for f in pending if not f.cancelled()}
-        if error is not None:
-            raise error
+        return RayBackend(address, num_cpus, local_cpus=processes)
+    if address is not None:
+        raise ArgumentError(f"address={address!r} needs backend='ray' (the processes backend runs on this machine)")
+    if processes == 1:
+        from torch_mapirl.experiments.backends.inline import InlineBackend
+
+        return InlineBackend()
+    from torch_mapirl.experiments.backends.processes import ProcessBackend
+
+    return ProcessBackend(processes)
 
 
-def run_tasks(tasks: list[Task], *, processes: int = 1, progress: bool | None = None, on_done=None) -> list[str]:
-    """Run the unfinished tasks, longest first, in ``processes`` worker processes.
+def _final_error(task: Task, error: BaseException, attempts: int) -> BaseException:
+    if isinstance(error, WorkerDied):
+        failure = TaskFailedError(f"task {task.path!r} failed on all {attempts} attempts; the last: {error}")
+        failure.__cause__ = error
+        return failure
+    if hasattr(error, "add_note"):  # Python 3.11+
+        error.add_note(f"study task {task.path!r} failed on all {attempts} attempts")
+    return error
+
+
+def run_tasks(
+    tasks: list[Task],
+    *,
+    backend: str = "processes",
+    processes: int = 1,
+    address: str | None = None,
+    num_cpus: int = 1,
+    max_retries: int = 2,
+    progress: bool | None = None,
+    on_done: Callable[[str], None] | None = None,
+) -> list[str]:
+    """Run the unfinished tasks, longest first, and write each result as it arrives.
 
     Args:
         tasks: The study.
-        processes: Worker processes; 1 runs in this process (no pool).
-        progress: tqdm bar; default only on a terminal.
-        on_done (Callable[[str], None] | None): Called with each result path as it is written.
+        backend: ``"processes"`` (this machine) or ``"ray"``.
+        processes: Worker processes of the processes backend (1: run here, no pool); CPUs of
+            the private local Ray when ``backend="ray"`` and ``address`` is ``None``.
+        address: Ray address: ``None`` starts a private local Ray, ``"auto"`` joins the
+            cluster ``ray start`` runs on this machine, ``"ray://host:port"`` a remote one.
+        num_cpus: CPUs (and torch threads) per Ray task.
+        max_retries: Further attempts of a task whose worker raised or died.
+        progress: tqdm bar with an ETA; default only on a terminal.
+        on_done: Called with each result path as it is written.
 
     Returns:
         The result paths written by this call (finished tasks are skipped).
 
     Raises:
-        ArgumentError: ``processes < 1`` or two tasks share a result file.
-        Exception: The first failing task's error (after the running tasks finish; their
-            results are kept).
+        ArgumentError: A bad backend, count or address, or two tasks share a result file.
+        TaskFailedError: A task's worker died on every attempt.
+        Exception: A task's own error on its last attempt. Either is raised after the tasks in
+            flight finish (their results are kept); queued tasks do not start.
+        KeyboardInterrupt: Ctrl-C; the tasks in flight are cancelled first.
     """
+    if backend not in BACKENDS:
+        raise ArgumentError(f"backend must be one of {BACKENDS}, got {backend!r}")
     check_int(processes, "processes")
-    _check_unique_paths(tasks)
-    todo = sorted((t for t in tasks if not os.path.exists(t.path)), key=lambda t: -t.cost)
-    bar = _progress_bar(len(todo), progress)
-    written: list[str] = []
+    check_int(num_cpus, "num_cpus")
+    check_int(max_retries, "max_retries", minimum=0)
+    _check_tasks(tasks)
+    todo = deque(sorted((t for t in tasks if not os.path.exists(t.path)), key=lambda t: -t.cost))
+    if not todo:
+        return []
+    driver = _Driver(_open_backend(backend, processes, address, num_cpus), todo, max_retries, progress, on_done)
+    return driver.run()
 
-    def finished(path: str) -> None:
-        written.append(path)
-        if bar is not None:
-            bar.update(1)
-        if on_done is not None:
-            on_done(path)
 
-    try:
-        if processes == 1:
-            for task in todo:
-                finished(_execute(task.path, task.worker, task.arguments))
-            return written
-        _run_in_pool(todo, processes, finished)
-        return written
-    finally:
-        if bar is not None:
-            bar.close()
+class _Driver:
+    """The loop of :func:`run_tasks`: keep the backend full, retry failures, land results."""
+
+    def __init__(self, runner, todo: deque, max_retries: int, progress: bool | None, on_done) -> None:
+        self.runner, self.todo, self.max_retries, self.on_done = runner, todo, max_retries, on_done
+        self.bar = StudyProgress([t.cost for t in todo], progress)
+        self.in_flight: dict = {}
+        self.attempts: Counter = Counter()
+        self.written: list[str] = []
+        self.error: BaseException | None = None
+
+    def run(self) -> list[str]:
+        try:
+            while self.in_flight or (self.todo and self.error is None):
+                while self.todo and self.error is None and len(self.in_flight) < self.runner.in_flight_limit:
+                    task = self.todo.popleft()
+                    self.in_flight[self.runner.submit(task)] = task
+                for handle, outcome in self.runner.wait(list(self.in_flight), timeout=_POLL_SECONDS):
+                    self._receive(self.in_flight.pop(handle), outcome)
+        except KeyboardInterrupt:
+            self.runner.cancel(list(self.in_flight))
+            print(
+                f"\ninterrupted: {len(self.written)} results written by this run are kept; the "
+                f"{len(self.in_flight)} tasks in flight were cancelled. Run the same command again to resume: "
+                "finished tasks are skipped.",
+                file=sys.stderr,
+            )
+            raise
+        finally:
+            self.bar.close()
+            self.runner.close()
+        if self.error is not None:
+            raise self.error
+        return self.written
+
+    def _receive(self, task: Task, outcome) -> None:
+        if isinstance(outcome, BaseException):
+            self.attempts[task.path] += 1
+            if self.error is None and self.attempts[task.path] <= self.max_retries:
+                name = type(outcome).__name__
+                _log.warning(
+                    "task %s failed on attempt %d (%s: %s); retrying",
+                    task.path,
+                    self.attempts[task.path],
+                    name,
+                    outcome,
+                )
+                self.todo.appendleft(task)
+            elif self.error is None:  # the tasks in flight finish, queued ones do not start
+                self.error = _final_error(task, outcome, self.attempts[task.path])
+            return
+        if land_outcome(task.path, outcome, task.files_to):
+            self.written.append(task.path)
+            if self.on_done is not None:
+                self.on_done(task.path)
+        self.bar.task_done(task.cost, outcome.seconds, self.runner.parallel)
 
 
 def read_results(paths: list[str]) -> dict[str, dict]:

@@ -99,7 +99,10 @@ def table2_tasks(
                     "overrides": overrides,
                 }
                 cost = method_seconds_hint(method, features, size * size)
-                tasks.append(Task(path, "torch_mapirl.experiments.table2_study:fit_cell", arguments, cost))
+                # the TensorBoard run is written in the worker's scratch folder and lands under
+                # runs_root on the driver, so no storage has to be shared with the workers
+                files = {"files_argument": "runs_root", "files_to": runs_root} if runs_root is not None else {}
+                tasks.append(Task(path, "torch_mapirl.experiments.table2_study:fit_cell", arguments, cost, **files))
     return tasks
 
 

@@ -1,0 +1,78 @@
+"""The embedded backend: a pool of spawned worker processes on this machine (no server).
+
+Built on Pebble's process pool rather than :class:`concurrent.futures.ProcessPoolExecutor`,
+because a worker that dies there breaks the whole pool and fails every running task, while
+Pebble fails only the dead worker's task and starts a replacement: exactly what a retry needs.
+
+Every worker watches its parent: when the driver is gone (``kill -9`` skips every clean-up),
+the worker exits within half a second instead of computing fits nobody will collect.
+"""
+
+from __future__ import annotations
+
+import os
+import threading
+import time
+from concurrent.futures import FIRST_COMPLETED, wait
+from multiprocessing import get_context
+
+from torch_mapirl.experiments.backends import WorkerDied
+from torch_mapirl.experiments.task_execution import execute_task
+
+__all__ = ["ProcessBackend"]
+
+_PARENT_POLL_SECONDS = 0.5
+
+
+def _exit_with_parent(parent: int) -> None:
+    while os.getppid() == parent:
+        time.sleep(_PARENT_POLL_SECONDS)
+    os._exit(1)  # the driver is gone: nobody will collect this result
+
+
+def _init_worker(parent: int) -> None:
+    import torch
+
+    # one BLAS/OpenMP thread per process: the parallelism is across fits
+    torch.set_num_threads(1)
+    threading.Thread(target=_exit_with_parent, args=(parent,), daemon=True, name="parent-watch").start()
+
+
+class ProcessBackend:
+    """A Pebble pool of ``processes`` spawned workers, one thread each."""
+
+    def __init__(self, processes: int) -> None:
+        import pebble
+
+        # exactly as many as run: none waits in Pebble's queue, so all in flight are running
+        self.in_flight_limit = processes
+        self.parallel = processes
+        self._expired = pebble.ProcessExpired
+        self._pool = pebble.ProcessPool(
+            max_workers=processes, initializer=_init_worker, initargs=(os.getpid(),), context=get_context("spawn")
+        )
+
+    def submit(self, task):
+        """Schedule ``task`` on the pool; returns its future."""
+        return self._pool.schedule(execute_task, args=(task.worker, task.arguments, task.files_argument))
+
+    def wait(self, handles: list, timeout: float) -> list[tuple]:
+        """The futures among ``handles`` that finish within ``timeout`` seconds, with outcomes."""
+        done, _ = wait(handles, timeout=timeout, return_when=FIRST_COMPLETED)
+        out = []
+        for future in done:
+            error = future.exception()
+            if isinstance(error, self._expired):
+                error = WorkerDied(f"worker process {error.pid} died with exit code {error.exitcode}")
+            out.append((future, error if error is not None else future.result()))
+        return out
+
+    def cancel(self, handles: list) -> None:
+        """Cancel ``handles``; Pebble stops a running task by ending its worker."""
+        for future in handles:
+            future.cancel()
+
+    def close(self) -> None:
+        """Stop the workers and wait for them."""
+        self._pool.stop()
+        self._pool.join()
