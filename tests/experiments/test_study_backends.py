@@ -11,6 +11,7 @@ import os
 
 import pytest
 
+from tests.experiments._faults import check_retried, retry_tasks
 from torch_mapirl.errors import ArgumentError
 from torch_mapirl.experiments.progress import eta_seconds
 from torch_mapirl.experiments.study import Task, run_tasks
@@ -60,7 +61,7 @@ def test_both_backends_write_byte_identical_tables_and_ship_the_tensorboard_runs
         assert not list((tmp_path / backend).rglob(".*.files"))  # no manifest left once finished
 
 
-def test_a_user_sweep_runs_on_a_two_node_cluster_with_its_files_landing_on_the_driver(tmp_path):
+def test_a_user_sweep_and_retried_faults_run_on_a_two_node_cluster_with_files_landing_on_the_driver(tmp_path, caplog):
     from ray.cluster_utils import Cluster
 
     cluster = Cluster(initialize_head=True, head_node_args={"num_cpus": 1, "include_dashboard": False})
@@ -72,7 +73,7 @@ def test_a_user_sweep_runs_on_a_two_node_cluster_with_its_files_landing_on_the_d
         tasks = grid_tasks(str(tmp_path / "sweep"), "tests.experiments._workers:writes_files", grid)
         for task in tasks:  # ship each task's files to the driver's folder
             task.files_argument, task.files_to = "out", str(tmp_path / "files")
-        run_tasks(tasks, backend="ray")
+        written = run_tasks(tasks + retry_tasks(tmp_path), backend="ray", max_retries=1)
         assert ray.is_initialized()  # the caller's Ray is left running
     finally:
         ray.shutdown()
@@ -82,6 +83,7 @@ def test_a_user_sweep_runs_on_a_two_node_cluster_with_its_files_landing_on_the_d
     assert len({row["node"] for row in rows}) == 2  # both nodes ran tasks
     assert (tmp_path / "files" / "run3" / "note.txt").read_text() == "task 3\n"
     assert os.path.basename(tasks[0].path) == "value=1.json"
+    check_retried(tmp_path, written, caplog.records)  # a raised and a killed first attempt
 
 
 def test_the_first_writer_wins_and_a_finished_result_is_never_rewritten(tmp_path):

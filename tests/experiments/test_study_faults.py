@@ -8,7 +8,7 @@ whatever of it is left after the test is killed with its process group.
 from __future__ import annotations
 
 import hashlib
-import json
+import importlib.util
 import os
 import signal
 import subprocess
@@ -17,35 +17,19 @@ import time
 
 import pytest
 
+from tests.experiments._faults import check_retried, retry_tasks
 from tests.experiments._study_driver import tasks as driver_tasks
 from torch_mapirl.errors import TaskFailedError
 from torch_mapirl.experiments.study import Task, run_tasks
 
-ray = pytest.importorskip("ray")
+HAVE_RAY = importlib.util.find_spec("ray") is not None
 ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
-BACKENDS = [("processes", 2), ("ray", 2)]
 
 
-def _retry_tasks(folder) -> list[Task]:
-    return [
-        Task(str(folder / "flaky.json"), "tests.experiments._workers:flaky", {"value": 3, "marker": str(folder / "f")}),
-        Task(
-            str(folder / "dies.json"), "tests.experiments._workers:dies_once", {"value": 4, "marker": str(folder / "d")}
-        ),
-        Task(str(folder / "plain.json"), "tests.experiments._workers:square", {"value": 5}),
-    ]
-
-
-@pytest.mark.parametrize("backend,processes", BACKENDS)
-def test_a_raising_and_a_killed_first_attempt_are_retried_and_the_study_completes(tmp_path, backend, processes, caplog):
-    written = run_tasks(_retry_tasks(tmp_path), backend=backend, processes=processes, max_retries=1)
-    assert sorted(os.path.basename(p) for p in written) == ["dies.json", "flaky.json", "plain.json"]
-    assert json.loads((tmp_path / "flaky.json").read_text())["square"] == 9
-    assert json.loads((tmp_path / "dies.json").read_text())["square"] == 16
-    retried = [r.getMessage() for r in caplog.records if "retrying" in r.getMessage()]
-    assert len(retried) == 2
-    assert any("injected failure of task 3" in m for m in retried)
-    assert any("dies.json" in m and "WorkerDied" in m for m in retried)
+def test_a_raising_and_a_killed_first_attempt_are_retried_and_the_study_completes(tmp_path, caplog):
+    # on Ray: test_study_backends.py's two-node cluster test runs the same tasks
+    written = run_tasks(retry_tasks(tmp_path), processes=2, max_retries=1)
+    check_retried(tmp_path, written, caplog.records)
 
 
 def test_a_worker_that_dies_on_every_attempt_fails_the_study_naming_its_task(tmp_path):
@@ -119,7 +103,10 @@ def _kill_group(driver: subprocess.Popen) -> None:
     driver.communicate()
 
 
-@pytest.mark.parametrize("backend", ["processes", "ray"])
+BOTH = ["processes", pytest.param("ray", marks=pytest.mark.skipif(not HAVE_RAY, reason="ray is not installed"))]
+
+
+@pytest.mark.parametrize("backend", BOTH)
 def test_a_driver_killed_mid_study_leaves_no_worker_and_the_rerun_redoes_nothing(tmp_path, backend):
     results, pids = tmp_path / "results", tmp_path / "pids"
     driver = _start_driver(backend, tmp_path, 120.0)
@@ -149,7 +136,10 @@ def test_a_driver_killed_mid_study_leaves_no_worker_and_the_rerun_redoes_nothing
     assert sorted(starts) == ["0", "1", "2", "2", "3", "3"]  # the quick fits ran once
 
 
-@pytest.mark.parametrize("backend", ["processes", "ray"])
+BOTH = ["processes", pytest.param("ray", marks=pytest.mark.skipif(not HAVE_RAY, reason="ray is not installed"))]
+
+
+@pytest.mark.parametrize("backend", BOTH)
 def test_ctrl_c_cancels_the_tasks_in_flight_and_says_how_to_resume(tmp_path, backend):
     pids = tmp_path / "pids"
     driver = _start_driver(backend, tmp_path, 120.0)
