@@ -1,7 +1,8 @@
 """A study driver run as a subprocess by the fault tests: ``python -m tests.experiments._study_driver``.
 
 Arguments: backend, folder, seconds of the slow tasks. Two quick tasks (values 0, 1) and two
-slow ones (values 2, 3) of ``spin``; the slow ones are the costly, so they start first.
+slow ones (values 2, 3) of ``spin``, on 2 CPUs; the quick ones carry the higher cost hint, so
+they start first and finish while the slow ones run.
 """
 
 from __future__ import annotations
@@ -18,7 +19,7 @@ def tasks(folder: str, slow_seconds: float) -> list[Task]:
     os.makedirs(pid_dir, exist_ok=True)
     log = os.path.join(folder, "starts.log")
     out = []
-    for value, seconds, cost in ((0, 0.0, 1.0), (1, 0.0, 1.0), (2, slow_seconds, 10.0), (3, slow_seconds, 10.0)):
+    for value, seconds, cost in ((0, 0.0, 10.0), (1, 0.0, 10.0), (2, slow_seconds, 1.0), (3, slow_seconds, 1.0)):
         arguments = {"value": value, "seconds": seconds, "pid_dir": pid_dir, "log": log}
         path = os.path.join(folder, "results", f"{value}.json")
         out.append(Task(path, "tests.experiments._workers:spin", arguments, cost))
@@ -27,6 +28,5 @@ def tasks(folder: str, slow_seconds: float) -> list[Task]:
 
 if __name__ == "__main__":
     backend, folder, seconds = sys.argv[1], sys.argv[2], float(sys.argv[3])
-    # 3 at once: both slow tasks and one quick one run, the other quick one follows
-    run_tasks(tasks(folder, seconds), backend=backend, processes=3, max_retries=0)
+    run_tasks(tasks(folder, seconds), backend=backend, processes=2, max_retries=0)
     print("study finished", flush=True)

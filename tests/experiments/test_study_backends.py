@@ -171,3 +171,13 @@ def test_every_study_script_takes_the_backend_options_and_ctrl_c_exits_130(tmp_p
     with pytest.raises(SystemExit) as exit_info:
         study_cli.run_study([], parser.parse_args([]))
     assert exit_info.value.code == 130
+
+
+def test_the_progress_bar_shows_the_eta_of_the_finished_rate(capsys):
+    pytest.importorskip("tqdm")
+    from torch_mapirl.experiments.progress import StudyProgress
+
+    bar = StudyProgress([3.0, 1.0, 1.0], enabled=True)
+    assert bar.task_done(3.0, 6.0, parallel=1) == pytest.approx(4.0)  # 2 s per unit, 2 units left
+    bar.close()
+    assert "eta 00:04" in capsys.readouterr().err

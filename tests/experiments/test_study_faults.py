@@ -1,6 +1,6 @@
 """Faults of a study on both backends: retried failures and deaths, a killed driver, Ctrl-C.
 
-Every test that starts Ray starts its own private local Ray (at most 3 CPUs, no dashboard)
+Every test that starts Ray starts its own private local Ray (2 CPUs, no dashboard)
 through the runner, which shuts it down; a driver subprocess runs in its own session, and
 whatever of it is left after the test is killed with its process group.
 """
