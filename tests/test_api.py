@@ -101,6 +101,7 @@ LAYERS = {
     "data": 1,
     "rewards": 1,
     "solve": 1,
+    "region_cache": 1,
     "adjoint": 1,
     "priors": 2,
     "likelihoods": 2,
@@ -120,6 +121,8 @@ CONFINED = {
     "tensorboard": ("logger",),
     "pyro": ("inference",),
     "scipy": ("mdp/linalg.py", "baselines/lp_irl.py"),
+    "pebble": ("experiments/backends/processes.py",),
+    "ray": ("experiments/backends/ray_cluster.py",),
 }
 
 

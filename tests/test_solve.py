@@ -120,11 +120,81 @@ def test_lru_eviction_and_scan_limit():
     assert module.cache_info() == mi.CacheInfo(0, 0, 0, 0, 0, 0, 1)
 
 
+def test_the_memory_budget_bounds_the_cache_and_changes_no_value(generator):
+    mdp = envs.gridworld_mdp(8, 2)
+    one = mi.OptimalQ(mdp)
+    rewards = [
+        mdp.linear_reward(torch.randn(mdp.num_features, generator=generator, dtype=torch.float64)) for _ in range(6)
+    ]
+    one(rewards[0])
+    region_bytes = one.cache_info().held_bytes
+    assert region_bytes > 8 * 64  # a sparse LU of 64 states: values and indices
+    budget = int(2.5 * region_bytes)
+    bounded, unbounded = mi.OptimalQ(mdp, cache_bytes=budget), mi.OptimalQ(mdp, cache_bytes=None)
+    for reward in rewards + rewards[::-1]:
+        torch.testing.assert_close(bounded(reward), unbounded(reward), rtol=0, atol=0)
+        assert bounded.cache_info().held_bytes <= budget
+    assert bounded.cache_info().regions == 2 < unbounded.cache_info().regions == 6
+    tiny = mi.OptimalQ(mdp, cache_bytes=1)  # below one region: the newest is still kept
+    tiny(rewards[0])
+    tiny(rewards[0])
+    assert (tiny.cache_info().regions, tiny.cache_info().hits) == (1, 1)
+    tiny.cache_clear()
+    assert tiny.cache_info().held_bytes == 0
+
+
+@pytest.mark.parametrize("backend", ["dense", "sparse_lu", "iterative"])
+def test_every_factorization_reports_its_memory(backend, generator):
+    from torch_mapirl.mdp.linalg import factorize
+
+    dense = torch.eye(30, dtype=torch.float64) - 0.5 * torch.rand(30, 30, generator=generator, dtype=torch.float64) / 30
+    matrix = dense if backend == "dense" else dense.to_sparse_csr()
+    held = factorize(matrix, backend).nbytes
+    assert 30 * 8 <= held <= 4 * 30 * 30 * 12  # at least a vector, at most a few dense copies
+
+
 def test_module_errors(generator):
     mdp = envs.chain_mdp()
     with pytest.raises(mi.ArgumentError, match="mode must be one of"):
         mi.OptimalQ(mdp, mode="lazy")
     with pytest.raises(mi.ArgumentError, match="cache_size must be an int >= 1; got 0"):
         mi.OptimalQ(mdp, cache_size=0)
+    with pytest.raises(mi.ArgumentError, match="cache_bytes must be an int >= 1 or None; got 0"):
+        mi.OptimalQ(mdp, cache_bytes=0)
     with pytest.raises(mi.ArgumentError, match=r"reward must have shape \(\.\.\., 5\)"):
         mi.OptimalQ(mdp)(torch.ones(4))
+
+
+@pytest.mark.parametrize("state_only", [True, False])
+def test_presweeps_change_no_value_or_gradient_and_save_factorizations(generator, state_only):
+    # forced on a small gridworld ("auto" turns them on from 50 000 states)
+    mdp = envs.gridworld_mdp(16, 4)
+    action_bonus = 0.05 * torch.rand(mdp.num_states, mdp.num_actions, generator=generator, dtype=torch.float64)
+
+    def reward_of(w):
+        reward = mdp.linear_reward(w)
+        return reward if state_only else reward[:, None] + action_bonus
+
+    weight = torch.randn(mdp.num_features, generator=generator, dtype=torch.float64)
+    steps = [
+        weight + 0.3 * k * torch.randn(mdp.num_features, generator=generator, dtype=torch.float64) for k in range(8)
+    ]
+    modules = {
+        "cold": mi.OptimalQ(mdp, mode="cold"),
+        "cached": mi.OptimalQ(mdp, presweeps=0),
+        "swept": mi.OptimalQ(mdp, presweeps=400),
+    }
+    for w in steps:
+        results = {}
+        for name, module in modules.items():
+            w = w.clone().requires_grad_(True)
+            q = module(reward_of(w))
+            (grad,) = torch.autograd.grad((q * torch.linspace(0, 1, q.numel()).view_as(q)).sum(), w)
+            results[name] = (q.detach(), grad)
+        for name in ("cached", "swept"):
+            torch.testing.assert_close(results[name][0], results["cold"][0], rtol=0, atol=1e-10)
+            torch.testing.assert_close(results[name][1], results["cold"][1], rtol=0, atol=1e-10)
+    swept, cached = modules["swept"].cache_info(), modules["cached"].cache_info()
+    assert swept.sweeps > 0 and cached.sweeps == 0
+    assert swept.factorizations < cached.factorizations
+    assert mi.OptimalQ(mdp).presweeps == 0 and mi.OptimalQ(envs.gridworld_mdp(224, 4)).presweeps == 400

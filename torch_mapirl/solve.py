@@ -23,7 +23,6 @@ iteration from scratch at every call: the paper's baseline).
 
 from __future__ import annotations
 
-from collections import OrderedDict
 from dataclasses import dataclass
 
 import torch
@@ -35,7 +34,6 @@ from torch_mapirl.errors import ArgumentError
 from torch_mapirl.mdp import (
     CenteredReward,
     CheckedReward,
-    Factorization,
     PolicyValues,
     TabularMDP,
     center_reward,
@@ -45,95 +43,19 @@ from torch_mapirl.mdp import (
     policy_iteration,
     tie_threshold,
 )
+from torch_mapirl.mdp.presweep import presweep_policy
+from torch_mapirl.region_cache import CacheInfo, Region, RegionCache, policy_key
 
 __all__ = ["OptimalQ", "optimal_q", "RegionCache", "Region", "CacheInfo", "CACHE_MODES"]
 
 CACHE_MODES = ("cached", "warm", "cold")
-
-
-@dataclass
-class Region:
-    """One reward-optimality region: a policy and the factorization of its ``I − γT^π``."""
-
-    policy: Tensor
-    factorization: Factorization
-    key: bytes
-
-
-@dataclass(frozen=True)
-class CacheInfo:
-    """Counters of an :class:`OptimalQ`.
-
-    Attributes:
-        hits: Evaluations answered from a cached region (no MDP solve).
-        misses: Evaluations that ran policy iteration.
-        solves: Policy-iteration runs (equal to ``misses``).
-        factorizations: Factorizations of ``I − γT^π`` made by those runs.
-        tests: Region tests performed (each one solve with a cached factorization).
-        regions: Regions currently held.
-        capacity: Maximum regions held (0 when the cache is off).
-    """
-
-    hits: int
-    misses: int
-    solves: int
-    factorizations: int
-    tests: int
-    regions: int
-    capacity: int
-
-    @property
-    def hit_rate(self) -> float:
-        """``hits / (hits + misses)``, 0 before the first evaluation."""
-        total = self.hits + self.misses
-        return self.hits / total if total else 0.0
-
-
-class RegionCache:
-    """A bounded LRU of :class:`Region` entries keyed by the policy's bytes.
-
-    Args:
-        capacity: Most regions kept; the least recently used is dropped beyond it.
-    """
-
-    def __init__(self, capacity: int) -> None:
-        self.capacity = capacity
-        self._entries: OrderedDict[bytes, Region] = OrderedDict()
-
-    def __len__(self) -> int:
-        return len(self._entries)
-
-    def most_recent(self, limit: int) -> list[Region]:
-        """Up to ``limit`` regions, most recently used first."""
-        out = []
-        for key in reversed(self._entries):
-            if len(out) == limit:
-                break
-            out.append(self._entries[key])
-        return out
-
-    def touch(self, region: Region) -> None:
-        """Mark a region as most recently used."""
-        self._entries.move_to_end(region.key)
-
-    def insert(self, region: Region) -> Region:
-        """Add a region (or refresh an equal one already held); returns the held entry."""
-        held = self._entries.get(region.key)
-        if held is not None:
-            self._entries.move_to_end(region.key)
-            return held
-        self._entries[region.key] = region
-        while len(self._entries) > self.capacity:
-            self._entries.popitem(last=False)
-        return region
-
-    def clear(self) -> None:
-        """Drop every region."""
-        self._entries.clear()
-
-
-def _key(policy: Tensor) -> bytes:
-    return policy.to(torch.int16 if policy.max() < 2**15 else torch.int64).cpu().numpy().tobytes()
+#: Default memory budget of a region cache's factorizations (2 GiB).
+DEFAULT_CACHE_BYTES = 2 * 2**30
+#: ``presweeps="auto"``: sweeps before policy iteration on a miss from this many states on. Below
+#: it a factorization costs too few sweeps to pay (at 10⁴ states about 25, at 10⁵ about 40–140).
+PRESWEEP_MIN_STATES = 50_000
+#: ``presweeps="auto"``: most sweeps per miss.
+PRESWEEP_MAX = 400
 
 
 class OptimalQ(nn.Module):
@@ -142,9 +64,16 @@ class OptimalQ(nn.Module):
     Args:
         mdp: The MDP.
         cache_size: Regions kept in the LRU (``mode="cached"`` only).
+        cache_bytes: Memory the LRU's factorizations may hold (bytes; ``None``: no limit).
+            The default, 2 GiB, keeps all 64 regions up to about 10⁵ states (≈ 67 MB per
+            sparse LU at 316²) and fewer beyond.
         mode: ``"cached"``, ``"warm"`` or ``"cold"`` (see the module docstring).
         scan_limit: Regions tested per evaluation before giving up and solving.
         backend: Linear-solve backend of policy iteration.
+        presweeps: Most Bellman sweeps from the nearest region's values before policy
+            iteration on a miss (``mode="cached"``; :mod:`torch_mapirl.mdp.presweep`): an int, or
+            ``"auto"`` for 400 from 50 000 states on and none below. They change no result,
+            only how many factorizations policy iteration needs.
 
     Example:
         >>> q_star = OptimalQ(mdp)
@@ -159,15 +88,21 @@ class OptimalQ(nn.Module):
         mdp: TabularMDP,
         cache_size: int = 64,
         *,
+        cache_bytes: int | None = DEFAULT_CACHE_BYTES,
         mode: str = "cached",
         scan_limit: int = 4,
         backend: str = "auto",
+        presweeps: int | str = "auto",
     ) -> None:
         super().__init__()
         if mode not in CACHE_MODES:
             raise ArgumentError(f"mode must be one of {CACHE_MODES}; got {mode!r}")
         check_int(cache_size, "cache_size")
         check_int(scan_limit, "scan_limit")
+        check_int(cache_bytes, "cache_bytes", allow_none=True)
+        if presweeps == "auto":
+            presweeps = PRESWEEP_MAX if mdp.num_states >= PRESWEEP_MIN_STATES else 0
+        check_int(presweeps, "presweeps", minimum=0)
         if not isinstance(mdp, TabularMDP):
             raise ArgumentError(f"mdp must be a TabularMDP; got {type(mdp).__name__}")
         mdp.require_discounted("OptimalQ")
@@ -175,10 +110,11 @@ class OptimalQ(nn.Module):
         self.mode = mode
         self.scan_limit = scan_limit
         self.backend = backend
-        self.cache = RegionCache(cache_size if mode == "cached" else 0)
+        self.presweeps = presweeps
+        self.cache = RegionCache(cache_size if mode == "cached" else 0, cache_bytes)
         self._previous: Tensor | None = None
         self._last_solution: _BatchSolution | None = None
-        self._counts = dict.fromkeys(("hits", "misses", "solves", "factorizations", "tests"), 0)
+        self._counts = dict.fromkeys(("hits", "misses", "solves", "factorizations", "tests", "sweeps"), 0)
 
     def forward(self, reward: Tensor, *, return_values: bool = False):
         """``Q*(R)`` of shape ``(..., S, A)`` for a reward ``(..., S)`` or ``(..., S, A)``.
@@ -208,7 +144,9 @@ class OptimalQ(nn.Module):
 
     def cache_info(self) -> CacheInfo:
         """Hits, misses, solves, factorizations, region tests and regions held."""
-        return CacheInfo(**self._counts, regions=len(self.cache), capacity=self.cache.capacity)
+        return CacheInfo(
+            **self._counts, regions=len(self.cache), capacity=self.cache.capacity, held_bytes=self.cache.held_bytes
+        )
 
     def cache_clear(self) -> None:
         """Drop every region and reset the counters."""
@@ -219,7 +157,7 @@ class OptimalQ(nn.Module):
     def __getstate__(self) -> dict:
         """Pickle without the regions: their SuperLU factorizations do not cross processes."""
         state = self.__dict__.copy()
-        state["cache"] = RegionCache(self.cache.capacity)
+        state["cache"] = RegionCache(self.cache.capacity, self.cache.max_bytes)
         state["_previous"] = state["_last_solution"] = None
         return state
 
@@ -235,8 +173,11 @@ class OptimalQ(nn.Module):
         return self
 
     def extra_repr(self) -> str:
-        """Mode, cache capacity and scan limit."""
-        return f"mode={self.mode!r}, cache_size={self.cache.capacity}, scan_limit={self.scan_limit}"
+        """Mode, cache capacity and memory budget, and scan limit."""
+        return (
+            f"mode={self.mode!r}, cache_size={self.cache.capacity}, cache_bytes={self.cache.max_bytes}, "
+            f"scan_limit={self.scan_limit}, presweeps={self.presweeps}"
+        )
 
     # ------------------------------------------------------------------ the solve
     def _solve_all(self, reward: Tensor) -> _BatchSolution:
@@ -256,7 +197,7 @@ class OptimalQ(nn.Module):
         # Every test and solve sees the reward without its mid-range, so its offset moves no
         # tie and a cached region answers exactly as a fresh solve would (mdp.centering).
         centered = center_reward(reward, self.mdp.discount)
-        start = None
+        start = start_values = None
         if self.mode == "cached":
             best_violation = None
             for region in self.cache.most_recent(self.scan_limit):
@@ -270,13 +211,17 @@ class OptimalQ(nn.Module):
                 if best_violation is None or violation < best_violation:
                     # the greedy step from this region is the first policy-iteration step
                     best_violation, start = violation, greedy_policy(evaluated.q, current=region.policy)
+                    start_values = evaluated.values
         elif self.mode == "warm":
             start = self._previous
         self._counts["misses"] += 1
         self._counts["solves"] += 1
+        if start_values is not None and self.presweeps > 0:
+            start, sweeps = presweep_policy(self.mdp, centered.reward, start_values, start, self.presweeps)
+            self._counts["sweeps"] += sweeps
         result = policy_iteration(self.mdp, centered.reward.tensor, initial_policy=start, backend=self.backend)
         self._counts["factorizations"] += result.iterations
-        region = Region(result.policy, result.factorization, _key(result.policy))
+        region = Region(result.policy, result.factorization, policy_key(result.policy))
         if self.mode == "cached":
             held = self.cache.insert(region)
             if held is not region:  # an equal region was held but not scanned: reuse its factors

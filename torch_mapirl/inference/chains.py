@@ -113,6 +113,8 @@ def sum_caches(caches: list[CacheInfo | None]) -> CacheInfo | None:
         tests=sum(c.tests for c in caches),
         regions=caches[-1].regions,
         capacity=caches[-1].capacity,
+        held_bytes=caches[-1].held_bytes,
+        sweeps=sum(c.sweeps for c in caches),
     )
 
 
@@ -128,4 +130,6 @@ def _cache_difference(before: CacheInfo | None, after: CacheInfo | None) -> Cach
         tests=after.tests - before.tests,
         regions=after.regions,
         capacity=after.capacity,
+        held_bytes=after.held_bytes,
+        sweeps=after.sweeps - before.sweeps,
     )

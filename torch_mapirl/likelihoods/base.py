@@ -13,7 +13,7 @@ from torch_mapirl.arguments import as_tensor
 from torch_mapirl.demonstrations import Demonstrations
 from torch_mapirl.errors import ArgumentError, MDPTypeError, NonFiniteError
 from torch_mapirl.mdp.tabular import TabularMDP
-from torch_mapirl.solve import CacheInfo, OptimalQ
+from torch_mapirl.solve import DEFAULT_CACHE_BYTES, CacheInfo, OptimalQ
 
 __all__ = ["Likelihood", "check_positive", "mass_difference"]
 
@@ -40,6 +40,7 @@ class Likelihood(nn.Module):
         beta: β > 0, the confidence in the expert.
         optimal_q: An :class:`OptimalQ` to share; one is made when omitted and needed.
         cache_size: Regions kept by the made ``OptimalQ``.
+        cache_bytes: Memory budget of its factorizations (bytes; ``None``: no limit).
         cache_mode: ``"cached"``, ``"warm"`` or ``"cold"`` for the made ``OptimalQ``.
 
     Raises:
@@ -58,6 +59,7 @@ class Likelihood(nn.Module):
         optimal_q: OptimalQ | None = None,
         cache_size: int = 64,
         cache_mode: str = "cached",
+        cache_bytes: int | None = DEFAULT_CACHE_BYTES,
     ) -> None:
         super().__init__()
         self.register_forward_pre_hook(_tensors_from_numpy)
@@ -73,7 +75,11 @@ class Likelihood(nn.Module):
         if optimal_q is not None and optimal_q.mdp is not mdp:
             raise ArgumentError("optimal_q was built for a different MDP")
         if self.uses_optimal_q:
-            self.optimal_q = optimal_q if optimal_q is not None else OptimalQ(mdp, cache_size, mode=cache_mode)
+            self.optimal_q = (
+                optimal_q
+                if optimal_q is not None
+                else OptimalQ(mdp, cache_size, mode=cache_mode, cache_bytes=cache_bytes)
+            )
         else:
             self.optimal_q = None
 

@@ -66,6 +66,11 @@ class Factorization(abc.ABC):
             SolverError: The solution is not finite (singular or ill-posed system).
         """
 
+    @property
+    def nbytes(self) -> int:
+        """Memory held by the factors (bytes), what a cache of factorizations budgets with."""
+        return 0
+
     def _check_rhs(self, rhs: Tensor) -> None:
         if rhs.shape[0] != self.size or rhs.dim() not in (1, 2):
             raise ArgumentError(f"rhs must have shape ({self.size},) or ({self.size}, k); got {tuple(rhs.shape)}")
@@ -91,6 +96,11 @@ class DenseLU(Factorization):
         self._lu, self._pivots, info = torch.linalg.lu_factor_ex(matrix)
         if int(info) != 0:
             raise SolverError(f"dense LU failed: U[{int(info) - 1}, {int(info) - 1}] is exactly zero")
+
+    @property
+    def nbytes(self) -> int:
+        """The packed ``LU`` matrix and its pivots."""
+        return self._lu.numel() * self._lu.element_size() + self._pivots.numel() * self._pivots.element_size()
 
     def solve(self, rhs: Tensor, *, transpose: bool = False) -> Tensor:
         """Solve as :meth:`Factorization.solve`, with ``torch.linalg.lu_solve``."""
@@ -146,6 +156,12 @@ class SparseLU(Factorization):
         except RuntimeError as error:
             raise SolverError(f"sparse LU failed: {error}") from error
 
+    @property
+    def nbytes(self) -> int:
+        """``L`` and ``U`` (values and row indices) and the two permutations."""
+        itemsize = torch.empty((), dtype=self.dtype).element_size()
+        return int(self._lu.nnz) * (itemsize + 4) + 2 * 4 * self.size
+
     def solve(self, rhs: Tensor, *, transpose: bool = False) -> Tensor:
         """Solve as :meth:`Factorization.solve`, with SuperLU on the CPU (the result keeps ``rhs``'s dtype)."""
         self._check_rhs(rhs)
@@ -174,6 +190,11 @@ class PermutedFactorization(Factorization):
     def __init__(self, inner: Factorization, order: Tensor, position: Tensor) -> None:
         self.inner, self.order, self.position = inner, order, position
         self.size, self.dtype, self.device = inner.size, inner.dtype, inner.device
+
+    @property
+    def nbytes(self) -> int:
+        """The inner factors and the two index vectors."""
+        return self.inner.nbytes + 2 * 8 * self.size
 
     def solve(self, rhs: Tensor, *, transpose: bool = False) -> Tensor:
         """Solve as :meth:`Factorization.solve`, permuting ``rhs`` into ``B``'s order and back."""
@@ -208,6 +229,16 @@ class IterativeSolver(Factorization):
             raise SolverError("IterativeSolver needs a zero-free diagonal (Jacobi preconditioner)")
         self._inv_diag = 1.0 / diag
         self.last_iterations = 0
+
+    @property
+    def nbytes(self) -> int:
+        """The matrix it keeps (and its transpose once made) and the inverse diagonal."""
+        held = [self._matrix] + ([self._matrix_t] if self._matrix_t is not None else [])
+        total = self._inv_diag.numel() * self._inv_diag.element_size()
+        for m in held:
+            parts = (m.values(), m.col_indices(), m.crow_indices()) if m.layout == torch.sparse_csr else (m,)
+            total += sum(t.numel() * t.element_size() for t in parts)
+        return int(total)
 
     def _transposed(self) -> Tensor:
         if self._matrix_t is None:
