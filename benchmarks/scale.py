@@ -310,7 +310,7 @@ def main(argv=None) -> list[dict]:
         row = {"states": size * size, "features": (size // args.block) ** 2}
         if size in args.sizes:
             row["ours"] = _in_subprocess("ours", size, args.timeout)
-            if size * size >= 50_000:  # where presweeps="auto" turns them on: the fit without them
+            if size * size >= 10_000:  # where presweeps="auto" turns them on: the fit without them
                 row["ours_no_presweeps"] = _in_subprocess("ours_no_presweeps", size, args.timeout)
             row["imitation"] = _imitation(size, args.block, args.imitation_python)
         if size in args.scipy_sizes and size in args.sizes:

@@ -167,7 +167,7 @@ def test_module_errors(generator):
 
 @pytest.mark.parametrize("state_only", [True, False])
 def test_presweeps_change_no_value_or_gradient_and_save_factorizations(generator, state_only):
-    # forced on a small gridworld ("auto" turns them on from 50 000 states)
+    # forced on a small gridworld ("auto" turns them on from 10 000 states)
     mdp = envs.gridworld_mdp(16, 4)
     action_bonus = 0.05 * torch.rand(mdp.num_states, mdp.num_actions, generator=generator, dtype=torch.float64)
 
@@ -197,4 +197,4 @@ def test_presweeps_change_no_value_or_gradient_and_save_factorizations(generator
     swept, cached = modules["swept"].cache_info(), modules["cached"].cache_info()
     assert swept.sweeps > 0 and cached.sweeps == 0
     assert swept.factorizations < cached.factorizations
-    assert mi.OptimalQ(mdp).presweeps == 0 and mi.OptimalQ(envs.gridworld_mdp(224, 4)).presweeps == 400
+    assert mi.OptimalQ(mdp).presweeps == 0 and mi.OptimalQ(envs.gridworld_mdp(100, 4)).presweeps == 400

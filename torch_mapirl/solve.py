@@ -51,9 +51,10 @@ __all__ = ["OptimalQ", "optimal_q", "RegionCache", "Region", "CacheInfo", "CACHE
 CACHE_MODES = ("cached", "warm", "cold")
 #: Default memory budget of a region cache's factorizations (2 GiB).
 DEFAULT_CACHE_BYTES = 2 * 2**30
-#: ``presweeps="auto"``: sweeps before policy iteration on a miss from this many states on. Below
-#: it a factorization costs too few sweeps to pay (at 10⁴ states about 25, at 10⁵ about 40–140).
-PRESWEEP_MIN_STATES = 50_000
+#: ``presweeps="auto"``: sweeps before policy iteration on a miss from this many states on.
+#: Measured (benchmarks/scale.py): 1.4× less time per evaluation at 10⁴ states; on the paper's
+#: 24² and 32² grids they halve the factorizations but save no time, and stay off there.
+PRESWEEP_MIN_STATES = 10_000
 #: ``presweeps="auto"``: most sweeps per miss.
 PRESWEEP_MAX = 400
 
@@ -72,8 +73,9 @@ class OptimalQ(nn.Module):
         backend: Linear-solve backend of policy iteration.
         presweeps: Most Bellman sweeps from the nearest region's values before policy
             iteration on a miss (``mode="cached"``; :mod:`torch_mapirl.mdp.presweep`): an int, or
-            ``"auto"`` for 400 from 50 000 states on and none below. They change no result,
-            only how many factorizations policy iteration needs.
+            ``"auto"`` for 400 from 10 000 states on and none below. ``Q*`` is unchanged (policy
+            iteration still certifies it); at actions tied within the tie threshold the policy,
+            and so the subgradient, may be another tied one, as with another warm start.
 
     Example:
         >>> q_star = OptimalQ(mdp)

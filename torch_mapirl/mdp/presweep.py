@@ -6,11 +6,12 @@ anew. One Bellman optimality sweep costs a sparse mat-vec, two orders of magnitu
 factorization at 10⁵ states, and sweeps from a policy's own values rise monotonically toward
 ``V*`` (``T V^π ≥ V^π``), so their greedy policy improves with every sweep. A few hundred of them
 before policy iteration removes most of its iterations there (measured: 15 → 4 on a 20% step of
-the 316 × 316 gridworld's weights).
+the 316 × 316 gridworld's weights; 1642 → 532 factorizations over a whole fit on 100 × 100).
 
 Nothing here is final: policy iteration runs afterwards from the swept policy, with exact
-evaluations, and stops only where its own improvement step changes nothing, so ``Q*`` and the
-returned policy's region are exactly what policy iteration certifies.
+evaluations, and stops only where its own improvement step changes nothing, so ``Q*`` is
+exactly what policy iteration certifies. Only at actions that tie within the tie threshold
+can the final policy differ from the one a plain warm start reaches.
 """
 
 from __future__ import annotations
