@@ -39,6 +39,12 @@ BLOCK = int(os.environ.get("SCALE_BLOCK", "4"))  # set by --block for the measur
 
 
 def _peak_gb() -> float:
+    # VmHWM belongs to this process's address space; ru_maxrss would also count what a forking
+    # parent held before the exec (Linux carries it over)
+    with open("/proc/self/status") as handle:
+        for line in handle:
+            if line.startswith("VmHWM:"):
+                return int(line.split()[1]) / 2**20
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 2**20
 
 
@@ -245,6 +251,7 @@ def _plot(rows: list[dict], path: str) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
+    rows = [r for r in rows if r["states"] == 16 * r["features"]]  # the 4×4-block series only
     fig, ax = plt.subplots(figsize=(6, 4))
     for kind, label in (("ours", "ours: fit_map"), ("scipy", "plain scipy: fit"), ("solve", "ours: one cold PI")):
         points = [(r["states"], r[kind]["seconds"]) for r in rows if "seconds" in r.get(kind, {})]
@@ -292,7 +299,7 @@ def _table(rows: list[dict]) -> str:
 def main(argv=None) -> list[dict]:
     """Measure every size, print the table, write the JSON and the figure."""
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--sizes", type=int, nargs="+", default=[24, 32, 100], help="grid sides N (N² states)")
+    parser.add_argument("--sizes", type=int, nargs="*", default=[24, 32, 100], help="grid sides N (N² states)")
     parser.add_argument("--scipy-sizes", type=int, nargs="*", default=[24, 32, 100], help="where scipy runs")
     parser.add_argument("--solve-only", type=int, nargs="*", default=[], help="sides measured by one cold PI only")
     parser.add_argument("--timeout", type=float, default=1800.0, help="seconds per measurement")
@@ -312,11 +319,12 @@ def main(argv=None) -> list[dict]:
             row["ours"] = _in_subprocess("ours", size, args.timeout)
             if size * size >= 10_000:  # where presweeps="auto" turns them on: the fit without them
                 row["ours_no_presweeps"] = _in_subprocess("ours_no_presweeps", size, args.timeout)
-            row["imitation"] = _imitation(size, args.block, args.imitation_python)
         if size in args.scipy_sizes and size in args.sizes:
             row["scipy"] = _in_subprocess("scipy", size, args.timeout)
         if size in args.solve_only or size >= 100:
             row["solve"] = _in_subprocess("solve", size, args.timeout)
+        if size in args.sizes:  # last: it builds the peer's dense input in this process
+            row["imitation"] = _imitation(size, args.block, args.imitation_python)
         rows.append(row)
         print(f"done {size}x{size}: {json.dumps(row)}", flush=True)
     print(_table(rows))
