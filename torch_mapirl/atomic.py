@@ -68,15 +68,11 @@ def _alive(pid: int) -> bool:
     return True
 
 
-def _plain_permissions(path: str) -> None:
-    # mkstemp creates 0600; give the file the permissions a plain open() would have
-    umask = os.umask(0)
-    os.umask(umask)
-    os.chmod(path, 0o666 & ~umask)
+def _complete_temporary(path: str | os.PathLike, write: Callable, mode: str) -> str:
+    """A complete, closed temporary file beside ``path`` holding what ``write(stream)`` wrote.
 
-
-def atomic_write(path: str | os.PathLike, write: Callable, mode: str = "wb") -> None:
-    """Call ``write(stream)`` on a temporary file next to ``path`` and rename it into place."""
+    The caller moves it into place (or removes it); it is removed here if writing fails.
+    """
     directory = os.path.dirname(os.path.abspath(path))
     try:
         os.makedirs(directory, exist_ok=True)
@@ -88,11 +84,23 @@ def atomic_write(path: str | os.PathLike, write: Callable, mode: str = "wb") -> 
     try:
         with os.fdopen(handle, mode) as stream:
             write(stream)
-        _plain_permissions(temporary)
+        # mkstemp creates 0600; give the file the permissions a plain open() would have
+        umask = os.umask(0)
+        os.umask(umask)
+        os.chmod(temporary, 0o666 & ~umask)
+    except BaseException:
+        os.unlink(temporary)
+        raise
+    return temporary
+
+
+def atomic_write(path: str | os.PathLike, write: Callable, mode: str = "wb") -> None:
+    """Call ``write(stream)`` on a temporary file next to ``path`` and rename it into place."""
+    temporary = _complete_temporary(path, write, mode)
+    try:
         os.replace(temporary, path)
     except BaseException:
-        if os.path.exists(temporary):
-            os.unlink(temporary)
+        os.unlink(temporary)
         raise
 
 
@@ -105,22 +113,14 @@ def atomic_create_text(path: str | os.PathLike, text: str) -> bool:
     Returns:
         Whether this call created ``path``.
     """
-    directory = os.path.dirname(os.path.abspath(path))
-    os.makedirs(directory, exist_ok=True)
-    handle, temporary = tempfile.mkstemp(
-        dir=directory, prefix=f".{os.path.basename(path)}.{os.getpid()}.", suffix=_PARTIAL
-    )
+    temporary = _complete_temporary(path, lambda stream: stream.write(text), "w")
     try:
-        with os.fdopen(handle, "w") as stream:
-            stream.write(text)
-        _plain_permissions(temporary)
-        try:
-            os.link(temporary, path)
-        except FileExistsError:
-            return False
-        return True
+        os.link(temporary, path)
+    except FileExistsError:
+        return False
     finally:
         os.unlink(temporary)
+    return True
 
 
 def atomic_torch_save(payload, path: str | os.PathLike) -> None:

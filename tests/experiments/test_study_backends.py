@@ -107,9 +107,9 @@ def test_a_rerun_of_an_unfinished_task_removes_the_files_its_killed_attempt_left
 
 
 def test_the_eta_weighs_the_remaining_cost_by_the_finished_rate():
-    assert eta_seconds([], 10.0, 2) is None
-    # 2 s per unit of cost, 10 units left, 2 at once: 10 s
-    assert eta_seconds([(1.0, 2.0), (3.0, 6.0)], 10.0, 2) == pytest.approx(10.0)
+    assert eta_seconds(0.0, 0.0, 10.0, 2) is None
+    # 8 s over 4 units of cost (2 s per unit), 10 units left, 2 at once: 10 s
+    assert eta_seconds(8.0, 4.0, 10.0, 2) == pytest.approx(10.0)
 
 
 @pytest.mark.parametrize(

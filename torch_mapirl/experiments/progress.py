@@ -12,20 +12,19 @@ import sys
 __all__ = ["StudyProgress", "eta_seconds"]
 
 
-def eta_seconds(finished: list[tuple[float, float]], remaining_cost: float, parallel: int) -> float | None:
-    """Seconds left: ``remaining_cost × (Σ seconds / Σ cost of finished) / parallel``.
+def eta_seconds(spent: float, cost: float, remaining_cost: float, parallel: int) -> float | None:
+    """Seconds left: ``remaining_cost × (spent / cost) / parallel``.
 
     Args:
-        finished: ``(cost, seconds)`` of each finished task.
+        spent: Summed seconds of the finished tasks.
+        cost: Their summed cost.
         remaining_cost: Summed cost of the tasks not finished.
         parallel: Tasks that run at once.
 
     Returns:
-        The estimate, or ``None`` before any task has finished.
+        The estimate, or ``None`` before any cost has finished.
     """
-    spent = sum(seconds for _, seconds in finished)
-    cost = sum(c for c, _ in finished)
-    if not finished or cost <= 0:
+    if cost <= 0:
         return None
     return remaining_cost * spent / cost / max(1, parallel)
 
@@ -46,7 +45,7 @@ class StudyProgress:
 
     def __init__(self, costs: list[float], enabled: bool | None) -> None:
         self._remaining = float(sum(costs))
-        self._finished: list[tuple[float, float]] = []
+        self._spent = self._done_cost = 0.0  # running sums over finished tasks
         self._bar = None
         if enabled is None:
             enabled = sys.stderr.isatty()
@@ -61,9 +60,10 @@ class StudyProgress:
 
     def task_done(self, cost: float, seconds: float, parallel: int) -> float | None:
         """Count one finished task; returns the new ETA in seconds (``None``: unknown)."""
-        self._finished.append((cost, seconds))
+        self._spent += seconds
+        self._done_cost += cost
         self._remaining -= cost
-        eta = eta_seconds(self._finished, max(0.0, self._remaining), parallel)
+        eta = eta_seconds(self._spent, self._done_cost, max(0.0, self._remaining), parallel)
         if self._bar is not None:
             self._bar.set_postfix_str(f"eta {_clock(eta)}" if eta is not None else "", refresh=False)
             self._bar.update(1)

@@ -156,11 +156,14 @@ class _Driver:
         self.attempts: Counter = Counter()
         self.written: list[str] = []
         self.error: BaseException | None = None
+        self.parallel = 1
 
     def run(self) -> list[str]:
         try:
             while self.in_flight or (self.todo and self.error is None):
-                while self.todo and self.error is None and len(self.in_flight) < self.runner.in_flight_limit:
+                # read once per round: on Ray each read asks the cluster for its CPUs
+                limit, self.parallel = self.runner.in_flight_limit, self.runner.parallel
+                while self.todo and self.error is None and len(self.in_flight) < limit:
                     task = self.todo.popleft()
                     self.in_flight[self.runner.submit(task)] = task
                 for handle, outcome in self.runner.wait(list(self.in_flight), timeout=_POLL_SECONDS):
@@ -201,7 +204,7 @@ class _Driver:
             self.written.append(task.path)
             if self.on_done is not None:
                 self.on_done(task.path)
-        self.bar.task_done(task.cost, outcome.seconds, self.runner.parallel)
+        self.bar.task_done(task.cost, outcome.seconds, self.parallel)
 
 
 def read_results(paths: list[str]) -> dict[str, dict]:

@@ -100,7 +100,7 @@ class DenseLU(Factorization):
     @property
     def nbytes(self) -> int:
         """The packed ``LU`` matrix and its pivots."""
-        return self._lu.numel() * self._lu.element_size() + self._pivots.numel() * self._pivots.element_size()
+        return self._lu.nbytes + self._pivots.nbytes
 
     def solve(self, rhs: Tensor, *, transpose: bool = False) -> Tensor:
         """Solve as :meth:`Factorization.solve`, with ``torch.linalg.lu_solve``."""
@@ -159,8 +159,7 @@ class SparseLU(Factorization):
     @property
     def nbytes(self) -> int:
         """``L`` and ``U`` (values and row indices) and the two permutations."""
-        itemsize = torch.empty((), dtype=self.dtype).element_size()
-        return int(self._lu.nnz) * (itemsize + 4) + 2 * 4 * self.size
+        return int(self._lu.nnz) * (self.dtype.itemsize + 4) + 2 * 4 * self.size
 
     def solve(self, rhs: Tensor, *, transpose: bool = False) -> Tensor:
         """Solve as :meth:`Factorization.solve`, with SuperLU on the CPU (the result keeps ``rhs``'s dtype)."""
@@ -234,11 +233,11 @@ class IterativeSolver(Factorization):
     def nbytes(self) -> int:
         """The matrix it keeps (and its transpose once made) and the inverse diagonal."""
         held = [self._matrix] + ([self._matrix_t] if self._matrix_t is not None else [])
-        total = self._inv_diag.numel() * self._inv_diag.element_size()
+        total = self._inv_diag.nbytes
         for m in held:
             parts = (m.values(), m.col_indices(), m.crow_indices()) if m.layout == torch.sparse_csr else (m,)
-            total += sum(t.numel() * t.element_size() for t in parts)
-        return int(total)
+            total += sum(t.nbytes for t in parts)
+        return total
 
     def _transposed(self) -> Tensor:
         if self._matrix_t is None:
