@@ -36,6 +36,8 @@ import time
 HERE = os.path.dirname(os.path.abspath(__file__))
 BETA = 100.0
 BLOCK = int(os.environ.get("SCALE_BLOCK", "4"))  # set by --block for the measuring subprocesses
+# set by --fit-limit: seconds a fit of ours may run (fit_map's timeout_sec); empty for none
+FIT_LIMIT = float(os.environ.get("SCALE_FIT_LIMIT") or "inf")
 
 
 def _peak_gb() -> float:
@@ -59,19 +61,29 @@ def _problem(size: int):
 
 
 def measure_ours(size: int, presweeps: int | str = "auto") -> dict:
-    """``fit_map`` to convergence (at most 500 steps)."""
+    """``fit_map`` to convergence (at most 500 steps, and ``FIT_LIMIT`` seconds)."""
     from torch_mapirl import fit_map
     from torch_mapirl.experiments.timing import warm_up
 
     warm_up()  # the first solve pays for lazy imports and allocator growth (not counted)
-    problem, posterior = _problem(size)
+    start = time.perf_counter()
+    problem, posterior = _problem(size)  # the true reward's solve and the demonstrations
+    problem_seconds = time.perf_counter() - start
     if presweeps != "auto":
         posterior.likelihood.optimal_q.presweeps = presweeps
+    trace = []  # (seconds, log posterior) after every step: how far a time-limited fit got
+
+    def record(info) -> None:
+        trace.append((round(info.elapsed, 3), info.log_posterior))
+
     start = time.perf_counter()
-    result = fit_map(posterior, max_steps=500)
+    limit = None if FIT_LIMIT == float("inf") else FIT_LIMIT
+    result = fit_map(posterior, max_steps=500, timeout_sec=limit, callback=record)
     seconds = time.perf_counter() - start
     info = result.solver
     return {
+        "problem_seconds": problem_seconds,
+        "trace": trace,
         "seconds": seconds,
         "steps": result.steps,
         "evaluations": info.hits + info.misses,
@@ -277,12 +289,15 @@ def _table(rows: list[dict]) -> str:
 
     def cell(record: dict, key: str, form: str) -> str:
         if key in record:
-            return format(record[key], form)
+            return record[key] if isinstance(record[key], str) else format(record[key], form)
         return record.get("skipped", record.get("failed", "–")) if key == "seconds" else "–"
 
     for r in rows:
         ours, ref, solve, peer = r.get("ours", {}), r.get("scipy", {}), r.get("solve", {}), r.get("imitation", {})
-        ratio = f"{ours['seconds'] / ref['seconds']:.2f}×" if "seconds" in ours and "seconds" in ref else "–"
+        if ours.get("status") == "TIMEOUT":  # a time-limited fit: say that it stopped unfinished
+            ours = {**ours, "seconds": f"{ours['seconds']:.0f} (limit hit at step {ours['steps']})"}
+        finished = "seconds" in ours and "seconds" in ref and not isinstance(ours["seconds"], str)
+        ratio = f"{ours['seconds'] / ref['seconds']:.2f}×" if finished else "–"
         pi = f"{solve['seconds']:.1f} ({solve['pi_iterations']})" if "seconds" in solve else "–"
         bare = r.get("ours_no_presweeps", {})
         no_sweeps = f"{bare['seconds']:.1f} ({bare['factorizations']})" if "seconds" in bare else "–"
@@ -304,6 +319,11 @@ def main(argv=None) -> list[dict]:
     parser.add_argument("--solve-only", type=int, nargs="*", default=[], help="sides measured by one cold PI only")
     parser.add_argument("--timeout", type=float, default=1800.0, help="seconds per measurement")
     parser.add_argument("--block", type=int, default=4, help="feature block side M (d = (N/M)²)")
+    parser.add_argument(
+        "--fit-limit",
+        type=float,
+        help="seconds each fit of ours may run (fit_map's timeout_sec); the baselines are skipped",
+    )
     parser.add_argument("--imitation-python", default=os.environ.get("IMITATION_PYTHON", "/tmp/imit/bin/python"))
     parser.add_argument("--out", default=os.path.join(HERE, "results"), help="folder of scale.json and scale.png")
     parser.add_argument("--one", nargs=2, metavar=("KIND", "N"), help=argparse.SUPPRESS)
@@ -312,18 +332,20 @@ def main(argv=None) -> list[dict]:
         print(json.dumps(MEASURES[args.one[0]](int(args.one[1]))))
         return []
     os.environ["SCALE_BLOCK"] = str(args.block)
+    os.environ["SCALE_FIT_LIMIT"] = "" if args.fit_limit is None else str(args.fit_limit)
+    baselines = args.fit_limit is None  # a time-limited fit is measured alone
     rows = []
     for size in sorted(set(args.sizes) | set(args.solve_only)):
         row = {"states": size * size, "features": (size // args.block) ** 2}
         if size in args.sizes:
             row["ours"] = _in_subprocess("ours", size, args.timeout)
-            if size * size >= 10_000:  # where presweeps="auto" turns them on: the fit without them
+            if size * size >= 10_000 and baselines:  # presweeps="auto" turns them on: the fit without them
                 row["ours_no_presweeps"] = _in_subprocess("ours_no_presweeps", size, args.timeout)
-        if size in args.scipy_sizes and size in args.sizes:
+        if size in args.scipy_sizes and size in args.sizes and baselines:
             row["scipy"] = _in_subprocess("scipy", size, args.timeout)
-        if size in args.solve_only or size >= 100:
+        if size in args.solve_only or (size >= 100 and baselines):
             row["solve"] = _in_subprocess("solve", size, args.timeout)
-        if size in args.sizes:  # last: it builds the peer's dense input in this process
+        if size in args.sizes and baselines:  # last: it builds the peer's dense input in this process
             row["imitation"] = _imitation(size, args.block, args.imitation_python)
         rows.append(row)
         print(f"done {size}x{size}: {json.dumps(row)}", flush=True)
@@ -334,7 +356,9 @@ def main(argv=None) -> list[dict]:
     if os.path.exists(path):  # keep sizes measured by earlier runs (e.g. --solve-only 1000)
         with open(path) as handle:
             previous = {(r["states"], r["features"]): r for r in json.load(handle)["rows"]}
-    previous.update({(r["states"], r["features"]): r for r in rows})
+    for r in rows:  # a row measured now replaces the same measurements, keeps the others
+        key = (r["states"], r["features"])
+        previous[key] = {**previous.get(key, {}), **r}
     merged = [previous[k] for k in sorted(previous)]
     meta = {"date": time.strftime("%Y-%m-%d"), "python": sys.version.split()[0], "threads": 1, "beta": BETA}
     with open(path + ".tmp", "w") as handle:

@@ -201,19 +201,9 @@ class OptimalQ(nn.Module):
         centered = center_reward(reward, self.mdp.discount)
         start = start_values = None
         if self.mode == "cached":
-            best_violation = None
-            for region in self.cache.most_recent(self.scan_limit):
-                self._counts["tests"] += 1
-                evaluated = evaluate_policy(self.mdp, centered.reward, region.policy, region.factorization)
-                violation = float((evaluated.q - evaluated.values[:, None]).max())
-                if violation <= float(tie_threshold(evaluated.q)):
-                    self._counts["hits"] += 1
-                    self.cache.touch(region)
-                    return _Solved.of(centered, evaluated, region)
-                if best_violation is None or violation < best_violation:
-                    # the greedy step from this region is the first policy-iteration step
-                    best_violation, start = violation, greedy_policy(evaluated.q, current=region.policy)
-                    start_values = evaluated.values
+            hit, start, start_values = self._scan_regions(centered)
+            if hit is not None:
+                return hit
         elif self.mode == "warm":
             start = self._previous
         self._counts["misses"] += 1
@@ -231,6 +221,28 @@ class OptimalQ(nn.Module):
                 return _Solved.of(centered, evaluated, held)
         self._previous = result.policy
         return _Solved.of(centered, PolicyValues(result.q, result.values), region)
+
+    def _scan_regions(self, centered: CenteredReward) -> tuple[_Solved | None, Tensor | None, Tensor | None]:
+        """Test the most recent regions (Corollary 1) for the centred reward.
+
+        Returns:
+            ``(hit, start, start_values)``: the solution from the first region that holds the
+            reward (else ``None``), and otherwise the greedy step from the least-violated region
+            tested (the first policy-iteration step, already paid for) with that region's values.
+        """
+        best_violation = start = start_values = None
+        for region in self.cache.most_recent(self.scan_limit):
+            self._counts["tests"] += 1
+            evaluated = evaluate_policy(self.mdp, centered.reward, region.policy, region.factorization)
+            violation = float((evaluated.q - evaluated.values[:, None]).max())
+            if violation <= float(tie_threshold(evaluated.q)):
+                self._counts["hits"] += 1
+                self.cache.touch(region)
+                return _Solved.of(centered, evaluated, region), None, None
+            if best_violation is None or violation < best_violation:
+                best_violation, start = violation, greedy_policy(evaluated.q, current=region.policy)
+                start_values = evaluated.values
+        return None, start, start_values
 
 
 @dataclass(frozen=True)
