@@ -198,3 +198,20 @@ def test_presweeps_change_no_value_or_gradient_and_save_factorizations(generator
     assert swept.sweeps > 0 and cached.sweeps == 0
     assert swept.factorizations < cached.factorizations
     assert mi.OptimalQ(mdp).presweeps == 0 and mi.OptimalQ(envs.gridworld_mdp(100, 4)).presweeps == 400
+
+
+@pytest.mark.parametrize("state_only", [True, False])
+def test_the_first_solve_sweeps_up_from_the_lowest_value_and_matches_policy_iteration(generator, state_only):
+    # no region is held yet: the sweeps start from min R / (1 − γ), a lower bound of V*
+    mdp = envs.gridworld_mdp(16, 4)
+    reward = mdp.linear_reward(torch.randn(mdp.num_features, generator=generator, dtype=torch.float64))
+    if not state_only:
+        reward = reward[:, None] + 0.05 * torch.rand(mdp.num_states, mdp.num_actions, generator=generator)
+    reference = mi.policy_iteration(mdp, reward)
+    swept = mi.OptimalQ(mdp, presweeps=400)
+    q, values = swept(reward, return_values=True)
+    torch.testing.assert_close(q, reference.q, rtol=0, atol=1e-10)
+    torch.testing.assert_close(values, reference.values, rtol=0, atol=1e-10)
+    info = swept.cache_info()
+    assert info.sweeps > 0 and info.misses == 1
+    assert info.factorizations < reference.iterations

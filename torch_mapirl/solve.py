@@ -71,9 +71,10 @@ class OptimalQ(nn.Module):
         mode: ``"cached"``, ``"warm"`` or ``"cold"`` (see the module docstring).
         scan_limit: Regions tested per evaluation before giving up and solving.
         backend: Linear-solve backend of policy iteration.
-        presweeps: Most Bellman sweeps from the nearest region's values before policy
-            iteration on a miss (``mode="cached"``; :mod:`torch_mapirl.mdp.presweep`): an int, or
-            ``"auto"`` for 400 from 10 000 states on and none below. ``Q*`` is unchanged (policy
+        presweeps: Most Bellman sweeps from the nearest region's values (while no region is
+            held, from ``min(min R, 0)/(1 − γ)``) before policy iteration on a miss
+            (``mode="cached"``; :mod:`torch_mapirl.mdp.presweep`): an int, or ``"auto"`` for
+            400 from 10 000 states on and none below. ``Q*`` is unchanged (policy
             iteration still certifies it); at actions tied within the tie threshold the policy,
             and so the subgradient, may be another tied one, as with another warm start.
 
@@ -208,7 +209,9 @@ class OptimalQ(nn.Module):
             start = self._previous
         self._counts["misses"] += 1
         self._counts["solves"] += 1
-        if start_values is not None and self.presweeps > 0:
+        if self.mode == "cached" and self.presweeps > 0:
+            if start_values is None:  # no region yet: sweep up from a lower bound of V*
+                start, start_values = self._lowest_start(centered)
             start, sweeps = presweep_policy(self.mdp, centered.reward, start_values, start, self.presweeps)
             self._counts["sweeps"] += sweeps
         result = policy_iteration(self.mdp, centered.reward.tensor, initial_policy=start, backend=self.backend)
@@ -243,6 +246,19 @@ class OptimalQ(nn.Module):
                 best_violation, start = violation, greedy_policy(evaluated.q, current=region.policy)
                 start_values = evaluated.values
         return None, start, start_values
+
+    def _lowest_start(self, centered: CenteredReward) -> tuple[Tensor, Tensor]:
+        r"""Policy iteration's default start (action 0) and the values ``c = min(min R, 0)/(1 − γ)``.
+
+        ``c`` is below ``V*`` and below its own Bellman update (``max_a R(s, a) + γc·ΣP ≥ c``,
+        also where transitions leave the MDP, as ``c ≤ 0``), so sweeps from it rise toward
+        ``V*`` as from a policy's values. Measured on the 316² gridworld: 400 sweeps and 4
+        policy-iteration steps take 3.0 s where a cold policy iteration takes 9.5 s (22 steps).
+        """
+        mdp = self.mdp
+        lowest = min(float(centered.reward.tensor.min()), 0.0) / (1.0 - mdp.discount)
+        values = torch.full((mdp.num_states,), lowest, dtype=mdp.dtype, device=mdp.device)
+        return torch.zeros(mdp.num_states, dtype=torch.int64, device=mdp.device), values
 
 
 @dataclass(frozen=True)

@@ -38,7 +38,8 @@ def presweep_policy(
     Args:
         mdp: The MDP.
         reward: The (centred) reward, unbatched.
-        values: ``(S,)`` values of a policy under ``reward`` (``V^π``, a lower bound of ``V*``).
+        values: ``(S,)`` values ``V ≤ V*`` with ``V ≤ T V`` under ``reward``, so that the sweeps
+            rise: a policy's values ``V^π``, or the constant ``min R/(1 − γ)``.
         policy: ``(S,)`` the current warm start; ties keep its actions.
         max_sweeps: Most sweeps, in chunks of :data:`PRESWEEP_CHUNK`.
 
