@@ -38,6 +38,8 @@ BETA = 100.0
 BLOCK = int(os.environ.get("SCALE_BLOCK", "4"))  # set by --block for the measuring subprocesses
 # set by --fit-limit: seconds a fit of ours may run (fit_map's timeout_sec); empty for none
 FIT_LIMIT = float(os.environ.get("SCALE_FIT_LIMIT") or "inf")
+# set by --presweeps: OptimalQ's presweeps for the fits of ours ("auto" unless given)
+PRESWEEPS = os.environ.get("SCALE_PRESWEEPS") or "auto"
 
 
 def _peak_gb() -> float:
@@ -60,7 +62,7 @@ def _problem(size: int):
     return problem, build_posterior(problem, "boltzmann", "gaussian", beta=BETA)
 
 
-def measure_ours(size: int, presweeps: int | str = "auto") -> dict:
+def measure_ours(size: int, presweeps: int | str = PRESWEEPS) -> dict:
     """``fit_map`` to convergence (at most 500 steps, and ``FIT_LIMIT`` seconds)."""
     from torch_mapirl import fit_map
     from torch_mapirl.experiments.timing import warm_up
@@ -70,7 +72,7 @@ def measure_ours(size: int, presweeps: int | str = "auto") -> dict:
     problem, posterior = _problem(size)  # the true reward's solve and the demonstrations
     problem_seconds = time.perf_counter() - start
     if presweeps != "auto":
-        posterior.likelihood.optimal_q.presweeps = presweeps
+        posterior.likelihood.optimal_q.presweeps = int(presweeps)
     trace = []  # (seconds, log posterior) after every step: how far a time-limited fit got
 
     def record(info) -> None:
@@ -324,6 +326,7 @@ def main(argv=None) -> list[dict]:
         type=float,
         help="seconds each fit of ours may run (fit_map's timeout_sec); the baselines are skipped",
     )
+    parser.add_argument("--presweeps", type=int, help="OptimalQ's presweeps for our fits (default: auto)")
     parser.add_argument("--imitation-python", default=os.environ.get("IMITATION_PYTHON", "/tmp/imit/bin/python"))
     parser.add_argument("--out", default=os.path.join(HERE, "results"), help="folder of scale.json and scale.png")
     parser.add_argument("--one", nargs=2, metavar=("KIND", "N"), help=argparse.SUPPRESS)
@@ -333,6 +336,7 @@ def main(argv=None) -> list[dict]:
         return []
     os.environ["SCALE_BLOCK"] = str(args.block)
     os.environ["SCALE_FIT_LIMIT"] = "" if args.fit_limit is None else str(args.fit_limit)
+    os.environ["SCALE_PRESWEEPS"] = "" if args.presweeps is None else str(args.presweeps)
     baselines = args.fit_limit is None  # a time-limited fit is measured alone
     rows = []
     for size in sorted(set(args.sizes) | set(args.solve_only)):
