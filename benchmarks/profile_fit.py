@@ -85,17 +85,30 @@ def profile(size: int, block: int, mode: str, max_steps: int) -> dict:
 
     torch.set_num_threads(1)
     warm_up()
-    problem = make_problem("gridworld", size=size, block=block, seed=0)
 
-    posterior = build_posterior(problem, "boltzmann", "gaussian", beta=BETA, cache=mode)
-    start = time.perf_counter()
-    result = fit_map(posterior, max_steps=max_steps)
-    seconds = time.perf_counter() - start
-    posterior = build_posterior(problem, "boltzmann", "gaussian", beta=BETA, cache=mode)
+    def fit(profiler: cProfile.Profile | None = None):
+        # a fresh problem each time: build_posterior draws the start from the problem's
+        # generator, so a second posterior of the same problem would start elsewhere
+        problem = make_problem("gridworld", size=size, block=block, seed=0)
+        posterior = build_posterior(problem, "boltzmann", "gaussian", beta=BETA, cache=mode)
+        if profiler is not None:
+            profiler.enable()
+        start = time.perf_counter()
+        result = fit_map(posterior, max_steps=max_steps)
+        seconds = time.perf_counter() - start
+        if profiler is not None:
+            profiler.disable()
+        return seconds, result, problem
+
+    seconds, result, problem = fit()
     profiler = cProfile.Profile()
-    profiler.enable()
-    fit_map(posterior, max_steps=max_steps)
-    profiler.disable()
+    _, profiled, _ = fit(profiler)
+    if (profiled.steps, profiled.solver.misses, profiled.solver.hits) != (
+        result.steps,
+        result.solver.misses,
+        result.solver.hits,
+    ):
+        raise RuntimeError("the profiled fit took another path than the timed one; its shares would not match")
     stats = pstats.Stats(profiler).stats
     total = _inclusive(stats, "torch_mapirl/map.py", "fit_map")
     phases = {label: _inclusive(stats, suffix, name) for label, (suffix, name) in PHASES.items()}
