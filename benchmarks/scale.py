@@ -268,9 +268,15 @@ def _plot(rows: list[dict], path: str) -> None:
     rows = [r for r in rows if r["states"] == 16 * r["features"]]  # the 4×4-block series only
     fig, ax = plt.subplots(figsize=(6, 4))
     for kind, label in (("ours", "ours: fit_map"), ("scipy", "plain scipy: fit"), ("solve", "ours: one cold PI")):
-        points = [(r["states"], r[kind]["seconds"]) for r in rows if "seconds" in r.get(kind, {})]
+        # a fit stopped by --fit-limit is no fit's cost: it gets its own marker
+        done = [r for r in rows if "seconds" in r.get(kind, {}) and r[kind].get("status") != "TIMEOUT"]
+        points = [(r["states"], r[kind]["seconds"]) for r in done]
         if points:
             ax.loglog(*zip(*points, strict=True), marker="o", label=label)
+    stopped = [(r["states"], r["ours"]["seconds"]) for r in rows if r.get("ours", {}).get("status") == "TIMEOUT"]
+    if stopped:
+        label = "ours: stopped by --fit-limit"
+        ax.loglog(*zip(*stopped, strict=True), marker="x", linestyle="none", color="C0", label=label)
     ax.set_xlabel("states")
     ax.set_ylabel("seconds")
     ax.set_title("MAP-B-G on the gridworld (4×4 blocks), 1 thread")

@@ -200,6 +200,16 @@ def test_presweeps_change_no_value_or_gradient_and_save_factorizations(generator
     assert mi.OptimalQ(mdp).presweeps == 0 and mi.OptimalQ(envs.gridworld_mdp(100, 4)).presweeps == 400
 
 
+def test_auto_presweeps_rise_to_the_huge_cap_from_its_state_count(monkeypatch):
+    import torch_mapirl.solve as solve
+
+    # a 10⁶-state MDP is too big for a unit test: lower the threshold to a 20×20 grid
+    monkeypatch.setattr(solve, "PRESWEEP_HUGE_STATES", 400)
+    assert mi.OptimalQ(envs.gridworld_mdp(20, 4)).presweeps == solve.PRESWEEP_HUGE_MAX == 2000
+    assert mi.OptimalQ(envs.gridworld_mdp(19, 4)).presweeps == 0  # below both thresholds
+    assert mi.OptimalQ(envs.gridworld_mdp(20, 4), presweeps=7).presweeps == 7
+
+
 @pytest.mark.parametrize("state_only", [True, False])
 def test_the_first_solve_sweeps_up_from_the_lowest_value_and_matches_policy_iteration(generator, state_only):
     # no region is held yet: the sweeps start from min R / (1 − γ), a lower bound of V*

@@ -57,6 +57,13 @@ DEFAULT_CACHE_BYTES = 2 * 2**30
 PRESWEEP_MIN_STATES = 10_000
 #: ``presweeps="auto"``: most sweeps per miss.
 PRESWEEP_MAX = 400
+#: ``presweeps="auto"``: from this many states on, where a factorization costs far more sweeps
+#: (at 10⁶ states one takes 8–12 s, a sweep ~20 ms), a miss may sweep up to PRESWEEP_HUGE_MAX.
+#: Measured on the 10⁶-state gridworld's first 7 steps (same path): 2000 against 400 took the
+#: factorizations from 71 to 33 and the time from 1127 s to 927 s.
+PRESWEEP_HUGE_STATES = 500_000
+#: ``presweeps="auto"``: most sweeps per miss from PRESWEEP_HUGE_STATES states on.
+PRESWEEP_HUGE_MAX = 2000
 
 
 class OptimalQ(nn.Module):
@@ -74,7 +81,7 @@ class OptimalQ(nn.Module):
         presweeps: Most Bellman sweeps from the nearest region's values (while no region is
             held, from ``min(min R, 0)/(1 − γ)``) before policy iteration on a miss
             (``mode="cached"``; :mod:`torch_mapirl.mdp.presweep`): an int, or ``"auto"`` for
-            400 from 10 000 states on and none below. ``Q*`` is unchanged (policy
+            none below 10 000 states, 400 from there and 2000 from 500 000 states on. ``Q*`` is unchanged (policy
             iteration still certifies it); at actions tied within the tie threshold the policy,
             and so the subgradient, may be another tied one, as with another warm start.
 
@@ -103,11 +110,11 @@ class OptimalQ(nn.Module):
         check_int(cache_size, "cache_size")
         check_int(scan_limit, "scan_limit")
         check_int(cache_bytes, "cache_bytes", allow_none=True)
-        if presweeps == "auto":
-            presweeps = PRESWEEP_MAX if mdp.num_states >= PRESWEEP_MIN_STATES else 0
-        check_int(presweeps, "presweeps", minimum=0)
         if not isinstance(mdp, TabularMDP):
             raise ArgumentError(f"mdp must be a TabularMDP; got {type(mdp).__name__}")
+        if presweeps == "auto":
+            presweeps = _auto_presweeps(mdp.num_states)
+        check_int(presweeps, "presweeps", minimum=0)
         mdp.require_discounted("OptimalQ")
         self.mdp = mdp
         self.mode = mode
@@ -259,6 +266,13 @@ class OptimalQ(nn.Module):
         lowest = min(float(centered.reward.tensor.min()), 0.0) / (1.0 - mdp.discount)
         values = torch.full((mdp.num_states,), lowest, dtype=mdp.dtype, device=mdp.device)
         return torch.zeros(mdp.num_states, dtype=torch.int64, device=mdp.device), values
+
+
+def _auto_presweeps(num_states: int) -> int:
+    """The sweep cap of ``presweeps="auto"`` for an MDP of ``num_states`` states."""
+    if num_states >= PRESWEEP_HUGE_STATES:
+        return PRESWEEP_HUGE_MAX
+    return PRESWEEP_MAX if num_states >= PRESWEEP_MIN_STATES else 0
 
 
 @dataclass(frozen=True)
