@@ -123,7 +123,8 @@ def profile(size: int, block: int, mode: str, max_steps: int) -> dict:
     )
     kinds: dict[str, float] = {}
     for (path, _, name), (_, _, tt, _, _) in stats.items():
-        kinds[_kind(path, name)] = kinds.get(_kind(path, name), 0.0) + tt
+        kind = _kind(path, name)
+        kinds[kind] = kinds.get(kind, 0.0) + tt
     info = result.solver
     return {
         "size": size,

@@ -297,20 +297,22 @@ def _table(rows: list[dict]) -> str:
 
     def cell(record: dict, key: str, form: str) -> str:
         if key in record:
-            return record[key] if isinstance(record[key], str) else format(record[key], form)
+            return format(record[key], form)
         return record.get("skipped", record.get("failed", "–")) if key == "seconds" else "–"
 
     for r in rows:
         ours, ref, solve, peer = r.get("ours", {}), r.get("scipy", {}), r.get("solve", {}), r.get("imitation", {})
-        if ours.get("status") == "TIMEOUT":  # a time-limited fit: say that it stopped unfinished
-            ours = {**ours, "seconds": f"{ours['seconds']:.0f} (limit hit at step {ours['steps']})"}
-        finished = "seconds" in ours and "seconds" in ref and not isinstance(ours["seconds"], str)
+        stopped = ours.get("status") == "TIMEOUT"  # a time-limited fit: no fit's cost, no ratio
+        ours_seconds = cell(ours, "seconds", ".2f")
+        if stopped:
+            ours_seconds = f"{ours['seconds']:.0f} (limit hit at step {ours['steps']})"
+        finished = "seconds" in ours and "seconds" in ref and not stopped
         ratio = f"{ours['seconds'] / ref['seconds']:.2f}×" if finished else "–"
         pi = f"{solve['seconds']:.1f} ({solve['pi_iterations']})" if "seconds" in solve else "–"
         bare = r.get("ours_no_presweeps", {})
         no_sweeps = f"{bare['seconds']:.1f} ({bare['factorizations']})" if "seconds" in bare else "–"
         lines.append(
-            f"| {r['states']} | {r['features']} | {cell(ours, 'seconds', '.2f')} | {cell(ours, 'evaluations', 'd')} "
+            f"| {r['states']} | {r['features']} | {ours_seconds} | {cell(ours, 'evaluations', 'd')} "
             f"| {cell(ours, 'factorizations', 'd')} | {cell(ours, 'peak_gb', '.2f')} | {no_sweeps} "
             f"| {cell(ref, 'seconds', '.2f')} "
             f"| {cell(ref, 'evaluations', 'd')} | {cell(ref, 'factorizations', 'd')} | {cell(ref, 'peak_gb', '.2f')} "

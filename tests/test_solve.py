@@ -212,7 +212,7 @@ def test_auto_presweeps_rise_to_the_huge_cap_from_its_state_count(monkeypatch):
 
 @pytest.mark.parametrize("state_only", [True, False])
 def test_the_first_solve_sweeps_up_from_the_lowest_value_and_matches_policy_iteration(generator, state_only):
-    # no region is held yet: the sweeps start from min R / (1 − γ), a lower bound of V*
+    # no region is held yet: the sweeps start from min(min R, 0) / (1 − γ), a lower bound of V*
     mdp = envs.gridworld_mdp(16, 4)
     reward = mdp.linear_reward(torch.randn(mdp.num_features, generator=generator, dtype=torch.float64))
     if not state_only:

@@ -15,7 +15,11 @@ from torch import Tensor
 
 from torch_mapirl.mdp import Factorization
 
-__all__ = ["Region", "CacheInfo", "RegionCache", "policy_key"]
+__all__ = ["Region", "CacheInfo", "RegionCache", "policy_key", "CACHE_COUNTERS"]
+
+#: The fields of :class:`CacheInfo` that count events (they add up across runs); the others
+#: (``regions``, ``capacity``, ``held_bytes``) describe the cache's state.
+CACHE_COUNTERS = ("hits", "misses", "solves", "factorizations", "tests", "sweeps")
 
 
 @dataclass

@@ -44,7 +44,7 @@ from torch_mapirl.mdp import (
     tie_threshold,
 )
 from torch_mapirl.mdp.presweep import presweep_policy
-from torch_mapirl.region_cache import CacheInfo, Region, RegionCache, policy_key
+from torch_mapirl.region_cache import CACHE_COUNTERS, CacheInfo, Region, RegionCache, policy_key
 
 __all__ = ["OptimalQ", "optimal_q", "RegionCache", "Region", "CacheInfo", "CACHE_MODES"]
 
@@ -81,9 +81,10 @@ class OptimalQ(nn.Module):
         presweeps: Most Bellman sweeps from the nearest region's values (while no region is
             held, from ``min(min R, 0)/(1 − γ)``) before policy iteration on a miss
             (``mode="cached"``; :mod:`torch_mapirl.mdp.presweep`): an int, or ``"auto"`` for
-            none below 10 000 states, 400 from there and 2000 from 500 000 states on. ``Q*`` is unchanged (policy
-            iteration still certifies it); at actions tied within the tie threshold the policy,
-            and so the subgradient, may be another tied one, as with another warm start.
+            none below 10 000 states, 400 from there and 2000 from 500 000 states on. ``Q*`` is
+            unchanged (policy iteration still certifies it); at actions tied within the tie
+            threshold the policy, and so the subgradient, may be another tied one, as with
+            another warm start.
 
     Example:
         >>> q_star = OptimalQ(mdp)
@@ -124,7 +125,7 @@ class OptimalQ(nn.Module):
         self.cache = RegionCache(cache_size if mode == "cached" else 0, cache_bytes)
         self._previous: Tensor | None = None
         self._last_solution: _BatchSolution | None = None
-        self._counts = dict.fromkeys(("hits", "misses", "solves", "factorizations", "tests", "sweeps"), 0)
+        self._counts = dict.fromkeys(CACHE_COUNTERS, 0)
 
     def forward(self, reward: Tensor, *, return_values: bool = False):
         """``Q*(R)`` of shape ``(..., S, A)`` for a reward ``(..., S)`` or ``(..., S, A)``.

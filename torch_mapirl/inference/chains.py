@@ -6,14 +6,14 @@ it, so a chain's draws are the same whether it runs here or in a worker process.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import torch
 from torch import Tensor
 
 from torch_mapirl.inference.potential import WhitenedPotential, parameter_space
 from torch_mapirl.posterior import LogPosterior
-from torch_mapirl.solve import CacheInfo
+from torch_mapirl.region_cache import CACHE_COUNTERS, CacheInfo
 
 __all__ = ["Chain", "run_chain", "counted_chain", "parallel_chains", "sum_caches", "iteration_hook"]
 
@@ -102,34 +102,14 @@ def parallel_chains(posterior: LogPosterior, potential: WhitenedPotential, seeds
 
 
 def sum_caches(caches: list[CacheInfo | None]) -> CacheInfo | None:
-    """Counters summed over chains (regions and capacity of the last)."""
+    """Counters summed over chains (the cache's state as in the last)."""
     if not caches or caches[0] is None:
         return None
-    return CacheInfo(
-        hits=sum(c.hits for c in caches),
-        misses=sum(c.misses for c in caches),
-        solves=sum(c.solves for c in caches),
-        factorizations=sum(c.factorizations for c in caches),
-        tests=sum(c.tests for c in caches),
-        regions=caches[-1].regions,
-        capacity=caches[-1].capacity,
-        held_bytes=caches[-1].held_bytes,
-        sweeps=sum(c.sweeps for c in caches),
-    )
+    return replace(caches[-1], **{k: sum(getattr(c, k) for c in caches) for k in CACHE_COUNTERS})
 
 
 def _cache_difference(before: CacheInfo | None, after: CacheInfo | None) -> CacheInfo | None:
-    """Counters accumulated between two snapshots (regions and capacity as after)."""
+    """Counters accumulated between two snapshots (the cache's state as after)."""
     if before is None or after is None:
         return after
-    return CacheInfo(
-        hits=after.hits - before.hits,
-        misses=after.misses - before.misses,
-        solves=after.solves - before.solves,
-        factorizations=after.factorizations - before.factorizations,
-        tests=after.tests - before.tests,
-        regions=after.regions,
-        capacity=after.capacity,
-        held_bytes=after.held_bytes,
-        sweeps=after.sweeps - before.sweeps,
-    )
+    return replace(after, **{k: getattr(after, k) - getattr(before, k) for k in CACHE_COUNTERS})

@@ -39,7 +39,7 @@ def presweep_policy(
         mdp: The MDP.
         reward: The (centred) reward, unbatched.
         values: ``(S,)`` values ``V ≤ V*`` with ``V ≤ T V`` under ``reward``, so that the sweeps
-            rise: a policy's values ``V^π``, or the constant ``min R/(1 − γ)``.
+            rise: a policy's values ``V^π``, or the constant ``min(min R, 0)/(1 − γ)``.
         policy: ``(S,)`` the current warm start; ties keep its actions.
         max_sweeps: Most sweeps, in chunks of :data:`PRESWEEP_CHUNK`.
 
