@@ -120,7 +120,8 @@ CONFINED = {
     "gymnasium": ("envs",),
     "tensorboard": ("logger",),
     "pyro": ("inference",),
-    "scipy": ("mdp/linalg.py", "baselines/lp_irl.py"),
+    # scipy's well-kept routines: sparse LU, HiGHS, and SLSQP for the certificate's min-norm QP
+    "scipy": ("mdp/linalg.py", "baselines/lp_irl.py", "fitting/hull.py"),
     "pebble": ("experiments/backends/processes.py",),
     "ray": ("experiments/backends/ray_cluster.py",),
 }

@@ -18,7 +18,7 @@ objective and the read-only callbacks; this module puts them together.
 
 from __future__ import annotations
 
-import dataclasses
+import math
 import os
 import time
 import warnings
@@ -27,20 +27,30 @@ from collections.abc import Callable
 import torch
 
 from torch_mapirl.arguments import check_int
-from torch_mapirl.errors import ArgumentError, NoMaximumWarning
+from torch_mapirl.errors import ArgumentError, ConvergenceWarning, NoMaximumWarning
 from torch_mapirl.fitting.callbacks import ReadOnlyCallbacks
+from torch_mapirl.fitting.certificate import certify_point
 from torch_mapirl.fitting.checkpoint import FitState, load_checkpoint, save_checkpoint
 from torch_mapirl.fitting.existence import rises_along_ray
 from torch_mapirl.fitting.fingerprint import fit_fingerprint
+from torch_mapirl.fitting.kinks import KinkProbe, Stationarity
 from torch_mapirl.fitting.objective import Objective, evaluate, take_step
-from torch_mapirl.fitting.optimizers import make_optimizer, parameter_bounds, project, trainable_parameters
+from torch_mapirl.fitting.optimizers import (
+    make_optimizer,
+    parameter_bounds,
+    project,
+    trainable_parameters,
+)
 from torch_mapirl.fitting.records import MAPResult, MAPStatus, StepInfo
-from torch_mapirl.fitting.restarts import check_restarts, set_theta, starting_points
+from torch_mapirl.fitting.restarts import check_restarts, fit_restarts, set_theta
 from torch_mapirl.fitting.stopping import AnyOf, stopping_rules
 from torch_mapirl.posterior import LogPosterior, flat_parameters
 from torch_mapirl.projected import BoundedLBFGS
 
-__all__ = ["fit_map", "MAPResult", "MAPStatus", "StepInfo", "default_optimizer"]
+__all__ = ["fit_map", "MAPResult", "MAPStatus", "StepInfo", "default_optimizer", "STALL_RTOL"]
+
+#: The certificate's gain tolerance (relative to ``max(1, |f|)``) when ``rtol`` is disabled.
+STALL_RTOL = 1e-12
 
 
 def default_optimizer(parameters, bounds=None) -> torch.optim.Optimizer:
@@ -83,6 +93,7 @@ def fit_map(
     timeout_sec: float | None = None,
     restarts: int = 1,
     generator: torch.Generator | None = None,
+    certify: bool = True,
 ) -> MAPResult:
     r"""Maximize the log posterior; returns a :class:`MAPResult`.
 
@@ -101,7 +112,8 @@ def fit_map(
             callbacks is called in order. Callbacks run under ``torch.no_grad()`` and must not
             change θ (``StepInfo.theta`` is a copy they may use).
         checkpoint: Path of a checkpoint file. If it exists, the fit resumes from it (a fit
-            that had converged is only reloaded; one stopped by ``max_steps`` continues when
+            that had converged is only reloaded and measured again, and goes on if its point is
+            not certified; one stopped by ``max_steps`` continues when
             ``max_steps`` is now larger, one stopped by ``timeout_sec`` continues); it is
             rewritten atomically every ``checkpoint_every`` steps and at the end.
         checkpoint_every: Steps between checkpoints.
@@ -115,10 +127,18 @@ def fit_map(
         restarts: Fit this many times — from the current θ, then from ``restarts − 1`` points
             drawn from the prior with ``generator`` — and return the fit with the highest log
             posterior (all of them in ``MAPResult.restarts``; θ is left at the best). Each fit
-            gets a fresh optimizer from ``optimizer`` (a factory or ``None``); callbacks see
+            gets a fresh optimizer from ``optimizer`` (a factory or ``None``); the best is the
+            highest certified fit (the highest of all when none is certified); callbacks see
             every fit's steps (each counted from 0) and ``on_end`` once, with the best result.
             See :mod:`torch_mapirl.fitting.restarts`.
         generator: The ``torch.Generator`` the restarts' starting points are drawn with.
+        certify: Certify a converged point (:mod:`torch_mapirl.fitting.kinks`): ``rtol`` and
+            ``gtol`` stop the fit only where no probe direction, across the tie-breaks of tied
+            actions, raises the log posterior by more than ``rtol·max(1, |f|)``; elsewhere the
+            fit takes the probe's better point as a kink step and goes on, and a step that does
+            not move θ asks the certificate too. ``False`` is the plain rules (a fit may then
+            stop at a tie or a kink, as at an all-tied start θ = 0, and call it converged;
+            ``MAPResult.stationarity`` is then ``None``), for comparison only.
 
     Returns:
         The :class:`MAPResult`.
@@ -136,8 +156,8 @@ def fit_map(
         if isinstance(optimizer, torch.optim.Optimizer):
             raise ArgumentError("restarts > 1 need a fresh optimizer per fit: pass a factory (a class or partial)")
         options = {"max_steps": max_steps, "rtol": rtol, "gtol": gtol, "project": project}
-        options.update(stopping=stopping, timeout_sec=timeout_sec)
-        return _fit_restarts(posterior, optimizer, callback, restarts, generator, options)
+        options.update(stopping=stopping, timeout_sec=timeout_sec, certify=certify)
+        return fit_restarts(fit_map, posterior, optimizer, callback, restarts, generator, options)
     max_steps = check_int(max_steps, "max_steps", minimum=0)
     checkpoint_every = check_int(checkpoint_every, "checkpoint_every")
     criteria = stopping_rules(max_steps=max_steps, rtol=rtol, gtol=gtol, stopping=stopping, timeout_sec=timeout_sec)
@@ -146,39 +166,13 @@ def fit_map(
     bounds = parameter_bounds(posterior, parameters) if project else None
     optimizer = default_optimizer(parameters, bounds) if optimizer is None else make_optimizer(optimizer, parameters)
     fit = _Fit(posterior, parameters, bounds, optimizer, callback)
+    fit.rtol, fit.gtol, fit.max_steps, fit.certifies = rtol, gtol, max_steps, bool(certify)
     state = fit.resume(checkpoint, max_steps)
     if state.status is not None:  # the checkpointed fit had finished
-        return fit.reload(state)
+        reloaded = fit.reload(state)
+        if reloaded is not None:
+            return reloaded
     return fit.run(state, criteria, checkpoint, checkpoint_every)
-
-
-def _fit_restarts(posterior: LogPosterior, optimizer, callback, restarts: int, generator, options: dict) -> MAPResult:
-    """``restarts`` fits from the current θ and the prior's draws; the best, with all recorded."""
-    parameters = trainable_parameters(posterior)
-    first = flat_parameters(posterior.reward_model).detach().clone()
-    starts = [first, *starting_points(posterior, first.numel(), restarts - 1, generator)]
-    callbacks = ReadOnlyCallbacks.from_argument(callback, lambda: True)
-    during = None if callbacks is None else [_StepsOnly(c) for c in callbacks.callbacks]
-    results = []
-    for theta in starts:
-        set_theta(parameters, theta)
-        results.append(fit_map(posterior, optimizer, callback=during, **options))
-    best = max(results, key=lambda result: result.log_posterior)
-    set_theta(parameters, best.weight)
-    chosen = dataclasses.replace(best, restarts=results)
-    if callbacks is not None:
-        callbacks.on_end(chosen)
-    return chosen
-
-
-class _StepsOnly:
-    """A callback seen through during one restart: its steps, not its ``on_end``."""
-
-    def __init__(self, callback) -> None:
-        self.callback = callback
-
-    def __call__(self, info: StepInfo):
-        return self.callback(info)
 
 
 class _Fit:
@@ -189,6 +183,11 @@ class _Fit:
         self.objective = Objective(posterior, parameters)
         self.callbacks = ReadOnlyCallbacks.from_argument(callback, self.objective.is_current)
         self.fingerprint: dict | None = None
+        self.rtol: float | None = None
+        self.gtol: float | None = None
+        self.max_steps = 0
+        self.certifies = True
+        self.stationarity: Stationarity | None = None
 
     def resume(self, checkpoint, max_steps: int) -> FitState:
         """The checkpointed state (loaded into the model and optimizer), or a fresh one."""
@@ -206,45 +205,138 @@ class _Fit:
             state.status = None  # a step- or time-limited fit asked to go further: continue it
         return state
 
-    def reload(self, state: FitState) -> MAPResult:
-        """The result of a finished checkpointed fit, evaluated again."""
+    def reload(self, state: FitState) -> MAPResult | None:
+        """The result of a finished checkpointed fit, evaluated and measured again.
+
+        Returns:
+            The result, or ``None`` when the file says converged but the point is not certified
+            (the file was altered, or written before certificates): ``state`` is then reopened
+            and the fit goes on from it.
+        """
         project(self.parameters, self.bounds)
         info = evaluate(self.objective, self.bounds, state.step, state.elapsed)
-        return self._finish(info, state, MAPStatus(state.status))
+        status = MAPStatus(state.status)
+        if self.certifies:
+            self.stationarity = self._measure(info, status, state)
+            if status.converged and not self.stationarity.certified:
+                state.status, self.stationarity = None, None
+                return None
+        return self._finish(info, state, status)
 
     def run(self, state: FitState, criteria: AnyOf, checkpoint, checkpoint_every: int) -> MAPResult:
-        """Step until a callback or a criterion stops the fit; checkpoint on the way and at the end."""
+        """Step until a callback or a criterion stops the fit; checkpoint on the way and at the end.
+
+        A converged status is only accepted at a certified point (:mod:`torch_mapirl.fitting.kinks`);
+        otherwise the certificate's better point is taken as a kink step and the fit goes on.
+        """
         started = time.perf_counter() - state.elapsed
-        if state.step == 0:
-            project(self.parameters, self.bounds)
-        info = evaluate(self.objective, self.bounds, state.step, state.elapsed)
-        if not state.history:
-            state.history.append(info.log_posterior)
-        status = self._notify(info) if state.step == 0 else None
-        if status is None:
-            status = criteria(info)
-        while status is None:
-            info = self._step(state, started)
-            status = self._notify(info)
+        info, status = self._start(state, criteria)
+        while True:
             if status is None:
-                status = criteria(info)
-            if status is None and checkpoint is not None and state.step % checkpoint_every == 0:
-                state.elapsed = info.elapsed
-                save_checkpoint(checkpoint, self.posterior, self.optimizer, state, fingerprint=self.fingerprint)
+                info, status = self._advance(state, started, criteria, checkpoint, checkpoint_every)
+            if not self.certifies or not (status.converged or status == MAPStatus.STALLED):
+                break
+            probe = self._certify(info, state)
+            if probe.theta is None or state.step >= self.max_steps:
+                self.stationarity = probe.stationarity
+                if status == MAPStatus.STALLED and probe.theta is None:
+                    status = self._stall_status(info)
+                break
+            info = self._kink_step(state, started, probe)
+            status = self._notify(info) or criteria(info)
+        if self.stationarity is None and self.certifies:
+            self.stationarity = self._measure(info, status, state)
         status = self._check_existence(status)
         state.elapsed, state.status = time.perf_counter() - started, status.value
         if checkpoint is not None:
             save_checkpoint(checkpoint, self.posterior, self.optimizer, state, fingerprint=self.fingerprint)
         return self._finish(info, state, status)
 
-    def _step(self, state: FitState, started: float) -> StepInfo:
-        """One optimizer step, the projection, and the evaluation of the new point."""
+    def _start(self, state: FitState, criteria: AnyOf) -> tuple[StepInfo, MAPStatus | None]:
+        """The starting (or resumed) point: projected, evaluated, shown to the callbacks and criteria."""
+        if state.step == 0:
+            project(self.parameters, self.bounds)
+        info = evaluate(self.objective, self.bounds, state.step, state.elapsed)
+        if not state.history:
+            state.history.append(info.log_posterior)
+        status = self._notify(info) if state.step == 0 else None
+        return info, (criteria(info) if status is None else status)
+
+    def _advance(self, state: FitState, started: float, criteria: AnyOf, checkpoint, checkpoint_every: int):
+        """Optimizer steps until a callback or criterion stops them, or a step leaves θ where it was."""
+        while True:
+            info, moved = self._step(state, started)
+            status = self._notify(info) or criteria(info)
+            if status is None and not moved and self.certifies and self._converges():
+                status = MAPStatus.STALLED  # the optimizer found no ascent: ask the certificate
+            if status is not None:
+                return info, status
+            if checkpoint is not None and state.step % checkpoint_every == 0:
+                state.elapsed = info.elapsed
+                save_checkpoint(checkpoint, self.posterior, self.optimizer, state, fingerprint=self.fingerprint)
+
+    def _step(self, state: FitState, started: float) -> tuple[StepInfo, bool]:
+        """One optimizer step, the projection, and the evaluation of the new point; and whether θ moved."""
+        before = [p.detach().clone() for p in self.parameters]
         take_step(self.optimizer, self.objective, state.step + 1)
         project(self.parameters, self.bounds)
+        moved = not all(torch.equal(b, p) for b, p in zip(before, self.parameters, strict=True))
+        if moved:
+            state.last_step = math.sqrt(
+                sum(float(((p.detach() - b) ** 2).sum()) for b, p in zip(before, self.parameters, strict=True))
+            )
         state.step += 1
         info = evaluate(self.objective, self.bounds, state.step, time.perf_counter() - started)
         state.history.append(info.log_posterior)
+        return info, moved
+
+    def _certify(self, info: StepInfo, state: FitState) -> KinkProbe:
+        """The stationarity certificate of the current point; θ is left where it was."""
+        return certify_point(self.objective, self.bounds, info, state, rtol=self._certificate_rtol())
+
+    def _measure(self, info: StepInfo, status: MAPStatus, state: FitState) -> Stationarity:
+        """The measures of a fit stopped for another reason: the certificate, or after a timeout only the gradient."""
+        if status != MAPStatus.TIMEOUT:
+            return self._certify(info, state).stationarity
+        return Stationarity.of_gradient(info.grad_norm, self._certificate_rtol() * max(1.0, abs(info.log_posterior)))
+
+    def _certificate_rtol(self) -> float:
+        return STALL_RTOL if self.rtol is None else self.rtol
+
+    def _kink_step(self, state: FitState, started: float, probe: KinkProbe) -> StepInfo:
+        """Move to the certificate's better point as one step.
+
+        L-BFGS keeps its curvature pairs: BFGS copes with nonsmooth functions (Lewis & Overton,
+        *Nonsmooth optimization via quasi-Newton methods*, Math. Program. 141, 2013), and
+        measured on the five benchmark cells, clearing them after each kink step cost 1.5× the
+        plain fit's time and reached lower log posteriors than keeping them (1.25×).
+        """
+        before = flat_parameters(self.posterior.reward_model).detach()
+        state.last_step = float((probe.theta - before).norm())
+        set_theta(self.parameters, probe.theta)
+        state.step += 1
+        state.kink_steps += 1
+        info = evaluate(self.objective, self.bounds, state.step, time.perf_counter() - started)
+        state.history.append(info.log_posterior)
         return info
+
+    def _converges(self) -> bool:
+        """Whether a convergence rule is on (with both off, a fit runs to its step or time limit)."""
+        return self.rtol is not None or self.gtol is not None
+
+    def _stall_status(self, info: StepInfo) -> MAPStatus:
+        """A stalled fit that the certificate found stationary: converged if a rule allows, else STALLED."""
+        if self.rtol is not None:
+            return MAPStatus.CONVERGED_RTOL
+        if self.gtol is not None and self.stationarity.hull_norm <= self.gtol:
+            return MAPStatus.CONVERGED_GTOL
+        warnings.warn(
+            f"fit_map stalled at step {info.step}: the optimizer found no ascent and neither did the stationarity "
+            f"certificate, but gtol={self.gtol} is not met ({self.stationarity.describe()}); status is STALLED",
+            ConvergenceWarning,
+            stacklevel=4,
+        )
+        return MAPStatus.STALLED
 
     def _check_existence(self, status: MAPStatus) -> MAPStatus:
         """``NO_MAXIMUM`` (with a warning) when a flat-prior fit stopped on a ray that still rises."""
@@ -279,6 +371,8 @@ class _Fit:
             runtime=state.elapsed,
             solver=info.cache_info,
             history=list(state.history),
+            stationarity=self.stationarity,
+            kink_steps=state.kink_steps,
         )
         if self.callbacks is not None:
             self.callbacks.on_end(result)

@@ -2,12 +2,24 @@
 
 from __future__ import annotations
 
+import dataclasses
+
 import pytest
 import torch
 
 import torch_mapirl as mi
 from tests.helpers import random_mdp
 from torch_mapirl.inference import log_posterior_function
+
+
+def _taken_as_a_mode(result):
+    """``result`` marked certified, to test the Hessian at a chosen interior point.
+
+    ``laplace`` refuses uncertified results (tests/test_kinks.py); these tests want the exact
+    Hessian at a point well inside one optimality region, which a MAP need not be.
+    """
+    certified = dataclasses.replace(result.stationarity, certified=True)
+    return dataclasses.replace(result, stationarity=certified)
 
 
 def _problem(generator, prior, *, beta=2.0, features=4):
@@ -35,7 +47,7 @@ def test_precision_is_the_negative_hessian_of_the_log_posterior(generator):
     mdp, posterior = _problem(generator, mi.GaussianPrior(loc=0.0, scale=1.0))
     with torch.no_grad():
         posterior.reward_model.weight.copy_(torch.randn(4, generator=generator) * 0.5)
-    result = mi.fit_map(posterior, max_steps=0)
+    result = _taken_as_a_mode(mi.fit_map(posterior, max_steps=0))
     policy = mi.policy_iteration(mdp, mdp.linear_reward(result.weight)).policy
     for step in 1e-4 * torch.eye(4):
         for sign in (1, -1):
@@ -88,7 +100,7 @@ def test_a_shift_invariant_posterior_is_not_positive_definite(generator):
     posterior = mi.LogPosterior(model, mi.UniformPrior(-1.0, 1.0), mi.BoltzmannLikelihood(mdp, demos, beta=0.5))
     with torch.no_grad():
         model.weight.copy_(torch.randn(5, generator=generator) * 0.2)
-    result = mi.fit_map(posterior, max_steps=0)  # an interior point: every coordinate free
+    result = _taken_as_a_mode(mi.fit_map(posterior, max_steps=0))  # an interior point: every coordinate free
     with pytest.raises(mi.NotPositiveDefiniteError, match="smallest eigenvalue"):
         mi.laplace(posterior, result)
 

@@ -2,10 +2,11 @@ r"""Checkpoints of :func:`~torch_mapirl.fit_map`: written atomically, read back 
 
 A checkpoint is a ``torch.save`` dict in format ``torch_mapirl.fit_map.checkpoint``, version 2:
 ``step``, ``history``, ``elapsed``, ``status`` (a :class:`~torch_mapirl.MAPStatus` value, or
-``None`` for an unfinished fit), the ``state_dict`` of the reward model and of the optimizer,
-and the ``fingerprint`` of the fit (:mod:`torch_mapirl.fitting.fingerprint`): a checkpoint is
-resumed only by the fit that wrote it — same MDP, data, prior, likelihood and hyperparameters,
-reward-model structure, optimizer and settings — and any other is refused naming what differs.
+``None`` for an unfinished fit), optionally ``kink_steps`` and ``last_step``, the
+``state_dict`` of the reward model and of the optimizer, and the ``fingerprint`` of the fit
+(:mod:`torch_mapirl.fitting.fingerprint`): a checkpoint is resumed only by the fit that wrote
+it — same MDP, data, prior, likelihood and hyperparameters, reward-model structure, optimizer
+and settings — and any other is refused naming what differs.
 Version 1 files (no fingerprint) still resume, with a warning that they cannot be checked.
 It is written to a temporary file and renamed into place, so a reader sees the old checkpoint
 or the new one, never half of one.
@@ -52,12 +53,17 @@ class FitState:
         history: Log posterior after every step, starting with the initial point.
         elapsed: Seconds of fitting (across resumes).
         status: The :class:`~torch_mapirl.MAPStatus` value it stopped with, or ``None``.
+        kink_steps: Steps the stationarity certificate took off a kink.
+        last_step: Length of the last step that moved θ (the certificate's first trial step
+            is based on it, so a resumed fit needs it to go on bit for bit).
     """
 
     step: int = 0
     history: list[float] = field(default_factory=list)
     elapsed: float = 0.0
     status: str | None = None
+    kink_steps: int = 0
+    last_step: float | None = None
 
 
 def save_checkpoint(
@@ -85,6 +91,8 @@ def save_checkpoint(
         "history": list(state.history),
         "elapsed": state.elapsed,
         "status": state.status,
+        "kink_steps": state.kink_steps,
+        "last_step": state.last_step,
         "reward_model": posterior.reward_model.state_dict(),
         "optimizer": optimizer.state_dict(),
         "fingerprint": fit_fingerprint(posterior, optimizer) if fingerprint is None else fingerprint,
@@ -142,4 +150,16 @@ def load_checkpoint(
         optimizer.load_state_dict(payload["optimizer"])
     except (ValueError, KeyError) as error:
         raise ArgumentError(f"{path} was written by a different optimizer: {error}") from error
-    return FitState(payload["step"], payload["history"], payload["elapsed"], payload["status"])
+    kink_steps = payload.get("kink_steps", 0)  # absent from files written before kink steps
+    if isinstance(kink_steps, bool) or not isinstance(kink_steps, int) or not 0 <= kink_steps <= payload["step"]:
+        raise FileFormatError(
+            f"fit_map checkpoint file {os.fspath(path)!r} has kink_steps {kink_steps!r}, expected an int in "
+            f"[0, step={payload['step']}]: the file was altered"
+        )
+    last_step = payload.get("last_step")
+    if last_step is not None and (isinstance(last_step, bool) or not isinstance(last_step, float) or not last_step > 0):
+        raise FileFormatError(
+            f"fit_map checkpoint file {os.fspath(path)!r} has last_step {last_step!r}, expected None or a float > 0: "
+            "the file was altered"
+        )
+    return FitState(payload["step"], payload["history"], payload["elapsed"], payload["status"], kink_steps, last_step)

@@ -12,6 +12,7 @@ from dataclasses import dataclass, field
 
 from torch import Tensor
 
+from torch_mapirl.fitting.kinks import Stationarity
 from torch_mapirl.posterior import LogPosterior
 from torch_mapirl.solve import CacheInfo
 
@@ -32,6 +33,13 @@ class MAPStatus(str, enum.Enum):
             rises along the ray θ → 2θ → 4θ: θ is running off to infinity and no finite MAP
             exists (a Boltzmann likelihood saturates, MaxEnt's grows without bound). Use a
             proper prior (Gaussian, Laplace, or a box).
+        STALLED: The optimizer stopped moving (its line search found no ascent) and no probe of
+            the stationarity certificate found any either, but the ``gtol`` rule is not met and
+            ``rtol`` is disabled; ``MAPResult.stationarity`` gives the measures.
+
+    A fit reports ``CONVERGED_RTOL`` or ``CONVERGED_GTOL`` only at a point its certificate
+    (:mod:`torch_mapirl.fitting.kinks`) found stationary: the rule fired *and* no probe
+    direction, across the tie-breaks of tied actions, raises the log posterior further.
     """
 
     CONVERGED_RTOL = "converged_rtol"
@@ -41,6 +49,12 @@ class MAPStatus(str, enum.Enum):
     STOPPED_BY_CRITERION = "stopped_by_criterion"
     TIMEOUT = "timeout"
     NO_MAXIMUM = "no_maximum"
+    STALLED = "stalled"
+
+    @property
+    def converged(self) -> bool:
+        """Whether this status says the fit ended at a (certified) maximum."""
+        return self in (MAPStatus.CONVERGED_RTOL, MAPStatus.CONVERGED_GTOL)
 
 
 @dataclass(frozen=True)
@@ -98,6 +112,12 @@ class MAPResult:
         restarts: With ``fit_map(..., restarts=k)``, the ``k`` fits in the order they ran (the
             first from the given θ, the others from the prior's draws); this result is the best
             of them. Empty for a single fit.
+        stationarity: The stationarity measures at the end point
+            (:class:`~torch_mapirl.fitting.kinks.Stationarity`): whether it is certified, the
+            largest directional derivative found, the projected-gradient and sampled-hull
+            norms. Computed for every status but ``TIMEOUT`` (which only measures the gradient).
+        kink_steps: Steps (counted in ``steps``) that the certificate took off a kink or a tie
+            where the optimizer had stalled.
     """
 
     weight: Tensor
@@ -110,3 +130,10 @@ class MAPResult:
     solver: CacheInfo | None
     history: list[float] = field(default_factory=list)
     restarts: list[MAPResult] = field(default_factory=list)
+    stationarity: Stationarity | None = None
+    kink_steps: int = 0
+
+    @property
+    def certified(self) -> bool:
+        """Whether the end point is certified stationary (``stationarity.certified``)."""
+        return self.stationarity is not None and self.stationarity.certified

@@ -10,14 +10,19 @@ state gives the same starts and the same answer.
 
 from __future__ import annotations
 
+import dataclasses
+
 import torch
 from torch import Tensor
 
 from torch_mapirl.arguments import check_int
 from torch_mapirl.errors import ArgumentError
-from torch_mapirl.posterior import LogPosterior
+from torch_mapirl.fitting.callbacks import ReadOnlyCallbacks
+from torch_mapirl.fitting.optimizers import trainable_parameters
+from torch_mapirl.fitting.records import MAPResult, StepInfo
+from torch_mapirl.posterior import LogPosterior, flat_parameters
 
-__all__ = ["check_restarts", "starting_points", "set_theta"]
+__all__ = ["check_restarts", "starting_points", "set_theta", "fit_restarts"]
 
 
 def check_restarts(restarts, generator, posterior: LogPosterior, checkpoint) -> int:
@@ -79,3 +84,49 @@ def set_theta(parameters: list[Tensor], theta: Tensor) -> None:
         n = p.numel()
         p.copy_(theta[offset : offset + n].reshape(p.shape).to(p.dtype))
         offset += n
+
+
+def fit_restarts(
+    fit, posterior: LogPosterior, optimizer, callback, restarts: int, generator, options: dict
+) -> MAPResult:
+    """``restarts`` fits from the current θ and the prior's draws; the best, with all recorded.
+
+    Args:
+        fit: :func:`~torch_mapirl.fit_map` (passed in, as this module sits below it).
+        posterior: The posterior.
+        optimizer: An optimizer factory or ``None`` (each fit gets a fresh optimizer).
+        callback: ``fit_map``'s callback argument: every fit's steps, ``on_end`` once with the best.
+        restarts: The number of fits.
+        generator: The source of the starting points.
+        options: The other ``fit_map`` keywords.
+
+    Returns:
+        The best fit — the highest certified one, or the highest when none is certified — with
+        every fit in its ``restarts``; θ is left at its weight.
+    """
+    parameters = trainable_parameters(posterior)
+    first = flat_parameters(posterior.reward_model).detach().clone()
+    starts = [first, *starting_points(posterior, first.numel(), restarts - 1, generator)]
+    callbacks = ReadOnlyCallbacks.from_argument(callback, lambda: True)
+    during = None if callbacks is None else [_StepsOnly(c) for c in callbacks.callbacks]
+    results = []
+    for theta in starts:
+        set_theta(parameters, theta)
+        results.append(fit(posterior, optimizer, callback=during, **options))
+    # a certified fit beats an uncertified one (say, stopped by max_steps) whatever its value
+    best = max(results, key=lambda result: (result.certified, result.log_posterior))
+    set_theta(parameters, best.weight)
+    chosen = dataclasses.replace(best, restarts=results)
+    if callbacks is not None:
+        callbacks.on_end(chosen)
+    return chosen
+
+
+class _StepsOnly:
+    """A callback seen through during one restart: its steps, not its ``on_end``."""
+
+    def __init__(self, callback) -> None:
+        self.callback = callback
+
+    def __call__(self, info: StepInfo):
+        return self.callback(info)

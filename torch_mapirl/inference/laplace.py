@@ -26,6 +26,9 @@ __all__ = ["LaplacePosterior", "laplace"]
 _BOUND_RTOL = 1e-9
 # A precision whose smallest eigenvalue is below this fraction of its largest is singular.
 _SINGULAR_RTOL = 1e-10
+# The result's log posterior and this posterior's at its θ may differ by rounding only (a tie
+# at a kink may be broken otherwise now, which moves the value by rounding, not more).
+_SAME_POSTERIOR_RTOL = 1e-9
 
 
 @dataclass(frozen=True)
@@ -149,7 +152,9 @@ def laplace(posterior: LogPosterior, result: MAPResult | None = None) -> Laplace
 
     Raises:
         ArgumentError: ``result`` is not a ``MAPResult``, does not match the posterior's
-            parameter count, or has status ``NO_MAXIMUM``.
+            parameter count, has status ``NO_MAXIMUM``, is not certified stationary
+            (``result.certified``; it names the measure), lies outside the prior's box, or
+            belongs to another posterior (its log posterior differs from this one's at its θ).
         NotPositiveDefiniteError: ``−∇² log P`` over the free coordinates is not positive
             definite (the message gives its smallest eigenvalue).
     """
@@ -166,12 +171,40 @@ def laplace(posterior: LogPosterior, result: MAPResult | None = None) -> Laplace
     theta = result.weight.detach().reshape(-1).to(space.dtype)
     if theta.numel() != space.dimension:
         raise ArgumentError(f"result has {theta.numel()} parameters; the posterior has {space.dimension}")
+    _check_mode(posterior, result, theta, space)
     free = _free_coordinates(theta, space)
     hessian = torch.autograd.functional.hessian(log_posterior_function(posterior, space), theta)
     hessian = (hessian + hessian.T) / 2
     precision = -hessian[free][:, free]
     scale_tril = _covariance_factor(precision)
     return LaplacePosterior(theta, precision, free, scale_tril, space.low, space.high)
+
+
+def _check_mode(posterior: LogPosterior, result: MAPResult, theta: Tensor, space: ParameterSpace) -> None:
+    """Refuse a result that is not a certified mode of this posterior, inside its box."""
+    if not result.certified:
+        measure = "no stationarity measure" if result.stationarity is None else result.stationarity.describe()
+        raise ArgumentError(
+            f"result is not certified stationary (status {result.status.value}; {measure}), so its θ is not "
+            "known to be a mode and the Laplace approximation around it would be meaningless; fit to convergence "
+            "(fit_map with its default certify=True and more max_steps) and pass that result"
+        )
+    if space.bounded:
+        outside = (theta < space.low) | (theta > space.high)
+        if bool(outside.any()):
+            index = int(outside.nonzero()[0])
+            raise ArgumentError(
+                f"result.weight[{index}] = {float(theta[index])} lies outside the prior's box "
+                f"[{float(space.low[index])}, {float(space.high[index])}] (a fit with project=False?): "
+                "the posterior has no mass there"
+            )
+    with torch.no_grad():
+        value = float(log_posterior_function(posterior, space)(theta))
+    if not abs(value - result.log_posterior) <= _SAME_POSTERIOR_RTOL * max(1.0, abs(value)):
+        raise ArgumentError(
+            f"result.log_posterior is {result.log_posterior!r} but this posterior at result.weight is {value!r}: "
+            "the result belongs to another posterior (another MDP, data, prior or likelihood of the same size)"
+        )
 
 
 def _free_coordinates(theta: Tensor, space: ParameterSpace) -> Tensor:
