@@ -34,8 +34,9 @@ PAPER_MAP_B_G = {
 
 #: Plain words for the fit statuses printed in the first line.
 STATUS_WORDS = {
-    "converged_rtol": "converged (objective stopped changing)",
-    "converged_gtol": "converged (gradient vanished)",
+    "converged_rtol": "converged (objective stopped changing; no probe direction rises: certified)",
+    "converged_gtol": "converged (gradient vanished; certified)",
+    "stalled": "STALLED (no ascent found, gtol not met)",
     "max_steps": "stopped at the step cap",
     "timeout": "stopped at the time limit",
     "no_maximum": "NO MAXIMUM (θ runs off under a flat prior)",

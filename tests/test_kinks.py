@@ -107,9 +107,8 @@ def test_features_rescaled_with_the_prior_reach_the_same_map(seed):
     box = dict(low=-2.0, high=2.0)
     reference = _fit(_posterior(parts, prior=mi.GaussianPrior(0.0, 0.5, **box)))
     scaled = _fit(_posterior(parts, scale=10.0, prior=mi.GaussianPrior(0.0, 0.05, low=-0.2, high=0.2)))
-    assert _close(scaled.log_posterior + 3 * math.log(10.0) * -1.0, reference.log_posterior) or _close(
-        scaled.log_likelihood, reference.log_likelihood
-    )
+    # w' = w/10 has 10× the density: the log posterior shifts by d·log 10 (d = 3)
+    assert _close(scaled.log_posterior - 3 * math.log(10.0), reference.log_posterior)
     torch.testing.assert_close(scaled.weight * 10.0, reference.weight, atol=1e-3, rtol=0)
 
 
@@ -303,3 +302,58 @@ def test_a_converged_checkpoint_whose_point_is_not_certified_goes_on(tmp_path):
     assert _close(again.log_posterior, first.log_posterior)
     reloaded = mi.fit_map(_posterior(parts), checkpoint=path)  # a certified checkpoint is only reloaded
     assert reloaded.steps == again.steps and reloaded.certified
+
+
+def test_a_time_limit_is_the_calls_across_restarts():
+    import time
+
+    parts = _problem(0)
+    started = time.perf_counter()
+    result = mi.fit_map(
+        _posterior(parts),
+        restarts=40,
+        generator=torch.Generator().manual_seed(0),
+        timeout_sec=0.3,
+        rtol=None,
+        gtol=None,
+    )
+    elapsed = time.perf_counter() - started
+    assert len(result.restarts) < 40  # restarts past the limit were not run
+    # one evaluation and one certificate may overrun the limit, not 40 fits' worth of limits
+    assert elapsed < 0.3 + 2.0, elapsed
+    assert result.restarts[-1].status == mi.MAPStatus.TIMEOUT
+
+
+def test_the_ray_test_keeps_huge_values_under_a_float32_default_dtype():
+    """A run-off of |w| ~ 1e100 evaluates to ~1e107: in float32 that is inf, and no rise was seen."""
+    from torch_mapirl.fitting.existence import rises_along_ray
+
+    weight = torch.nn.Parameter(torch.tensor([1e100], dtype=torch.float64))
+
+    def posterior():
+        return weight.sum() * 1e7  # rises along θ → 2θ → 4θ
+
+    default = torch.get_default_dtype()
+    torch.set_default_dtype(torch.float32)
+    try:
+        assert rises_along_ray(posterior, [weight])
+    finally:
+        torch.set_default_dtype(default)
+
+
+def test_int_seeds_are_generators_everywhere_randomness_enters():
+    """``generator=0`` works as in ``Demonstrations.sample``, and means the same as a generator seeded 0."""
+    parts = _problem(0)
+    posterior = _posterior(parts, prior=mi.GaussianPrior(0.0, 0.5, low=-1.0, high=1.0))
+    by_int = mi.fit_map(posterior, restarts=2, generator=0)
+    seeded = mi.fit_map(
+        _posterior(parts, prior=posterior.prior), restarts=2, generator=torch.Generator().manual_seed(0)
+    )
+    torch.testing.assert_close(by_int.weight, seeded.weight, rtol=0, atol=0)
+    approximation = mi.laplace(posterior, by_int)
+    torch.testing.assert_close(approximation.sample(5, 3), approximation.sample(5, torch.Generator().manual_seed(3)))
+    for bad in ("0", 1.5, True):
+        with pytest.raises(mi.ArgumentError, match="generator must be a torch.Generator or an int seed"):
+            approximation.sample(2, bad)
+        with pytest.raises(mi.ArgumentError, match="generator must be a torch.Generator or an int seed"):
+            mi.fit_map(posterior, restarts=2, generator=bad)

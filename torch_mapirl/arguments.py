@@ -10,7 +10,7 @@ import torch
 
 from torch_mapirl.errors import ArgumentError
 
-__all__ = ["check_int", "check_tolerance", "as_tensor"]
+__all__ = ["check_int", "check_tolerance", "as_tensor", "as_generator"]
 
 
 def check_int(
@@ -90,3 +90,27 @@ def as_tensor(value):
     if isinstance(value, (np.ndarray, np.generic)):
         return torch.from_numpy(np.array(value))
     return value
+
+
+def as_generator(generator, name: str = "generator", *, error: type[Exception] = ArgumentError) -> torch.Generator:
+    """A ``torch.Generator`` as given, or a fresh CPU generator seeded with an int.
+
+    Every entry point that draws random numbers takes either, as ``Demonstrations.sample`` does.
+
+    Args:
+        generator (torch.Generator | int): The generator or an int seed (not a bool).
+        name: The argument's name, for the message.
+        error: The exception class to raise (a subclass of ``ValueError``/``TypeError`` from
+            :mod:`torch_mapirl.errors`).
+
+    Returns:
+        The generator.
+
+    Raises:
+        ArgumentError: ``generator`` is neither (or ``error``).
+    """
+    if isinstance(generator, numbers.Integral) and not isinstance(generator, bool):
+        return torch.Generator().manual_seed(int(generator))
+    if not isinstance(generator, torch.Generator):
+        raise error(f"{name} must be a torch.Generator or an int seed; got {type(generator).__name__}")
+    return generator

@@ -123,7 +123,8 @@ def fit_map(
             point: it returns the :class:`MAPStatus` to stop with, ``True``
             (``STOPPED_BY_CRITERION``), or ``None``/``False`` to go on.
         timeout_sec: Stop with ``MAPStatus.TIMEOUT`` after this many seconds of this call,
-            checked after every evaluation; ``None`` disables.
+            checked after every evaluation; ``None`` disables. With restarts the limit is the
+            whole call's: each fit gets what is left, and restarts not reached are not run.
         restarts: Fit this many times — from the current θ, then from ``restarts − 1`` points
             drawn from the prior with ``generator`` — and return the fit with the highest log
             posterior (all of them in ``MAPResult.restarts``; θ is left at the best). Each fit
@@ -131,7 +132,7 @@ def fit_map(
             highest certified fit (the highest of all when none is certified); callbacks see
             every fit's steps (each counted from 0) and ``on_end`` once, with the best result.
             See :mod:`torch_mapirl.fitting.restarts`.
-        generator: The ``torch.Generator`` the restarts' starting points are drawn with.
+        generator: The ``torch.Generator`` (or an int seed) the restarts' starting points are drawn with.
         certify: Certify a converged point (:mod:`torch_mapirl.fitting.kinks`): ``rtol`` and
             ``gtol`` stop the fit only where no probe direction, across the tie-breaks of tied
             actions, raises the log posterior by more than ``rtol·max(1, |f|)``; elsewhere the

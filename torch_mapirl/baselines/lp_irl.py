@@ -28,7 +28,7 @@ import numpy as np
 import torch
 from torch import Tensor
 
-from torch_mapirl.arguments import check_int
+from torch_mapirl.arguments import as_generator, check_int
 from torch_mapirl.demonstrations import Demonstrations
 from torch_mapirl.errors import ArgumentError, SolverError
 from torch_mapirl.likelihoods.horizon import horizon_steps
@@ -111,10 +111,7 @@ def lp_irl(
     check_int(iterations, "iterations")
     if not (isinstance(bound, (int, float)) and math.isfinite(bound) and bound > 0):
         raise ArgumentError(f"bound must be a finite number > 0; got {bound!r}")
-    if isinstance(generator, int) and not isinstance(generator, bool):
-        generator = torch.Generator().manual_seed(generator)
-    if not isinstance(generator, torch.Generator):
-        raise ArgumentError(f"generator must be a torch.Generator or an int seed; got {type(generator).__name__}")
+    generator = as_generator(generator)
     steps = horizon_steps(demonstrations, horizon)
     demonstrations.check_mdp(mdp)
     start_time = time.perf_counter()

@@ -21,7 +21,7 @@ from dataclasses import dataclass
 import torch
 from torch import Tensor
 
-from torch_mapirl.arguments import check_int
+from torch_mapirl.arguments import as_generator, check_int
 from torch_mapirl.errors import ArgumentError
 from torch_mapirl.inference import PosteriorSamples
 from torch_mapirl.posterior import LogPosterior
@@ -73,19 +73,6 @@ def _burn_in_count(burn_in: float | int, num_samples: int) -> int:
     return burn_in
 
 
-def _as_generator(generator: torch.Generator | int) -> torch.Generator:
-    """A generator, or a new one seeded with an int.
-
-    Raises:
-        ArgumentError: ``generator`` is neither.
-    """
-    if isinstance(generator, int) and not isinstance(generator, bool):
-        generator = torch.Generator().manual_seed(generator)
-    if not isinstance(generator, torch.Generator):
-        raise ArgumentError(f"generator must be a torch.Generator or an int seed; got {type(generator).__name__}")
-    return generator
-
-
 class PolicyWalk:
     r"""Grid-walk MCMC over the weights of a :class:`~torch_mapirl.LogPosterior`.
 
@@ -133,7 +120,7 @@ class PolicyWalk:
         # lattice coordinates k ∈ {0, …, K_i}: w_i = low_i + k_i δ
         self.levels = torch.floor((high - low) / self.step_size + 1e-9).to(torch.int64)
         self.num_samples, self.burn_in = num_samples, _burn_in_count(burn_in, num_samples)
-        self.generator = _as_generator(generator)
+        self.generator = as_generator(generator)
         self.initial = initial
 
     def weight_of(self, lattice: Tensor) -> Tensor:

@@ -10,7 +10,7 @@ from __future__ import annotations
 import torch
 from torch import Tensor
 
-from torch_mapirl.arguments import as_tensor, check_int
+from torch_mapirl.arguments import as_generator, as_tensor, check_int
 from torch_mapirl.errors import ArgumentError, DemonstrationError
 from torch_mapirl.mdp.checks import check_policy
 from torch_mapirl.mdp.tabular import TabularMDP
@@ -55,7 +55,7 @@ def sample_trajectories(
     """
     num_trajectories = check_int(num_trajectories, "num_trajectories", error=DemonstrationError)
     horizon = check_int(horizon, "horizon", error=DemonstrationError)
-    generator = _as_generator(generator)
+    generator = as_generator(generator, error=DemonstrationError)
     device = generator.device
     model = mdp.to(device=device)
     policy, deterministic = check_policy(model, policy)
@@ -93,15 +93,6 @@ def _terminal_mask(terminal, num_states: int, device) -> Tensor:
         found = f"{terminal.dtype} {tuple(terminal.shape)}" if isinstance(terminal, Tensor) else type(terminal).__name__
         raise ArgumentError(f"terminal must be a ({num_states},) bool mask; got {found}")
     return terminal.to(device)
-
-
-def _as_generator(generator: torch.Generator | int) -> torch.Generator:
-    """The generator itself, or a fresh CPU generator seeded with the int."""
-    if isinstance(generator, int) and not isinstance(generator, bool):
-        generator = torch.Generator().manual_seed(generator)
-    if not isinstance(generator, torch.Generator):
-        raise DemonstrationError(f"generator must be a torch.Generator or an int seed; got {type(generator).__name__}")
-    return generator
 
 
 def _uniform(count: int, generator: torch.Generator) -> Tensor:

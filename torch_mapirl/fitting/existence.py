@@ -9,6 +9,8 @@ objective cannot keep rising along the ray θ → 2θ → 4θ.
 
 from __future__ import annotations
 
+import math
+
 import torch
 from torch import Tensor
 
@@ -45,5 +47,6 @@ def rises_along_ray(posterior: LogPosterior, parameters: list[Tensor]) -> bool:
     finally:
         for p, original in zip(parameters, saved, strict=True):
             p.copy_(original)
-    finite = all(torch.isfinite(torch.tensor(values)))
+    # Python floats, not torch.tensor(values): under a float32 default dtype 1e107 would turn inf
+    finite = all(math.isfinite(v) for v in values)
     return finite and all(b >= a for a, b in zip(values, values[1:], strict=False)) and values[-1] > values[0]

@@ -57,8 +57,10 @@ _MAX_BUNDLE = 64
 _MIN_BUNDLE = 8
 #: The probes' line searches start at this multiple of the optimizer's last step.
 _HINT_FACTOR = 4.0
-#: Backtracking factor and most trials of a probe's line search.
-_SHRINK = 0.25
+#: Backtracking factor and most trials of a probe's line search. Measured on the benchmark
+#: cells: 0.1 took 1.35× the plain fit's time where 0.25 took 1.39×, at log posteriors lower by
+#: 3·10⁻³ on average over the 15 fits (the landscape is rugged; paths part).
+_SHRINK = 0.1
 _MAX_TRIALS = 30
 #: How far from symmetric a pair of sampled gradients may be and still count as smooth.
 _SYMMETRY_RTOL = 1e-3
@@ -277,7 +279,9 @@ class _Bundle:
                     if search.probe(gradients[index]):
                         break  # one new piece's direction per round
             done = search.best.theta is not None or self.samples >= limit
-            if done or (previous is not None and hull_norm > 0.9 * previous):
+            # grow only while the hull's norm at least halves: near a maximum on a face it drops
+            # fast once both sides are sampled, and slow shrinking is more of the same pieces
+            if done or (previous is not None and hull_norm > 0.5 * previous):
                 return hull_norm, True
             previous, pairs = hull_norm, max(1, min(len(self.rows), limit - self.samples) // 2)
 
@@ -336,9 +340,9 @@ class _Search:
     def _line_search(self, direction: Tensor, predicted: float) -> float:
         """Search along ``direction``; offer the best higher point to ``best``; the slope at the last trial.
 
-        The first trial is the hinted step, but at least the step whose first-order gain is 16
-        tolerances. A trial that gains is grown (×4) while the gain grows; one that does not
-        is shrunk (×¼) until a gain appears or its first-order gain falls below the tolerance.
+        The first trial is the hinted step, but at least the step whose first-order gain is 4
+        tolerances. A trial that gains is grown (×10) while the gain grows; one that does not
+        is shrunk (×0.1) until a gain appears or its first-order gain falls below the tolerance.
         """
         smallest = max(self.tolerance / predicted, 1e-12 * self.scale)
         step = min(max(self.first_step, 4.0 * smallest), max(self.scale, float(self.theta.norm())))

@@ -11,11 +11,12 @@ state gives the same starts and the same answer.
 from __future__ import annotations
 
 import dataclasses
+import time
 
 import torch
 from torch import Tensor
 
-from torch_mapirl.arguments import check_int
+from torch_mapirl.arguments import as_generator, check_int
 from torch_mapirl.errors import ArgumentError
 from torch_mapirl.fitting.callbacks import ReadOnlyCallbacks
 from torch_mapirl.fitting.optimizers import trainable_parameters
@@ -30,7 +31,7 @@ def check_restarts(restarts, generator, posterior: LogPosterior, checkpoint) -> 
 
     Args:
         restarts: The number of fits, ≥ 1.
-        generator: The ``torch.Generator`` the starts are drawn with (needed for ``restarts > 1``).
+        generator: The ``torch.Generator`` (or int seed) the starts are drawn with (needed for ``restarts > 1``).
         posterior: The posterior (its prior draws the starts).
         checkpoint: ``fit_map``'s checkpoint argument.
 
@@ -44,11 +45,12 @@ def check_restarts(restarts, generator, posterior: LogPosterior, checkpoint) -> 
     restarts = check_int(restarts, "restarts")
     if restarts == 1:
         return restarts
-    if not isinstance(generator, torch.Generator):
+    if generator is None:
         raise ArgumentError(
-            f"restarts={restarts} draws starting points: pass generator=torch.Generator().manual_seed(...); "
-            f"got {type(generator).__name__}"
+            f"restarts={restarts} draws starting points: pass generator=torch.Generator().manual_seed(...) "
+            "or an int seed; got None"
         )
+    as_generator(generator)  # a generator or an int seed, else a clear error
     if posterior.prior is None:
         raise ArgumentError("restarts > 1 draw starting points from the prior, but posterior.prior is None")
     if checkpoint is not None:
@@ -98,19 +100,26 @@ def fit_restarts(
         callback: ``fit_map``'s callback argument: every fit's steps, ``on_end`` once with the best.
         restarts: The number of fits.
         generator: The source of the starting points.
-        options: The other ``fit_map`` keywords.
+        options: The other ``fit_map`` keywords. ``timeout_sec`` limits the whole call: each
+            fit gets what is left of it, and starts not reached in time are not fitted (their
+            fits are missing from ``restarts``).
 
     Returns:
         The best fit — the highest certified one, or the highest when none is certified — with
         every fit in its ``restarts``; θ is left at its weight.
     """
-    parameters = trainable_parameters(posterior)
+    parameters, generator = trainable_parameters(posterior), as_generator(generator)
     first = flat_parameters(posterior.reward_model).detach().clone()
     starts = [first, *starting_points(posterior, first.numel(), restarts - 1, generator)]
     callbacks = ReadOnlyCallbacks.from_argument(callback, lambda: True)
     during = None if callbacks is None else [_StepsOnly(c) for c in callbacks.callbacks]
-    results = []
+    results, timeout, started = [], options.get("timeout_sec"), time.perf_counter()
     for theta in starts:
+        if timeout is not None:  # the time limit is the call's, not each restart's
+            left = timeout - (time.perf_counter() - started)
+            if left <= 0 and results:
+                break  # the starts not yet fitted are not run
+            options = {**options, "timeout_sec": max(left, 1e-9)}
         set_theta(parameters, theta)
         results.append(fit(posterior, optimizer, callback=during, **options))
     # a certified fit beats an uncertified one (say, stopped by max_steps) whatever its value

@@ -14,7 +14,7 @@ from dataclasses import dataclass
 import torch
 from torch import Tensor
 
-from torch_mapirl.arguments import check_int
+from torch_mapirl.arguments import as_generator, check_int
 from torch_mapirl.errors import ArgumentError, MapIRLError, NotPositiveDefiniteError
 from torch_mapirl.inference.potential import ParameterSpace, log_posterior_function, parameter_space
 from torch_mapirl.map import MAPResult, MAPStatus, fit_map
@@ -107,17 +107,19 @@ class LaplacePosterior:
 
         Args:
             num_samples: Number of draws n ≥ 1.
-            generator: The only source of randomness (``None`` uses torch's global generator).
+            generator: The only source of randomness, a ``torch.Generator`` or an int seed
+                (``None`` uses torch's global generator).
             max_rounds: Rejection rounds before giving up.
 
         Returns:
             ``(n, d)`` draws (held coordinates at their bound).
 
         Raises:
-            ArgumentError: ``num_samples`` < 1.
+            ArgumentError: ``num_samples`` < 1, or ``generator`` is neither a generator nor an int.
             MapIRLError: Fewer than n draws fell in the box after ``max_rounds`` rounds.
         """
         check_int(num_samples, "num_samples")
+        generator = None if generator is None else as_generator(generator)
         kept, count = [], 0
         for _ in range(max_rounds):
             z = torch.randn(num_samples, self.scale_tril.shape[0], generator=generator, dtype=self.mean.dtype)

@@ -25,7 +25,7 @@ import time
 import torch
 from torch import Tensor
 
-from torch_mapirl.arguments import check_int
+from torch_mapirl.arguments import as_generator, check_int
 from torch_mapirl.errors import ArgumentError
 from torch_mapirl.inference.chains import counted_chain, iteration_hook, parallel_chains, sum_caches
 from torch_mapirl.inference.potential import ParameterSpace, WhitenedPotential, parameter_space
@@ -69,7 +69,8 @@ def sample_posterior(
         num_chains: Independent chains, each started from its own draw of the whitened
             Laplace approximation (so R-hat compares dispersed starts).
         kernel: ``"nuts"`` or ``"hmc"``.
-        generator: The only source of randomness (a fresh seed-0 generator when omitted).
+        generator: The only source of randomness: a ``torch.Generator`` or an int seed (a fresh
+            seed-0 generator when omitted).
         initial: θ ``(d,)`` from which the ``u``-space mode is searched; the posterior's current
             parameters when omitted.
         whiten: Whiten with the ``u``-space Laplace covariance (recommended; without it the
@@ -108,7 +109,7 @@ def sample_posterior(
         )
     if not 0.0 < target_accept < 1.0:
         raise ArgumentError(f"target_accept must lie in (0, 1); got {target_accept!r}")
-    generator = generator if generator is not None else torch.Generator().manual_seed(0)
+    generator = as_generator(0 if generator is None else generator)
     progress = sys.stderr.isatty() if progress is None else progress
     start = time.perf_counter()
     space = parameter_space(posterior)
