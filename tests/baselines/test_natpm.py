@@ -18,7 +18,8 @@ def problem():
 def test_objective_and_gradient_match_the_policy_matching_likelihood(problem):
     weight = problem.true_weight + 0.05
     objective, gradient, _, _ = policy_matching_step(problem.mdp, problem.demonstrations, weight, policy_beta=2.0)
-    likelihood = mi.PolicyMatchingLikelihood(problem.mdp, problem.demonstrations, policy_beta=2.0)
+    # NatPM is the paper's f_J, normalized per demonstrated step: the likelihood's "mean"
+    likelihood = mi.PolicyMatchingLikelihood(problem.mdp, problem.demonstrations, policy_beta=2.0, aggregate="mean")
     model = mi.LinearReward(problem.mdp, weight)
     value = likelihood(model())
     value.backward()

@@ -93,7 +93,7 @@ def test_maxent_expected_occupancy_totals(problem):
 def test_maxent_gradient_is_empirical_minus_expected(problem):
     mdp, demos, weight = problem
     model = mi.LinearReward(mdp, weight)
-    likelihood = mi.MaxEntLikelihood(mdp, demos)
+    likelihood = mi.MaxEntLikelihood(mdp, demos, aggregate="mean")  # per trajectory: μ̂_E − Φᵀ D_sa
     likelihood(model()).backward()
     expected = demos.feature_expectations(mdp) - mdp.feature_expectations(likelihood.expected_occupancy(model()))
     torch.testing.assert_close(model.weight.grad, expected)
@@ -114,14 +114,17 @@ def test_value_gap_is_nonpositive_and_slack_powers(problem):
     reward = mdp.linear_reward(weight)
     gap = mi.ValueLikelihood(mdp, demos).value_gap(reward)
     assert gap <= 0
-    torch.testing.assert_close(mi.ValueLikelihood(mdp, demos, beta=2.0)(reward), 2.0 * gap)
-    torch.testing.assert_close(mi.ValueLikelihood(mdp, demos, power=2)(reward), -gap * gap)
+    per_trajectory = {"aggregate": "mean"}
+    torch.testing.assert_close(mi.ValueLikelihood(mdp, demos, beta=2.0, **per_trajectory)(reward), 2.0 * gap)
+    torch.testing.assert_close(mi.ValueLikelihood(mdp, demos, power=2, **per_trajectory)(reward), -gap * gap)
+    summed = mi.ValueLikelihood(mdp, demos, beta=2.0)(reward)  # the default counts the M trajectories
+    torch.testing.assert_close(summed, 2.0 * gap * len(demos))
 
 
 def test_game_value_and_zero_gradient(problem):
     mdp, demos, weight = problem
     model = mi.LinearReward(mdp, weight)
-    likelihood = mi.GameLikelihood(mdp, demos)
+    likelihood = mi.GameLikelihood(mdp, demos, aggregate="mean")  # the game value itself
     value = likelihood(model())
     value.backward()
     assert bool((model.weight.grad == 0).all())

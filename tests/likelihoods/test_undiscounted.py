@@ -13,7 +13,7 @@ def test_undiscounted_finite_horizon_maxent_matches_discount_one_sums():
     mdp, weight, truth, policy, _ = gridworld_problem(4, 2, trajectories=4, horizon=6)
     undiscounted = mdp.with_discount(1.0)
     demos = mi.Demonstrations.sample(undiscounted, policy, 4, 6, 0)
-    likelihood = mi.MaxEntLikelihood(undiscounted, demos, beta=1.0, horizon=6)
+    likelihood = mi.MaxEntLikelihood(undiscounted, demos, beta=1.0, horizon=6, aggregate="mean")
     value = likelihood(truth)
     # f_E = Σ_t R(s_t, a_t)/M − αᵀV_0 with V_t = logsumexp_a(R + T V_{t+1}), V_6 = 0, no discount
     S, A = mdp.num_states, mdp.num_actions

@@ -98,7 +98,7 @@ def test_maxent_offset_slope_is_the_data_mass_minus_the_horizon_mass():
     mdp, truth, _ = _likelihood_problem()
     policy = mi.policy_iteration(mdp, truth).policy
     ragged = mi.Demonstrations([[0, 1, 2], [3]], [[int(policy[0]), int(policy[1]), int(policy[2])], [int(policy[3])]])
-    likelihood = mi.MaxEntLikelihood(mdp, ragged, beta=1.0, horizon=3)
+    likelihood = mi.MaxEntLikelihood(mdp, ragged, beta=1.0, horizon=3, aggregate="mean")
     gamma = mdp.discount
     expected = ((1 + gamma + gamma**2) + 1) / 2 - (1 + gamma + gamma**2)
     assert likelihood.offset_slope() == pytest.approx(expected, rel=1e-12)

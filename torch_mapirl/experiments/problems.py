@@ -191,6 +191,8 @@ def build_posterior(
     prior_module = make_prior(problem, prior)
     start = prior_module.sample((problem.mdp.num_features,), problem.generator)
     options = dict(likelihood_options)
+    # the paper's hyperparameters (β of f_E, f_J, f_V, f_G) were tuned per trajectory; f_B sums
+    options.setdefault("aggregate", "sum" if likelihood == "boltzmann" else "mean")
     if LIKELIHOODS[likelihood].uses_optimal_q:
         options["cache_mode"] = cache
     made = LIKELIHOODS[likelihood](problem.mdp, problem.demonstrations, beta=beta, **options)

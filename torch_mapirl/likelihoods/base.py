@@ -15,7 +15,11 @@ from torch_mapirl.errors import ArgumentError, MDPTypeError, NonFiniteError
 from torch_mapirl.mdp.tabular import TabularMDP
 from torch_mapirl.solve import DEFAULT_CACHE_BYTES, CacheInfo, OptimalQ
 
-__all__ = ["Likelihood", "check_positive", "mass_difference"]
+__all__ = ["Likelihood", "check_positive", "mass_difference", "AGGREGATES"]
+
+#: How a likelihood aggregates its data: ``"sum"`` over the demonstrations (the log likelihood
+#: of all of them, which grows with the data) or ``"mean"`` per trajectory.
+AGGREGATES = ("sum", "mean")
 
 
 def check_positive(value, name: str) -> float:
@@ -42,13 +46,23 @@ class Likelihood(nn.Module):
         cache_size: Regions kept by the made ``OptimalQ``.
         cache_bytes: Memory budget of its factorizations (bytes; ``None``: no limit).
         cache_mode: ``"cached"``, ``"warm"`` or ``"cold"`` for the made ``OptimalQ``.
+        aggregate: ``"sum"`` (default): the log likelihood of all the demonstrations, a sum over
+            them, so doubling the data doubles it and the posterior concentrates like 1/√N;
+            ``"mean"``: the formula's own normalization — per trajectory for f_E, f_V and f_G
+            (their empirical statistics are per-trajectory means), per demonstrated step for
+            f_J (its visitation), and f_B's sum divided by the M trajectories. The paper's
+            Table 2 hyperparameters were tuned with ``"mean"`` for f_E, f_J, f_V and f_G.
 
     Raises:
-        ArgumentError: β is not a finite positive number.
+        ArgumentError: β is not a finite positive number, or ``aggregate`` is not one of
+            :data:`AGGREGATES`.
         DemonstrationError: A demonstrated state or action is outside the MDP.
     """
 
     uses_optimal_q = True
+    #: How the subclass's formula aggregates the data by itself: ``"sum"`` (f_B: counts) or
+    #: ``"mean"`` (f_E, f_J, f_V, f_G: per-trajectory empirical statistics).
+    native_aggregate = "mean"
 
     def __init__(
         self,
@@ -60,8 +74,11 @@ class Likelihood(nn.Module):
         cache_size: int = 64,
         cache_mode: str = "cached",
         cache_bytes: int | None = DEFAULT_CACHE_BYTES,
+        aggregate: str = "sum",
     ) -> None:
         super().__init__()
+        if aggregate not in AGGREGATES:
+            raise ArgumentError(f"aggregate must be one of {AGGREGATES}; got {aggregate!r}")
         self.register_forward_pre_hook(_tensors_from_numpy)
         self.register_forward_hook(_refuse_overflow)
         if not isinstance(mdp, TabularMDP):
@@ -72,6 +89,7 @@ class Likelihood(nn.Module):
         self.mdp = mdp
         self.demonstrations = demonstrations
         self.beta = check_positive(beta, "beta")
+        self.aggregate = aggregate
         if optimal_q is not None and optimal_q.mdp is not mdp:
             raise ArgumentError("optimal_q was built for a different MDP")
         if self.uses_optimal_q:
@@ -82,6 +100,18 @@ class Likelihood(nn.Module):
             )
         else:
             self.optimal_q = None
+
+    @property
+    def data_scale(self) -> float:
+        """The factor from the subclass's own formula to ``aggregate``: M, 1 or 1/M (M trajectories)."""
+        if self.aggregate == self.native_aggregate:
+            return 1.0
+        count = self.data_count()
+        return float(count) if self.aggregate == "sum" else 1.0 / count
+
+    def data_count(self) -> int:
+        """How many data the formula's own normalization averages over: the trajectories M."""
+        return len(self.demonstrations)
 
     def cache_info(self) -> CacheInfo | None:
         """The region-cache counters, or ``None`` for likelihoods that do not use ``Q*``."""
@@ -106,8 +136,8 @@ class Likelihood(nn.Module):
         return self
 
     def extra_repr(self) -> str:
-        """β and the number of trajectories."""
-        return f"beta={self.beta}, trajectories={len(self.demonstrations)}"
+        """β, the number of trajectories and the aggregation."""
+        return f"beta={self.beta}, trajectories={len(self.demonstrations)}, aggregate={self.aggregate!r}"
 
 
 def _tensors_from_numpy(module: nn.Module, args: tuple) -> tuple:

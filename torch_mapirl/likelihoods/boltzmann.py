@@ -31,6 +31,8 @@ class BoltzmannLikelihood(Likelihood):
         super().__init__(mdp, demonstrations, beta=beta, **kwargs)
         self.register_buffer("counts", demonstrations.counts(mdp))
 
+    native_aggregate = "sum"  # Eq. 4 is a sum over the demonstrated (s, a) pairs
+
     def forward(self, reward: Tensor) -> Tensor:
         """The log-likelihood ``Σ_{s,a} n(s, a) log softmax_a(β Q*(s, a))`` of the counts ``n``.
 
@@ -42,4 +44,4 @@ class BoltzmannLikelihood(Likelihood):
         """
         q = self.optimal_q(without_offset(self.mdp, reward))  # shift-invariant: solve without it
         log_policy = torch.log_softmax(self.beta * q, dim=-1)
-        return (self.counts * log_policy).sum(dim=(-2, -1))
+        return self.data_scale * (self.counts * log_policy).sum(dim=(-2, -1))

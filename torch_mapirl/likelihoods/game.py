@@ -59,7 +59,7 @@ class GameLikelihood(Likelihood):
         Returns:
             ``(...)`` in ``reward``'s dtype: one value per reward (0-dim for a single reward).
         """
-        value = self.beta * self.game_value(reward)
+        value = self.data_scale * self.beta * self.game_value(reward)
         state_only = check_reward(self.mdp, reward).state_only
         anchor = reward.sum(dim=-1) if state_only else reward.sum(dim=(-2, -1))
         return value.to(reward.dtype) + 0.0 * anchor

@@ -71,7 +71,8 @@ class MaxEntLikelihood(Likelihood):
         centred, offset = split_offset(self.mdp, reward)
         sa_reward = state_action(centred, self.mdp.num_actions, state_only)
         empirical = (self.occupancy * sa_reward).sum(dim=(-2, -1))
-        return self.beta * (empirical - self.soft_value(centred) + offset * self.offset_slope())
+        value = self.beta * (empirical - self.soft_value(centred) + offset * self.offset_slope())
+        return self.data_scale * value  # the formula is per trajectory (mean feature counts)
 
     def offset_slope(self) -> float:
         """``k`` with ``f_E(R + c) = f_E(R) + k·c``: the data's discounted mass minus the model's.

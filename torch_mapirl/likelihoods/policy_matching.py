@@ -32,6 +32,10 @@ class PolicyMatchingLikelihood(Likelihood):
         self.register_buffer("visitation", demonstrations.visitation(mdp))
         self.register_buffer("empirical_policy", demonstrations.empirical_policy(mdp))
 
+    def data_count(self) -> int:
+        """The demonstrated steps ``Σ_m H_m``: the visitation ``μ̂_E`` is normalized by them."""
+        return self.demonstrations.total_steps
+
     def boltzmann_policy(self, reward: Tensor) -> Tensor:
         """``J(s, a; R) = softmax_a(β_J Q*(s, a))``."""
         q = self.optimal_q(without_offset(self.mdp, reward))  # shift-invariant: solve without it
@@ -47,7 +51,7 @@ class PolicyMatchingLikelihood(Likelihood):
             ``(...)``: one value per reward (0-dim for a single reward).
         """
         gap = self.boltzmann_policy(reward) - self.empirical_policy
-        return -self.beta * (self.visitation[:, None] * gap * gap).sum(dim=(-2, -1))
+        return -self.data_scale * self.beta * (self.visitation[:, None] * gap * gap).sum(dim=(-2, -1))
 
     def extra_repr(self) -> str:
         """β, the number of trajectories and β_J."""

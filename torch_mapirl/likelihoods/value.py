@@ -67,7 +67,7 @@ class ValueLikelihood(Likelihood):
             ``(...)``: one value per reward (0-dim for a single reward).
         """
         slack = torch.clamp(-self.value_gap(reward), min=0.0)
-        return -self.beta * slack**self.power
+        return -self.data_scale * self.beta * slack**self.power
 
     def extra_repr(self) -> str:
         """β, the number of trajectories and the slack power q."""
