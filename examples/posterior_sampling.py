@@ -45,6 +45,9 @@ def main(argv=None) -> dict:
     summary = samples.summary()
     rhat = summary.get("rhat_max", float("nan"))
     print(f"{args.chains} chains x {args.draws} draws: ESS min {summary['ess_min']:.1f}, R-hat max {rhat:.3f}")
+    print(samples.summary_table())  # per coordinate: mean, sd, quantiles, bulk/tail ESS, R-hat
+    for problem in samples.problems():  # the same list the SamplerWarning gave, if any
+        print(f"  caution: {problem}")
     print(f"posterior mean of w: {samples.mean.numpy().round(3)}")
     print(f"posterior std  of w: {samples.std.numpy().round(3)}")
     probabilities = samples.action_probabilities(mdp)

@@ -26,6 +26,7 @@ from torch_mapirl.errors import (
     NoMaximumWarning,
     NonFiniteError,
     NotPositiveDefiniteError,
+    SamplerWarning,
     SolverError,
 )
 from torch_mapirl.inference import LaplacePosterior, PosteriorSamples, laplace, sample_posterior
@@ -127,4 +128,5 @@ __all__ = [
     "FileFormatError",
     "NoMaximumWarning",
     "ConvergenceWarning",
+    "SamplerWarning",
 ]

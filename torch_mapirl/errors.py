@@ -24,6 +24,7 @@ __all__ = [
     "TaskFailedError",
     "ConvergenceWarning",
     "NoMaximumWarning",
+    "SamplerWarning",
 ]
 
 
@@ -76,3 +77,7 @@ class NoMaximumWarning(UserWarning):
 
 class ConvergenceWarning(UserWarning):
     """An iterative method stopped at its iteration cap before reaching its tolerance."""
+
+
+class SamplerWarning(UserWarning):
+    """Posterior draws that should not be trusted yet: R-hat, ESS, divergences, step size or tree depth."""

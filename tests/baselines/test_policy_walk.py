@@ -43,21 +43,21 @@ def test_chain_posterior_mean_matches_lattice_quadrature(prior):
 
 
 def test_the_region_cache_skips_most_solves():
-    result = PolicyWalk(_chain_posterior(), num_samples=2000, generator=1).run()
+    result = PolicyWalk(_chain_posterior(), num_samples=2000, generator=1).run(warn=False)
     assert result.solver.hits > 10 * result.solver.solves
 
 
 def test_seeded_runs_repeat_exactly():
-    a = PolicyWalk(_chain_posterior(), num_samples=300, generator=3).run()
-    b = PolicyWalk(_chain_posterior(), num_samples=300, generator=3).run()
-    c = PolicyWalk(_chain_posterior(), num_samples=300, generator=4).run()
+    a = PolicyWalk(_chain_posterior(), num_samples=300, generator=3).run(warn=False)
+    b = PolicyWalk(_chain_posterior(), num_samples=300, generator=3).run(warn=False)
+    c = PolicyWalk(_chain_posterior(), num_samples=300, generator=4).run(warn=False)
     assert torch.equal(a.samples, b.samples) and not torch.equal(a.samples, c.samples)
 
 
 def test_gridworld_birl_mean_is_expert_consistent():
     problem = make_problem("gridworld", size=8, block=4, seed=2)
     posterior = build_posterior(problem, "boltzmann", "gaussian", beta=20.0)
-    result = PolicyWalk(posterior, num_samples=1500, generator=0).run()
+    result = PolicyWalk(posterior, num_samples=1500, generator=0).run(warn=False)  # a short walk
     learned = posterior.reward_model.reward_at(result.mean)
     assert mi.metrics.value_loss(problem.mdp, problem.true_reward, learned) < 0.5
     assert bool(((result.samples >= -1) & (result.samples <= 1)).all())

@@ -38,7 +38,13 @@ def test_laplace_and_nuts_run_on_every_combination(prior, likelihood):
     else:
         assert bool((approximation.marginal_std()[approximation.free] > 0).all())
     samples = mi.sample_posterior(
-        posterior, 10, warmup_steps=10, num_chains=1, generator=torch.Generator().manual_seed(0), progress=False
+        posterior,
+        10,
+        warmup_steps=10,
+        num_chains=1,
+        generator=torch.Generator().manual_seed(0),
+        progress=False,
+        warn=False,  # 10 draws: the mechanics, not the mixing
     )
     assert samples.samples.shape == (1, 10, 3) and bool((samples.samples.abs() <= 1).all())
     assert samples.potential_calls > 0

@@ -24,7 +24,9 @@ def _flat_likelihood_posterior(generator, prior, features=3):
 
 def _sample(posterior, seed=0, **options):
     draws = options.pop("num_samples", 300)
-    settings = {"warmup_steps": 150, "num_chains": 2, "progress": False} | options
+    # warn=False: these tests run short chains for the mechanics; tests/inference/test_diagnostics.py
+    # checks the warnings themselves
+    settings = {"warmup_steps": 150, "num_chains": 2, "progress": False, "warn": False} | options
     return mi.sample_posterior(posterior, draws, generator=torch.Generator().manual_seed(seed), **settings)
 
 

@@ -146,8 +146,16 @@ class PolicyWalk:
         snapped = torch.round((initial - self.low) / self.step_size).to(torch.int64)
         return snapped.clamp(torch.zeros_like(self.levels), self.levels)
 
-    def run(self) -> PolicyWalkResult:
-        """Run the chain; returns a :class:`PolicyWalkResult`."""
+    def run(self, *, warn: bool = True) -> PolicyWalkResult:
+        """Run the chain; returns a :class:`PolicyWalkResult`.
+
+        Args:
+            warn: Raise a :class:`~torch_mapirl.errors.SamplerWarning` naming what makes the
+                draws unreliable (bulk ESS below 100, coordinates that never moved), if anything.
+
+        Returns:
+            The result.
+        """
         start_time = time.perf_counter()
         state = self._start()
         current = self.log_posterior(self.weight_of(state))
@@ -175,7 +183,7 @@ class PolicyWalk:
             elapsed[step] = time.perf_counter() - start_time
         runtime = time.perf_counter() - start_time
         solver = self.posterior.likelihood.cache_info()
-        return PolicyWalkResult(
+        result = PolicyWalkResult(
             samples=samples[self.burn_in :][None],
             kernel="policy_walk",
             acceptance=torch.tensor([accepted / self.num_samples], dtype=torch.float64),
@@ -193,3 +201,6 @@ class PolicyWalk:
             solver=solver,
             sample_times=elapsed,
         )
+        if warn:
+            result.warn_if_unreliable("PolicyWalk")
+        return result

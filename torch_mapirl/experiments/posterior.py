@@ -67,6 +67,7 @@ def chain_study(*, num_samples: int = 1000, warmup_steps: int = 500, num_chains:
             warmup_steps=warmup_steps,
             num_chains=num_chains,
             generator=torch.Generator().manual_seed(seed),
+            warn=False,  # the study reports R-hat and ESS itself
         )
         nuts_mean, nuts_covariance = _moments(samples.samples)
         out[prior] = {
@@ -143,12 +144,13 @@ def valuewalk_study(
         posterior, _ = valuewalk_posterior(seed)
         generator = torch.Generator().manual_seed(seed)
         sample_posterior(
-            posterior, num_samples, warmup_steps=warmup_steps, num_chains=num_chains, generator=generator
+            posterior, num_samples, warmup_steps=warmup_steps, num_chains=num_chains, generator=generator, warn=False
         ).save(nuts_path)
     walk_path = os.path.join(out_dir, "valuewalk_policy_walk.pt")
     if not os.path.exists(walk_path):
         posterior, _ = valuewalk_posterior(seed)
-        PolicyWalk(posterior, num_samples=walk_steps, burn_in=0.2, generator=1000 * seed + 1).run().save(walk_path)
+        walk = PolicyWalk(posterior, num_samples=walk_steps, burn_in=0.2, generator=1000 * seed + 1)
+        walk.run(warn=False).save(walk_path)  # the study reports ESS itself
     nuts, walk = PosteriorSamples.load(nuts_path), PosteriorSamples.load(walk_path)
     out = {"nuts": nuts.summary(), "policy_walk": walk.summary()}
     out["policy_walk"]["step_size"] = float(walk.step_size[0])
@@ -183,7 +185,11 @@ def fit_nuts_cell(
     result = fit_map(posterior, max_steps=HYPERPARAMETERS["map_steps"])
     map_seconds = time.perf_counter() - start
     samples = sample_posterior(
-        posterior, settings["num_samples"], generator=torch.Generator().manual_seed(seed), **_sampler_options(settings)
+        posterior,
+        settings["num_samples"],
+        generator=torch.Generator().manual_seed(seed),
+        warn=False,  # the table records R-hat and ESS per fit
+        **_sampler_options(settings),
     )
     if draws_dir is not None:
         samples.save(os.path.join(draws_dir, f"seed{seed}.pt"))

@@ -79,7 +79,7 @@ def fit_racetrack(expert: str, method: str, seed: int, overrides: dict | None = 
             generator=problem.generator,
             initial=posterior.theta().detach(),
         )
-        result = walk.run()
+        result = walk.run(warn=False)  # the study reports ESS itself
         weight, seconds = result.mean, result.runtime
         extra = {"acceptance_rate": result.acceptance_rate, "seconds_per_sample": result.runtime / walk.num_samples}
     else:

@@ -124,7 +124,7 @@ def _birl(problem: Problem, prior: str, hp: dict) -> Fit:
         generator=problem.generator,
         initial=posterior.theta().detach(),
     )
-    result = walk.run()
+    result = walk.run(warn=False)  # the study reports ESS itself
     solves = None if result.solver is None else result.solver.solves
     return Fit(
         result.mean,

@@ -85,7 +85,7 @@ def birl_trace(
         generator=problem.generator,
         initial=posterior.theta().detach(),
     )
-    result = walk.run()
+    result = walk.run(warn=False)  # the study reports ESS itself
     picks = _checkpoints(samples, points)
     means = [result.trace[int(burn_in * (k + 1)) : k + 1].mean(0) for k in picks]
     curve = _curve(problem, [float(result.sample_times[k]) for k in picks], means)

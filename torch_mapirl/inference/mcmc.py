@@ -59,6 +59,7 @@ def sample_posterior(
     processes: int = 1,
     progress: bool | None = None,
     callback=None,
+    warn: bool = True,
 ) -> PosteriorSamples:
     r"""Draw from ``P(θ | X)`` with Pyro's NUTS (or HMC) on the whitened unconstrained θ.
 
@@ -87,9 +88,17 @@ def sample_posterior(
         progress: Show Pyro's progress bar; by default only on a terminal.
         callback (object | None): An object with ``on_iteration(chain, iteration, step_size)`` and/or
             ``on_end(samples)`` (e.g. :class:`~torch_mapirl.logger.MCMCLogger`).
+        warn: After sampling, raise a :class:`~torch_mapirl.errors.SamplerWarning` that names
+            every problem :meth:`PosteriorSamples.problems` finds (R-hat > 1.01, bulk ESS
+            below 100 per chain, divergences, a collapsed step size, trees at the depth cap,
+            coordinates that never moved). ``False`` for callers that report the diagnostics
+            themselves.
 
     Returns:
         :class:`PosteriorSamples` in θ-space, ``(chains, draws, d)``.
+
+    Warns:
+        SamplerWarning: The draws are not reliable yet (with ``warn=True``).
 
     Raises:
         ArgumentError: A count is not a positive int, the kernel is unknown, or the prior is
@@ -143,8 +152,10 @@ def sample_posterior(
         cache=sum_caches([run[2] for run in runs]),
         warmup_steps=warmup_steps,
         seed=seeds[0],
-        extra={"chain_seeds": seeds, "whitened": whiten},
+        extra={"chain_seeds": seeds, "whitened": whiten, "max_tree_depth": max_tree_depth},
     )
+    if warn:
+        samples.warn_if_unreliable("sample_posterior")
     if callable(getattr(callback, "on_end", None)):
         callback.on_end(samples)
     return samples

@@ -8,6 +8,7 @@ an IRL user asks of a posterior: per state, how probable it is that each action 
 from __future__ import annotations
 
 import os
+import warnings
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
@@ -16,7 +17,7 @@ from torch import Tensor
 
 from torch_mapirl.arguments import check_int
 from torch_mapirl.atomic import atomic_torch_save
-from torch_mapirl.errors import ArgumentError
+from torch_mapirl.errors import ArgumentError, SamplerWarning
 from torch_mapirl.mdp import TabularMDP, near_best
 from torch_mapirl.reading import read_torch_file, require_entries
 from torch_mapirl.solve import CacheInfo, OptimalQ
@@ -134,6 +135,54 @@ class PosteriorSamples:
         if self.cache is not None:
             out["cache_hit_rate"] = self.cache.hit_rate
         return out
+
+    def problems(self) -> list[str]:
+        """What makes these draws unreliable, in words (:func:`~torch_mapirl.inference.diagnostics.sampler_problems`).
+
+        Returns:
+            One sentence per problem: R-hat, ESS, divergences, a collapsed step size, trees at
+            the depth cap, coordinates that never moved. Empty when none is seen.
+        """
+        from torch_mapirl.inference.diagnostics import sampler_problems
+
+        depth = self.extra.get("max_tree_depth") if self.kernel == "nuts" else None
+        iterations = self.num_chains * (self.warmup_steps + self.num_draws)
+        leapfrog = self.potential_calls / iterations if depth is not None and iterations else None
+        return sampler_problems(
+            self.samples,
+            divergences=int(self.divergences.sum()),
+            step_size=self.step_size if self.kernel in ("nuts", "hmc") else None,  # adapted ones only
+            leapfrog_per_iteration=leapfrog,
+            max_tree_depth=depth,
+        )
+
+    def warn_if_unreliable(self, who: str, stacklevel: int = 3) -> None:
+        """Raise a :class:`~torch_mapirl.errors.SamplerWarning` listing :meth:`problems`, if any.
+
+        Args:
+            who: The sampler's name for the message.
+            stacklevel: Passed to :func:`warnings.warn` (the sampler's caller by default).
+        """
+        problems = self.problems()
+        if problems:
+            warnings.warn(
+                f"{who}: these draws are not reliable yet — " + "; ".join(problems),
+                SamplerWarning,
+                stacklevel=stacklevel,
+            )
+
+    def summary_table(self, names: list[str] | None = None) -> str:
+        """Per-coordinate mean, sd, 5%/50%/95%, bulk and tail ESS and R-hat, as Pyro prints it.
+
+        Args:
+            names: Row names (``θ[i]`` by default).
+
+        Returns:
+            The table, one row per coordinate.
+        """
+        from torch_mapirl.inference.diagnostics import summary_table
+
+        return summary_table(self.samples, names)
 
     # ------------------------------------------------------------------ IRL quantities
     def action_probabilities(

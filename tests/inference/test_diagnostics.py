@@ -1,0 +1,88 @@
+"""Diagnostics that speak: a sampler that has not mixed says so, and a summary table per coordinate."""
+
+from __future__ import annotations
+
+import pytest
+import torch
+
+import torch_mapirl as mi
+from tests.helpers import random_mdp
+from torch_mapirl.inference.diagnostics import bulk_ess, coordinate_summary, sampler_problems, tail_ess
+from torch_mapirl.inference.samples import effective_sample_size
+
+
+def _posterior(beta=1.0):
+    generator = torch.Generator().manual_seed(0)
+    mdp = random_mdp(5, 2, discount=0.9, generator=generator, num_features=2)
+    policy = mi.policy_iteration(mdp, mdp.linear_reward(torch.randn(2, generator=generator))).policy
+    demos = mi.Demonstrations.sample(mdp, policy, num_trajectories=3, horizon=5, generator=generator)
+    likelihood = mi.BoltzmannLikelihood(mdp, demos, beta=beta)
+    return mi.LogPosterior(mi.LinearReward(mdp.features), mi.GaussianPrior(0.0, 1.0), likelihood)
+
+
+def test_independent_draws_raise_nothing():
+    draws = torch.randn(4, 1000, 3, generator=torch.Generator().manual_seed(0), dtype=torch.float64)
+    assert sampler_problems(draws, step_size=torch.full((4,), 0.5)) == []
+
+
+def test_chains_that_disagree_are_named_with_rhat_and_ess():
+    generator = torch.Generator().manual_seed(1)
+    draws = torch.randn(2, 200, 2, generator=generator, dtype=torch.float64)
+    draws[1] += 3.0  # the second chain sits elsewhere
+    problems = sampler_problems(draws)
+    assert any(p.startswith("R-hat is") and "(> 1.01)" in p for p in problems), problems
+    sticky = torch.cumsum(torch.randn(1, 400, 1, generator=generator, dtype=torch.float64), dim=1)  # a random walk
+    assert any("bulk ESS is" in p and "< 100 per chain" in p for p in sampler_problems(sticky))
+
+
+def test_divergences_step_size_depth_and_frozen_coordinates_are_named():
+    draws = torch.randn(2, 500, 2, generator=torch.Generator().manual_seed(2), dtype=torch.float64)
+    draws[..., 1] = 0.5  # never moved
+    problems = sampler_problems(
+        draws, divergences=3, step_size=torch.tensor([1e-5, 0.3]), leapfrog_per_iteration=900.0, max_tree_depth=10
+    )
+    text = " | ".join(problems)
+    assert "coordinates [1] never moved" in text
+    assert "3 divergent transitions" in text
+    assert "step size collapsed to 1e-05" in text
+    assert "900 leapfrog steps per iteration" in text and "cap of 1023 (max_tree_depth=10)" in text
+
+
+def test_a_short_nuts_run_warns_and_a_long_one_does_not():
+    posterior = _posterior()
+    options = {"warmup_steps": 10, "num_chains": 2, "progress": False}
+    with pytest.warns(mi.SamplerWarning, match="sample_posterior: these draws are not reliable yet"):
+        short = mi.sample_posterior(posterior, 8, generator=0, **options)
+    assert short.problems()
+    long = mi.sample_posterior(posterior, 400, generator=0, **(options | {"warmup_steps": 200}))  # warnings are errors
+    assert long.problems() == []
+
+
+def test_policy_walk_warns_about_a_short_walk():
+    from torch_mapirl.baselines import PolicyWalk
+
+    posterior = _posterior()
+    posterior.prior = mi.GaussianPrior(0.0, 1.0, low=-1.0, high=1.0)
+    with pytest.warns(mi.SamplerWarning, match="PolicyWalk: .*bulk ESS"):
+        PolicyWalk(posterior, num_samples=60, generator=0).run()
+
+
+def test_bulk_and_tail_ess_of_independent_draws_are_near_the_draw_count():
+    draws = torch.randn(4, 500, 2, generator=torch.Generator().manual_seed(3), dtype=torch.float64)
+    for ess in (bulk_ess(draws), tail_ess(draws)):
+        assert bool(((ess > 1200) & (ess < 2800)).all()), ess
+    # on normal draws the rank normalization changes little
+    torch.testing.assert_close(bulk_ess(draws), effective_sample_size(draws), rtol=0.15, atol=0)
+
+
+def test_summary_table_prints_every_coordinate_like_pyro():
+    draws = torch.randn(2, 300, 3, generator=torch.Generator().manual_seed(4), dtype=torch.float64)
+    samples = mi.PosteriorSamples(
+        draws, "nuts", torch.ones(2), torch.zeros(2, dtype=torch.int64), torch.full((2,), 0.4), 1.0
+    )
+    columns = coordinate_summary(draws)
+    assert list(columns) == ["mean", "sd", "5%", "50%", "95%", "ess_bulk", "ess_tail", "r_hat"]
+    torch.testing.assert_close(columns["50%"], draws.reshape(-1, 3).median(0).values, atol=0.02, rtol=0)
+    table = samples.summary_table()
+    lines = table.splitlines()
+    assert len(lines) == 4 and "ess_bulk" in lines[0] and lines[1].strip().startswith("θ[0]")
