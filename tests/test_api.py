@@ -124,6 +124,7 @@ CONFINED = {
     "scipy": ("mdp/linalg.py", "baselines/lp_irl.py", "fitting/hull.py"),
     "pebble": ("experiments/backends/processes.py",),
     "ray": ("experiments/backends/ray_cluster.py",),
+    "arviz_base": ("inference/samples.py",),
 }
 
 

@@ -86,3 +86,20 @@ def test_summary_table_prints_every_coordinate_like_pyro():
     table = samples.summary_table()
     lines = table.splitlines()
     assert len(lines) == 4 and "ess_bulk" in lines[0] and lines[1].strip().startswith("θ[0]")
+
+
+def test_to_arviz_carries_the_draws_the_names_and_the_sampler_statistics():
+    pytest.importorskip("arviz_base")  # installed by the test extra
+    draws = torch.randn(3, 40, 2, generator=torch.Generator().manual_seed(5), dtype=torch.float64)
+    samples = mi.PosteriorSamples(
+        draws, "nuts", torch.tensor([0.8, 0.9, 0.7]), torch.tensor([0, 2, 0]), torch.tensor([0.3, 0.2, 0.4]), 1.0
+    )
+    data = samples.to_arviz(names=["w_goal", "w_wall"])
+    theta = data["posterior"]["theta"]
+    assert theta.dims == ("chain", "draw", "coordinate")
+    assert list(theta.coords["coordinate"].values) == ["w_goal", "w_wall"]
+    torch.testing.assert_close(torch.as_tensor(theta.values), draws)
+    torch.testing.assert_close(torch.as_tensor(data["sample_stats"]["step_size"].values[:, 0]), samples.step_size)
+    assert data["posterior"].attrs["divergences"] == 2 and data["posterior"].attrs["kernel"] == "nuts"
+    with pytest.raises(mi.ArgumentError, match="names must give 2 coordinate names; got 1"):
+        samples.to_arviz(names=["w"])

@@ -184,6 +184,46 @@ class PosteriorSamples:
 
         return summary_table(self.samples, names)
 
+    def to_arviz(self, names: list[str] | None = None):
+        """The draws as ArviZ data (``pip install torch_mapirl[arviz]``), for ArviZ's plots and stats.
+
+        Args:
+            names: Names of the ``d`` coordinates (``0 … d−1`` by default).
+
+        Returns:
+            (xarray.DataTree): ArviZ's data, with group ``posterior`` holding ``theta`` over
+                ``(chain, draw, coordinate)`` (the kernel, warm-up and divergences as its
+                attributes) and group ``sample_stats`` each chain's step size and acceptance.
+
+        Raises:
+            ImportError: ArviZ (``arviz-base``) is not installed; the message says how to.
+        """
+        try:
+            import arviz_base
+        except ImportError:  # an optional extra
+            raise ImportError("to_arviz needs ArviZ: pip install 'torch_mapirl[arviz]' (arviz-base)") from None
+        chains, draws, dimension = self.samples.shape
+        names = list(range(dimension)) if names is None else list(names)
+        if len(names) != dimension:
+            raise ArgumentError(f"names must give {dimension} coordinate names; got {len(names)}")
+        per_draw = lambda values: values.double()[:, None].expand(chains, draws).cpu().numpy()  # noqa: E731
+        return arviz_base.from_dict(
+            {
+                "posterior": {"theta": self.samples.detach().double().cpu().numpy()},
+                "sample_stats": {"step_size": per_draw(self.step_size), "acceptance": per_draw(self.acceptance)},
+            },
+            dims={"theta": ["coordinate"]},
+            coords={"coordinate": names},
+            attrs={
+                "posterior": {
+                    "kernel": self.kernel,
+                    "warmup_steps": self.warmup_steps,
+                    "divergences": int(self.divergences.sum()),
+                    "sampling_library": "torch_mapirl (Pyro)",
+                }
+            },
+        )
+
     # ------------------------------------------------------------------ IRL quantities
     def action_probabilities(
         self, mdp: TabularMDP, reward_of: Callable[[Tensor], Tensor] | None = None, *, thin: int = 1
