@@ -23,7 +23,7 @@ from torch_mapirl.envs.racetrack import load_track, render_track, sample_episode
 from torch_mapirl.experiments.problems import make_problem
 from torch_mapirl.experiments.racetrack import RACETRACK_HYPERPARAMETERS, racetrack_tasks, write_racetrack
 from torch_mapirl.experiments.study import read_results
-from torch_mapirl.experiments.study_cli import add_study_arguments, describe_backend, run_study
+from torch_mapirl.experiments.study_cli import add_study_arguments, describe_backend, positive_int, run_study
 from torch_mapirl.metrics import optimal_policy
 
 QUICK = {"seeds": 2, "overrides": {"birl_samples": 100, "map_steps": 60}}
@@ -34,7 +34,7 @@ def parse(argv=None) -> argparse.Namespace:
     p = argparse.ArgumentParser(
         description=__doc__.splitlines()[0], formatter_class=argparse.ArgumentDefaultsHelpFormatter
     )
-    p.add_argument("--seeds", type=int, default=10, help="training sets per expert")
+    p.add_argument("--seeds", type=positive_int, default=10, help="training sets per expert")
     p.add_argument(
         "--experts", nargs="+", choices=["slow", "fast"], default=["slow", "fast"], help="Table 3's two expert drivers"
     )

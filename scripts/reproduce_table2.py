@@ -18,7 +18,7 @@ import os
 import time
 
 from torch_mapirl.experiments.paper import TABLE2_COLUMNS
-from torch_mapirl.experiments.study_cli import add_study_arguments, describe_backend, run_study
+from torch_mapirl.experiments.study_cli import add_study_arguments, describe_backend, positive_int, run_study
 from torch_mapirl.experiments.table2 import HYPERPARAMETERS, METHODS
 from torch_mapirl.experiments.table2_study import table2_tasks, write_table2
 
@@ -46,7 +46,7 @@ def parse(argv=None) -> argparse.Namespace:
     p.add_argument(
         "--columns", nargs="+", choices=list(COLUMN_NAMES), default=list(COLUMN_NAMES), help="grid×features columns"
     )
-    p.add_argument("--seeds", type=int, default=10, help="training sets per cell (seeds 0..n-1)")
+    p.add_argument("--seeds", type=positive_int, default=10, help="training sets per cell (seeds 0..n-1)")
     add_study_arguments(p, max(1, min(2, os.cpu_count() or 1)), "worker processes for the fits")
     p.add_argument("--out", default=None, help="results folder (default results/, results/table2-quick/ with --quick)")
     p.add_argument("--runs", default="runs", help="TensorBoard runs root")

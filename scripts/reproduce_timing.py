@@ -23,7 +23,7 @@ import torch
 
 from torch_mapirl.atomic import atomic_write_text
 from torch_mapirl.experiments.study import Task, read_results
-from torch_mapirl.experiments.study_cli import add_study_arguments, describe_backend, run_study
+from torch_mapirl.experiments.study_cli import add_study_arguments, describe_backend, positive_int, run_study
 
 WORKER = "torch_mapirl.experiments.timing:trace_task"
 COLUMNS = ((24, 4), (24, 2))
@@ -34,7 +34,7 @@ def parse(argv=None) -> argparse.Namespace:
     p = argparse.ArgumentParser(
         description=__doc__.splitlines()[0], formatter_class=argparse.ArgumentDefaultsHelpFormatter
     )
-    p.add_argument("--sets", type=int, default=5, help="training sets (seeds 0..n-1)")
+    p.add_argument("--sets", type=positive_int, default=5, help="training sets (seeds 0..n-1)")
     p.add_argument("--prior", choices=["gaussian", "uniform"], default="gaussian", help="MAP-B's prior")
     p.add_argument("--beta", type=float, default=100.0, help="Boltzmann β (Table 2's)")
     p.add_argument("--samples", type=int, default=10_000, help="PolicyWalk chain length (Table 2's)")

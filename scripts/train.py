@@ -22,6 +22,7 @@ import torch
 
 from torch_mapirl.experiments.paper import TABLE2, TABLE2_COLUMNS
 from torch_mapirl.experiments.problems import ALGORITHM_LETTERS
+from torch_mapirl.experiments.study_cli import positive_int
 from torch_mapirl.experiments.train import DEFAULTS, OPTIMIZERS, train
 from torch_mapirl.solve import CACHE_MODES
 
@@ -77,7 +78,10 @@ def parse(argv=None) -> argparse.Namespace:
     )
     p.add_argument("--seed", type=int, default=DEFAULTS["seed"], help="seed of w* and the demonstrations")
     p.add_argument(
-        "--seeds", type=int, default=1, help="run this many training sets (seeds seed..seed+n-1) and report their means"
+        "--seeds",
+        type=positive_int,
+        default=1,
+        help="run this many training sets (seeds seed..seed+n-1) and report their means",
     )
     p.add_argument("--log-dir", default=DEFAULTS["log_dir"], help="runs root")
     p.add_argument("--experiment", default=DEFAULTS["experiment"], help="experiment name in the runs path")

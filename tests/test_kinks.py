@@ -357,3 +357,16 @@ def test_int_seeds_are_generators_everywhere_randomness_enters():
             approximation.sample(2, bad)
         with pytest.raises(mi.ArgumentError, match="generator must be a torch.Generator or an int seed"):
             mi.fit_map(posterior, restarts=2, generator=bad)
+
+
+def test_a_reward_whose_values_overflow_is_refused_not_solved_to_inf():
+    parts = _problem(0)
+    mdp = _posterior(parts).likelihood.mdp
+    reward = torch.zeros(mdp.num_states)
+    reward[3] = 1e308
+    with pytest.raises(mi.NonFiniteError, match=r"reward\[3\] = 1e\+308: values up to .* overflow torch.float64"):
+        mi.OptimalQ(mdp)(reward)
+    with pytest.raises(mi.NonFiniteError, match="rescale the reward"):
+        mi.policy_iteration(mdp, reward)
+    reward[3] = 1e300  # large but safe: solved
+    assert bool(torch.isfinite(mi.OptimalQ(mdp)(reward)).all())

@@ -121,3 +121,14 @@ def test_env_ids_resolve_in_a_fresh_interpreter_through_the_module_prefix():
     import gymnasium.envs.registration as registration
 
     assert not hasattr(registration, "load_plugin_envs")
+
+
+@pytest.mark.parametrize("field, value", [("reward", float("nan")), ("reward", float("inf")), ("prob", float("nan"))])
+def test_a_model_with_a_non_finite_entry_is_refused_naming_it(field, value):
+    env = gym.make("FrozenLake-v1", is_slippery=False).unwrapped
+    model = {s: {a: list(outcomes) for a, outcomes in actions.items()} for s, actions in env.P.items()}
+    prob, next_state, reward, done = model[5][2][0]
+    model[5][2][0] = (value, next_state, reward, done) if field == "prob" else (prob, next_state, value, done)
+    env.P = model
+    with pytest.raises(mi.ArgumentError, match=r"env.P\[5\]\[2\]\[0\] = .*must be finite"):
+        envs.to_tabular_mdp(env)

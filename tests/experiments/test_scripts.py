@@ -166,3 +166,25 @@ def test_reproduce_racetrack_quick(tmp_path):
     assert len(rows) == 33 and {r["n"] for r in rows if r["method"] != "expert"} == {"2"}
     assert "Table 3" in stdout and "Paired sign-flip" in stdout
     assert (tmp_path / "racetrack_rollouts.png").exists() == _has_matplotlib()
+
+
+@pytest.mark.parametrize(
+    "script, argument",
+    [
+        ("reproduce_table2.py", ["--seeds", "0"]),
+        ("reproduce_racetrack.py", ["--seeds", "-2"]),
+        ("train.py", ["--seeds", "0"]),
+        ("reproduce_timing.py", ["--sets", "0"]),
+    ],
+)
+def test_a_run_that_would_do_nothing_is_an_error(script, argument, tmp_path):
+    out = subprocess.run(
+        [sys.executable, os.path.join(ROOT, "scripts", script), *argument],
+        cwd=tmp_path,
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert out.returncode == 2
+    assert f"argument {argument[0]}: expected an int >= 1" in out.stderr
+    assert not any(tmp_path.iterdir())  # nothing was written

@@ -103,3 +103,16 @@ def test_to_arviz_carries_the_draws_the_names_and_the_sampler_statistics():
     assert data["posterior"].attrs["divergences"] == 2 and data["posterior"].attrs["kernel"] == "nuts"
     with pytest.raises(mi.ArgumentError, match="names must give 2 coordinate names; got 1"):
         samples.to_arviz(names=["w"])
+
+
+def test_ess_refuses_too_few_draws_and_names_frozen_coordinates():
+    two = mi.PosteriorSamples(
+        torch.randn(1, 2, 2, dtype=torch.float64), "nuts", torch.ones(1), torch.zeros(1), torch.ones(1), 1.0
+    )
+    with pytest.raises(mi.ArgumentError, match="at least 4 draws per chain; got 2"):
+        two.ess()
+    draws = torch.randn(2, 50, 2, generator=torch.Generator().manual_seed(6), dtype=torch.float64)
+    draws[..., 0] = 0.25
+    frozen = mi.PosteriorSamples(draws, "nuts", torch.ones(2), torch.zeros(2), torch.ones(2), 1.0)
+    assert bool(torch.isnan(frozen.ess()[0])) and bool(torch.isfinite(frozen.ess()[1]))
+    assert any("coordinates [0] never moved" in p for p in frozen.problems())

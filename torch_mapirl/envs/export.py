@@ -9,6 +9,7 @@ collected. The expected reward ``R(s, a) = Σ p·r`` is returned beside the MDP.
 
 from __future__ import annotations
 
+import math
 from typing import NamedTuple
 
 import gymnasium as gym
@@ -136,7 +137,12 @@ def _read_model(model: dict, S: int, A: int):
         for a in range(A):
             if a not in model[s]:
                 raise ArgumentError(f"env.P[{s}] has no entry for action {a}")
-            for prob, next_state, r, done in model[s][a]:
+            for index, (prob, next_state, r, done) in enumerate(model[s][a]):
+                if not (math.isfinite(float(r)) and math.isfinite(float(prob))):
+                    raise ArgumentError(
+                        f"env.P[{s}][{a}][{index}] = (prob {prob}, next state {next_state}, reward {r}): the "
+                        "probability and the reward must be finite"
+                    )
                 rows.append(a * S + s)
                 cols.append(int(next_state))
                 probs.append(float(prob))

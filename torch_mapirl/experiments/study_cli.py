@@ -16,6 +16,27 @@ from torch_mapirl.experiments.study import BACKENDS, Task, run_tasks
 __all__ = ["add_study_arguments", "describe_backend", "run_study"]
 
 
+def positive_int(text: str) -> int:
+    """An ``argparse`` type: an int ≥ 1, so that ``--seeds 0`` is an error, not a run that does nothing.
+
+    Args:
+        text: The command-line value.
+
+    Returns:
+        The int.
+
+    Raises:
+        argparse.ArgumentTypeError: ``text`` is not an int ≥ 1 (argparse prints it and exits 2).
+    """
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected an int >= 1; got {text!r}") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"expected an int >= 1; got {value} (nothing would run)")
+    return value
+
+
 def add_study_arguments(parser: argparse.ArgumentParser, processes: int, processes_help: str) -> None:
     """Add the shared options to ``parser``.
 

@@ -98,7 +98,16 @@ class PosteriorSamples:
         running minimum is taken with :func:`torch.cummin`: Pyro's own builds an ``N × N``
         mask, which needs terabytes for a 10⁵-step PolicyWalk chain. Equal to
         :func:`pyro.ops.stats.effective_sample_size` to rounding (tested).
+
+        A coordinate that never moved has no autocorrelation to estimate: its ESS is NaN, and
+        :meth:`problems` (and so the sampler's ``SamplerWarning``) names it.
+
+        Raises:
+            ArgumentError: Fewer than 4 draws per chain (the estimator's pairs need them; on 2
+                draws it returned −2).
         """
+        if self.num_draws < 4:
+            raise ArgumentError(f"the effective sample size needs at least 4 draws per chain; got {self.num_draws}")
         return effective_sample_size(self.samples.double())
 
     def rhat(self) -> Tensor:

@@ -93,8 +93,26 @@ def check_reward(mdp, reward: Tensor, name: str = "reward") -> CheckedReward:
     if not bool(torch.isfinite(reward).all()):
         bad = tuple(int(i) for i in (~torch.isfinite(reward)).nonzero()[0])
         raise NonFiniteError(f"{name}{list(bad)} = {reward[bad].item()} is not finite")
+    _check_value_range(mdp, reward, name)
     batch = reward.shape[:-1] if state_only else reward.shape[:-2]
     return CheckedReward(reward, state_only, batch)
+
+
+def _check_value_range(mdp, reward: Tensor, name: str) -> None:
+    """Refuse a reward whose values ``|R|/(1 − γ)`` would overflow the dtype (a Q* of inf, silently)."""
+    if reward.numel() == 0 or not mdp.discount < 1.0:
+        return
+    magnitude = reward.detach().abs()
+    largest = float(magnitude.max())
+    # |V| ≤ max|R|/(1 − γ): past the dtype's largest value Q* is certainly inf (nearer, it is solved)
+    limit = torch.finfo(reward.dtype).max * (1.0 - mdp.discount)
+    if largest > limit:
+        index = tuple(int(i) for i in (magnitude == largest).nonzero()[0])
+        raise NonFiniteError(
+            f"{name}{list(index)} = {reward.detach()[index].item():.6g}: values up to |R|/(1 − γ) = "
+            f"{largest / (1.0 - mdp.discount):.3g} overflow {reward.dtype} (at most {limit:.3g} is safe at "
+            f"γ = {mdp.discount}); rescale the reward"
+        )
 
 
 def check_policy(mdp, policy: Tensor, name: str = "policy") -> tuple[Tensor, bool]:
