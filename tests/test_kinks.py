@@ -370,3 +370,10 @@ def test_a_reward_whose_values_overflow_is_refused_not_solved_to_inf():
         mi.policy_iteration(mdp, reward)
     reward[3] = 1e300  # large but safe: solved
     assert bool(torch.isfinite(mi.OptimalQ(mdp)(reward)).all())
+
+
+def test_a_rule_that_fires_at_the_step_cap_where_ascent_remains_is_not_converged():
+    """At step 1 the renumbered gridworld stalls at θ = 0 (rtol fires) with no step left for the kink step."""
+    result = mi.fit_map(_renumbered_gridworld([2, 0, 3, 1]), max_steps=1)
+    assert result.status == mi.MAPStatus.MAX_STEPS and not result.certified
+    assert result.stationarity.largest_gain > result.stationarity.tolerance

@@ -18,7 +18,6 @@ objective and the read-only callbacks; this module puts them together.
 
 from __future__ import annotations
 
-import math
 import os
 import time
 import warnings
@@ -240,7 +239,9 @@ class _Fit:
             probe = self._certify(info, state)
             if probe.theta is None or state.step >= self.max_steps:
                 self.stationarity = probe.stationarity
-                if status == MAPStatus.STALLED and probe.theta is None:
+                if probe.theta is not None:
+                    status = MAPStatus.MAX_STEPS  # a higher point exists but no step is left: not converged
+                elif status == MAPStatus.STALLED:
                     status = self._stall_status(info)
                 break
             info = self._kink_step(state, started, probe)
@@ -278,18 +279,11 @@ class _Fit:
 
     def _step(self, state: FitState, started: float) -> tuple[StepInfo, bool]:
         """One optimizer step, the projection, and the evaluation of the new point; and whether θ moved."""
-        before = [p.detach().clone() for p in self.parameters]
+        before = flat_parameters(self.posterior.reward_model).detach().clone()
         take_step(self.optimizer, self.objective, state.step + 1)
         project(self.parameters, self.bounds)
-        moved = not all(torch.equal(b, p) for b, p in zip(before, self.parameters, strict=True))
-        if moved:
-            state.last_step = math.sqrt(
-                sum(float(((p.detach() - b) ** 2).sum()) for b, p in zip(before, self.parameters, strict=True))
-            )
-        state.step += 1
-        info = evaluate(self.objective, self.bounds, state.step, time.perf_counter() - started)
-        state.history.append(info.log_posterior)
-        return info, moved
+        length = float((flat_parameters(self.posterior.reward_model).detach() - before).norm())
+        return self._record(state, started, length), length > 0.0
 
     def _certify(self, info: StepInfo, state: FitState) -> KinkProbe:
         """The stationarity certificate of the current point; θ is left where it was."""
@@ -312,11 +306,16 @@ class _Fit:
         measured on the five benchmark cells, clearing them after each kink step cost 1.5× the
         plain fit's time and reached lower log posteriors than keeping them (1.25×).
         """
-        before = flat_parameters(self.posterior.reward_model).detach()
-        state.last_step = float((probe.theta - before).norm())
+        length = float((probe.theta - flat_parameters(self.posterior.reward_model).detach()).norm())
         set_theta(self.parameters, probe.theta)
-        state.step += 1
         state.kink_steps += 1
+        return self._record(state, started, length)
+
+    def _record(self, state: FitState, started: float, length: float) -> StepInfo:
+        """Count a step of ``length`` (remembered when it moved θ), evaluate the new point, extend the history."""
+        if length > 0.0:
+            state.last_step = length
+        state.step += 1
         info = evaluate(self.objective, self.bounds, state.step, time.perf_counter() - started)
         state.history.append(info.log_posterior)
         return info

@@ -43,6 +43,7 @@ import torch
 from torch import Tensor
 
 from torch_mapirl.fitting.hull import min_norm_element
+from torch_mapirl.fitting.optimizers import feasible_ascent
 
 __all__ = ["Stationarity", "KinkProbe", "certify", "SAMPLING_RADIUS"]
 
@@ -160,10 +161,7 @@ class _Evaluator:
 
     def feasible(self, theta: Tensor, ascent: Tensor) -> Tensor:
         """``ascent`` without the components that push out of the box at ``theta``."""
-        if self.low is None:
-            return ascent
-        blocked = ((theta <= self.low) & (ascent < 0)) | ((theta >= self.high) & (ascent > 0))
-        return torch.where(blocked, torch.zeros_like(ascent), ascent)
+        return ascent if self.low is None else feasible_ascent(theta, ascent, self.low, self.high)
 
     def __call__(self, theta: Tensor) -> tuple[float, Tensor]:
         self.evaluations += 1

@@ -15,6 +15,7 @@ import torch
 from torch import Tensor
 
 from torch_mapirl.errors import NonFiniteError
+from torch_mapirl.fitting.optimizers import feasible_ascent
 from torch_mapirl.fitting.records import StepInfo
 from torch_mapirl.posterior import LogPosterior, flat_parameters
 
@@ -174,10 +175,6 @@ def projected_gradient_norm(parameters: list[Tensor], grads: list[Tensor], bound
     """
     total = 0.0
     for index, (p, g) in enumerate(zip(parameters, grads, strict=True)):
-        ascent = -g
-        if bounds is not None:
-            low, high = bounds[index]
-            blocked = ((p <= low) & (ascent < 0)) | ((p >= high) & (ascent > 0))
-            ascent = torch.where(blocked, torch.zeros_like(ascent), ascent)
+        ascent = -g if bounds is None else feasible_ascent(p, -g, *bounds[index])
         total += float((ascent * ascent).sum())
     return math.sqrt(total)

@@ -12,7 +12,7 @@ from torch import Tensor
 from torch_mapirl.errors import ArgumentError
 from torch_mapirl.posterior import LogPosterior
 
-__all__ = ["trainable_parameters", "parameter_bounds", "project", "make_optimizer"]
+__all__ = ["trainable_parameters", "parameter_bounds", "project", "feasible_ascent", "make_optimizer"]
 
 
 def trainable_parameters(posterior: LogPosterior) -> list[Tensor]:
@@ -80,6 +80,22 @@ def project(parameters: list[Tensor], bounds: list[tuple[Tensor, Tensor]] | None
         return
     for p, (low, high) in zip(parameters, bounds, strict=True):
         p.copy_(torch.maximum(low, torch.minimum(high, p)))
+
+
+def feasible_ascent(theta: Tensor, ascent: Tensor, low: Tensor, high: Tensor) -> Tensor:
+    """``ascent`` without the components that push out of the box ``[low, high]`` at ``theta``.
+
+    Args:
+        theta: The point.
+        ascent: A direction at it (shaped like ``theta``).
+        low: Lower bounds (broadcastable).
+        high: Upper bounds (broadcastable).
+
+    Returns:
+        The direction with the blocked components zeroed.
+    """
+    blocked = ((theta <= low) & (ascent < 0)) | ((theta >= high) & (ascent > 0))
+    return torch.where(blocked, torch.zeros_like(ascent), ascent)
 
 
 def make_optimizer(optimizer, parameters: list[Tensor]) -> torch.optim.Optimizer:

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import torch
@@ -90,20 +91,25 @@ def check_reward(mdp, reward: Tensor, name: str = "reward") -> CheckedReward:
         state_only = True
     else:
         raise ArgumentError(f"{name} must have shape (..., {S}) or (..., {S}, {A}) for this MDP; got {shape}")
-    if not bool(torch.isfinite(reward).all()):
-        bad = tuple(int(i) for i in (~torch.isfinite(reward)).nonzero()[0])
-        raise NonFiniteError(f"{name}{list(bad)} = {reward[bad].item()} is not finite")
-    _check_value_range(mdp, reward, name)
+    _check_values(mdp, reward, name)
     batch = reward.shape[:-1] if state_only else reward.shape[:-2]
     return CheckedReward(reward, state_only, batch)
 
 
-def _check_value_range(mdp, reward: Tensor, name: str) -> None:
-    """Refuse a reward whose values ``|R|/(1 − γ)`` would overflow the dtype (a Q* of inf, silently)."""
-    if reward.numel() == 0 or not mdp.discount < 1.0:
+def _check_values(mdp, reward: Tensor, name: str) -> None:
+    """Refuse a NaN or infinite entry, and a reward whose values ``|R|/(1 − γ)`` would overflow the dtype.
+
+    One reduction in the common case: ``max |R|`` is NaN or infinite exactly when an entry is.
+    """
+    if reward.numel() == 0:
         return
     magnitude = reward.detach().abs()
     largest = float(magnitude.max())
+    if not math.isfinite(largest):
+        bad = tuple(int(i) for i in (~torch.isfinite(reward.detach())).nonzero()[0])
+        raise NonFiniteError(f"{name}{list(bad)} = {reward[bad].item()} is not finite")
+    if not mdp.discount < 1.0:
+        return
     # |V| ≤ max|R|/(1 − γ): past the dtype's largest value Q* is certainly inf (nearer, it is solved)
     limit = torch.finfo(reward.dtype).max * (1.0 - mdp.discount)
     if largest > limit:
