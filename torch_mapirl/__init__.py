@@ -29,13 +29,14 @@ from torch_mapirl.errors import (
     SamplerWarning,
     SolverError,
 )
-from torch_mapirl.inference import LaplacePosterior, PosteriorSamples, laplace, sample_posterior
+from torch_mapirl.inference import LaplacePosterior, PosteriorSamples, estimate, laplace, sample_posterior
 from torch_mapirl.likelihoods import (
     BoltzmannLikelihood,
     GameLikelihood,
     Likelihood,
     MaxEntLikelihood,
     PolicyMatchingLikelihood,
+    SoftChoiceLikelihood,
     ValueLikelihood,
 )
 from torch_mapirl.map import MAPResult, MAPStatus, StepInfo, default_optimizer, fit_map
@@ -102,6 +103,7 @@ __all__ = [
     "BoltzmannLikelihood",
     "MaxEntLikelihood",
     "PolicyMatchingLikelihood",
+    "SoftChoiceLikelihood",
     "ValueLikelihood",
     "GameLikelihood",
     "LogPosterior",
@@ -111,6 +113,7 @@ __all__ = [
     "StepInfo",
     "default_optimizer",
     "laplace",
+    "estimate",
     "LaplacePosterior",
     "sample_posterior",
     "PosteriorSamples",

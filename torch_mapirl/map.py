@@ -152,6 +152,13 @@ def fit_map(
     """
     if not isinstance(posterior, LogPosterior):
         raise ArgumentError(f"posterior must be a LogPosterior; got {type(posterior).__name__}")
+    if posterior.prior is None and not getattr(posterior.likelihood, "identified_without_prior", True):
+        raise ArgumentError(
+            f"{type(posterior.likelihood).__name__} has no maximum likelihood estimate under a flat prior "
+            "(prior=None): its value is unchanged when the reward is scaled by any c > 0, so every scaling "
+            "of a maximizer maximizes too; give the posterior a prior "
+            "(GaussianPrior, LaplacePrior or a UniformPrior box)"
+        )
     if check_restarts(restarts, generator, posterior, checkpoint) > 1:
         if isinstance(optimizer, torch.optim.Optimizer):
             raise ArgumentError("restarts > 1 need a fresh optimizer per fit: pass a factory (a class or partial)")

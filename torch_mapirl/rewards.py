@@ -11,6 +11,7 @@ from __future__ import annotations
 import torch
 from torch import Tensor, nn
 
+from torch_mapirl.arguments import check_int
 from torch_mapirl.errors import ArgumentError
 from torch_mapirl.mdp import csr
 from torch_mapirl.mdp.tabular import TabularMDP
@@ -114,6 +115,13 @@ class TabularReward(nn.Module):
         dtype: torch.dtype = torch.float64,
     ) -> None:
         super().__init__()
+        if isinstance(num_states, TabularMDP):
+            raise ArgumentError(
+                "num_states must be an int; got a TabularMDP: pass TabularReward(mdp.num_states) for a state reward "
+                "or TabularReward(mdp.num_states, mdp.num_actions) for a state-action reward"
+            )
+        check_int(num_states, "num_states")
+        check_int(num_actions, "num_actions", allow_none=True)
         shape = (num_states,) if num_actions is None else (num_states, num_actions)
         if init is None:
             init = torch.zeros(shape, dtype=dtype)

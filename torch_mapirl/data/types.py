@@ -14,7 +14,7 @@ from collections.abc import Sequence
 import torch
 from torch import Tensor
 
-from torch_mapirl.data import rollout, serialize, statistics
+from torch_mapirl.data import panel, rollout, serialize, statistics
 from torch_mapirl.errors import DemonstrationError
 from torch_mapirl.mdp.tabular import TabularMDP
 
@@ -175,6 +175,49 @@ class Demonstrations:
             mdp, policy, num_trajectories, horizon, generator, initial=initial, terminal=terminal
         )
         return cls(states, actions, lengths=lengths)
+
+    @classmethod
+    def from_pairs(cls, states, actions) -> Demonstrations:
+        """Observed (state, action) pairs with no trajectories: one one-step trajectory per pair.
+
+        Count-based likelihoods (Boltzmann, soft choice) read such data exactly as trajectories;
+        see :func:`torch_mapirl.data.panel.from_pairs`.
+
+        Args:
+            states: ``(N,)`` integer states.
+            actions: ``(N,)`` integer actions.
+
+        Returns:
+            N trajectories of length 1.
+        """
+        return panel.from_pairs(cls, states, actions)
+
+    @classmethod
+    def from_table(
+        cls,
+        table,
+        *,
+        state: str = "state",
+        action: str = "action",
+        unit: str | None = "id",
+        period: str | None = "period",
+    ) -> Demonstrations:
+        """Trajectories from a long panel table (a pandas DataFrame or a dict of columns).
+
+        One trajectory per unit and run of consecutive periods; see
+        :func:`torch_mapirl.data.panel.from_table` for the rules and errors.
+
+        Args:
+            table: One row per unit and period.
+            state: The state column.
+            action: The action column.
+            unit: The unit-id column (``None``: one unit).
+            period: The period column (``None``: the rows' order).
+
+        Returns:
+            The trajectories, in sorted unit order.
+        """
+        return panel.from_table(cls, table, state=state, action=action, unit=unit, period=period)
 
     # ------------------------------------------------------------------ statistics
     def counts(self, mdp: TabularMDP) -> Tensor:

@@ -24,9 +24,12 @@ RAY_SCALES = (2.0, 4.0)
 
 @torch.no_grad()
 def rises_along_ray(posterior: LogPosterior, parameters: list[Tensor]) -> bool:
-    """Whether ``f(θ) ≤ f(2θ) ≤ f(4θ)`` with ``f(4θ) > f(θ)`` for the log posterior ``f``.
+    """Whether ``f(θ) ≤ f(2θ) ≤ f(4θ)`` for the log posterior ``f``: no finite maximum on this ray.
 
-    θ is restored bit for bit afterwards.
+    Equality counts: a log-likelihood at its supremum 0 (data every reward of a growing scale
+    explains better, until ``log π`` rounds to 0) and a direction the objective does not change
+    along both leave no unique finite maximum. At a true maximum ``f(2θ) < f(θ)``. θ is restored
+    bit for bit afterwards.
 
     Args:
         posterior: The fitted posterior.
@@ -49,4 +52,4 @@ def rises_along_ray(posterior: LogPosterior, parameters: list[Tensor]) -> bool:
             p.copy_(original)
     # Python floats, not torch.tensor(values): under a float32 default dtype 1e107 would turn inf
     finite = all(math.isfinite(v) for v in values)
-    return finite and all(b >= a for a, b in zip(values, values[1:], strict=False)) and values[-1] > values[0]
+    return finite and all(b >= a for a, b in zip(values, values[1:], strict=False))

@@ -4,12 +4,15 @@ Pyro is imported only when a chain runs or a diagnostic is computed, so ``import
 does not load it.
 """
 
+from torch_mapirl.inference.estimates import Estimates, estimate
 from torch_mapirl.inference.laplace import LaplacePosterior, laplace
 from torch_mapirl.inference.mcmc import sample_posterior, whitened_potential
 from torch_mapirl.inference.potential import ParameterSpace, log_posterior_function, parameter_space
 from torch_mapirl.inference.samples import PosteriorSamples
 
 __all__ = [
+    "estimate",
+    "Estimates",
     "laplace",
     "LaplacePosterior",
     "sample_posterior",

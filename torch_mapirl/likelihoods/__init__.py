@@ -5,6 +5,7 @@ from torch_mapirl.likelihoods.boltzmann import BoltzmannLikelihood
 from torch_mapirl.likelihoods.game import GameLikelihood
 from torch_mapirl.likelihoods.maxent import MaxEntLikelihood
 from torch_mapirl.likelihoods.policy_matching import PolicyMatchingLikelihood
+from torch_mapirl.likelihoods.soft_choice import SoftChoiceLikelihood
 from torch_mapirl.likelihoods.value import ValueLikelihood
 
 __all__ = [
@@ -14,4 +15,5 @@ __all__ = [
     "PolicyMatchingLikelihood",
     "ValueLikelihood",
     "GameLikelihood",
+    "SoftChoiceLikelihood",
 ]

@@ -63,6 +63,9 @@ class Likelihood(nn.Module):
     #: How the subclass's formula aggregates the data by itself: ``"sum"`` (f_B: counts) or
     #: ``"mean"`` (f_E, f_J, f_V, f_G: per-trajectory empirical statistics).
     native_aggregate = "mean"
+    #: Whether a flat prior can have a unique maximum: false for likelihoods unchanged (f_G) or
+    #: scaled (f_V) when the reward is scaled, which :func:`~torch_mapirl.fit_map` then refuses.
+    identified_without_prior = True
 
     def __init__(
         self,

@@ -42,6 +42,17 @@ class BoltzmannLikelihood(Likelihood):
         Returns:
             ``(...)``: one value per reward (0-dim for a single reward).
         """
-        q = self.optimal_q(without_offset(self.mdp, reward))  # shift-invariant: solve without it
-        log_policy = torch.log_softmax(self.beta * q, dim=-1)
+        log_policy = self.log_choice_probabilities(reward)
         return self.data_scale * (self.counts * log_policy).sum(dim=(-2, -1))
+
+    def log_choice_probabilities(self, reward: Tensor) -> Tensor:
+        """``log p_β(a|s) = log softmax_a(β Q*(s, a))``: ``(..., S, A)``, differentiable.
+
+        Args:
+            reward: ``(..., S)`` or ``(..., S, A)``.
+
+        Returns:
+            ``(..., S, A)`` log choice probabilities (what robust standard errors score).
+        """
+        q = self.optimal_q(without_offset(self.mdp, reward))  # shift-invariant: solve without it
+        return torch.log_softmax(self.beta * q, dim=-1)

@@ -31,6 +31,9 @@ class GameLikelihood(Likelihood):
         **kwargs (object): ``optimal_q``, ``cache_size``, ``cache_mode``.
     """
 
+    #: f(cR) = c·f(R) for c > 0 (or f(cR) = f(R)): without a prior no maximizer is unique.
+    identified_without_prior = False
+
     def __init__(self, mdp, demonstrations, *, beta: float = 1.0, **kwargs) -> None:
         if mdp.features is None:
             raise ArgumentError("GameLikelihood needs an MDP with features")

@@ -32,6 +32,9 @@ class ValueLikelihood(Likelihood):
         **kwargs (object): ``optimal_q``, ``cache_size``, ``cache_mode``.
     """
 
+    #: f(cR) = c·f(R) for c > 0 (or f(cR) = f(R)): without a prior no maximizer is unique.
+    identified_without_prior = False
+
     def __init__(self, mdp, demonstrations, *, beta: float = 1.0, power: int = 1, **kwargs) -> None:
         super().__init__(mdp, demonstrations, beta=beta, **kwargs)
         if power not in (1, 2) or isinstance(power, bool):

@@ -25,7 +25,7 @@ from torch_mapirl.mdp.systems import factorize_policy
 from torch_mapirl.mdp.tabular import TabularMDP
 from torch_mapirl.mdp.value_iteration import SWEEP_RTOL
 
-__all__ = ["soft_value_iteration", "soft_backups"]
+__all__ = ["soft_value_iteration", "soft_backups", "soft_newton_fixed_point"]
 
 _METHODS = ("newton", "iteration")
 
@@ -218,18 +218,63 @@ def _soft_newton(problem: _SoftProblem, max_iterations: int, backend: str) -> So
 
 
 def _newton_single(problem: _SoftProblem, max_iterations: int, backend: str) -> SoftSolveResult:
-    r"""Newton on ``V = B(V)``: ``V ← (I − γT^π)^{-1}(B(V) − γT^π V)`` with ``π = softmax(Q/τ)``."""
-    mdp = problem.mdp
-    sa_reward = problem.reward.state_action(mdp.num_actions)
-    values = torch.zeros(mdp.num_states, dtype=mdp.dtype, device=mdp.device)
-    system_mdp = mdp if problem.gamma == mdp.discount else mdp.with_discount(problem.gamma)
+    r"""Newton on ``V = B(V)`` from ``V = 0`` (:func:`soft_newton_fixed_point`)."""
+    q, values, iterations, converged = soft_newton_fixed_point(
+        problem.mdp,
+        problem.reward.state_action(problem.mdp.num_actions),
+        temperature=problem.temperature,
+        gamma=problem.gamma,
+        rtol=problem.rtol,
+        max_iterations=max_iterations,
+        backend=backend,
+    )
+    return problem.result(q, values, iterations, converged)
+
+
+def soft_newton_fixed_point(
+    mdp: TabularMDP,
+    sa_reward: Tensor,
+    *,
+    temperature: float,
+    gamma: float,
+    rtol: float,
+    max_iterations: int,
+    backend: str = "auto",
+    start: Tensor | None = None,
+) -> tuple[Tensor, Tensor, int, bool]:
+    r"""The infinite-horizon soft fixed point of one reward by Newton's method (soft policy iteration).
+
+    Each step evaluates the softmax policy of the current values, entropy included, with one
+    linear solve: ``V ← (I − γT^π)^{-1} Σ_a π(a|s)(R(s,a) − τ log π(a|s))``. It converges
+    quadratically near the fixed point and monotonically from any start, so a handful of steps
+    suffice at γ = 0.9999, where plain sweeps contract by only 1e-4 each. Callers that solve a
+    sequence of nearby rewards (a fit) pass the last fixed point as ``start``.
+
+    Args:
+        mdp: The MDP.
+        sa_reward: ``(S, A)`` reward, already checked and on the MDP's dtype and device.
+        temperature: τ > 0.
+        gamma: The discount, in [0, 1).
+        rtol: Stop when ``‖B(V) − V‖∞ ≤ rtol · max(‖B(V)‖∞, ‖R‖∞)``.
+        max_iterations: Cap on Newton steps.
+        backend: Linear-solve backend (:func:`~torch_mapirl.mdp.linalg.factorize`).
+        start: ``(S,)`` starting values; zeros when omitted.
+
+    Returns:
+        ``(Q, V, iterations, converged)`` with ``Q`` of shape ``(S, A)`` and ``V = B(V)`` the last backup.
+    """
+    values = torch.zeros(mdp.num_states, dtype=mdp.dtype, device=mdp.device) if start is None else start
+    system_mdp = mdp if gamma == mdp.discount else mdp.with_discount(gamma)
+    floor = float(sa_reward.abs().max())
+    q = backed_up = None
     for iteration in range(1, max_iterations + 1):
-        q, backed_up = problem.backup(values)
-        if float((backed_up - values).abs().max()) <= problem.rtol * float(problem.scale(backed_up)):
-            return problem.result(q, backed_up, iteration, True)
-        policy = torch.softmax(q / problem.temperature, dim=-1)
+        q = mdp.expected_next(values).mul_(gamma).add_(sa_reward)
+        backed_up = temperature * torch.logsumexp(q / temperature, dim=-1)
+        if float((backed_up - values).abs().max()) <= rtol * max(float(backed_up.abs().max()), floor):
+            return q, backed_up, iteration, True
+        policy = torch.softmax(q / temperature, dim=-1)
         # B(V) − γT^πV = Σ_a π(a|s)(R(s,a) − τ log π(a|s)): reward plus entropy bonus of π.
         rhs = backed_up - (policy * (q - sa_reward)).sum(-1)
         values = factorize_policy(system_mdp, policy, backend, validate=False).solve(rhs)
-    q, backed_up = problem.backup(values)
-    return problem.result(q, backed_up, max_iterations, False)
+    q = mdp.expected_next(values).mul_(gamma).add_(sa_reward)
+    return q, temperature * torch.logsumexp(q / temperature, dim=-1), max_iterations, False
