@@ -10,6 +10,7 @@ expected to be, and what is wrong with it.
 
 from __future__ import annotations
 
+import hashlib
 import json
 import os
 
@@ -17,7 +18,26 @@ import torch
 
 from torch_mapirl.errors import FileFormatError
 
-__all__ = ["read_torch_file", "require_entries", "read_text_file", "read_json_file"]
+__all__ = ["read_torch_file", "require_entries", "read_text_file", "read_json_file", "check_sha256"]
+
+
+def check_sha256(path: str | os.PathLike, expected: str, kind: str) -> None:
+    """Refuse a data file whose SHA-256 is not the one recorded with it.
+
+    Args:
+        path: The file.
+        expected: Its recorded SHA-256, hex.
+        kind: What it holds, for messages.
+
+    Raises:
+        FileNotFoundError: The file does not exist.
+        FileFormatError: Its digest differs (the file was altered, truncated or replaced).
+    """
+    name = _existing(path, kind)
+    with open(name, "rb") as handle:
+        digest = hashlib.sha256(handle.read()).hexdigest()
+    if digest != expected:
+        raise FileFormatError(f"{kind} file {name!r} has SHA-256 {digest}, not the recorded {expected}")
 
 
 def read_torch_file(path: str | os.PathLike, kind: str, file_format: str, versions) -> dict:

@@ -6,6 +6,7 @@ import pytest
 import torch
 
 import torch_mapirl as mi
+from tests.helpers import random_mdp
 from torch_mapirl.envs import gridworld_mdp
 from torch_mapirl.mdp import systems
 
@@ -103,3 +104,25 @@ def test_policy_system_is_i_minus_gamma_t_pi(small_mdp, generator):
     torch.testing.assert_close(mi.mdp.policy_system(small_mdp, policy), expected)
     sparse = mi.TabularMDP(small_mdp.transitions.to_sparse(), 0.9)
     torch.testing.assert_close(mi.mdp.policy_system(sparse, policy).to_dense(), expected)
+
+
+def test_a_dense_enough_stochastic_system_of_a_sparse_mdp_is_factored_dense():
+    """Mixing every action's rows fills I − γT^π: past S²/10 entries it is built and factored dense."""
+    from torch_mapirl.mdp.linalg import DenseLU, SparseLU
+
+    generator = torch.Generator().manual_seed(4)
+    dense = random_mdp(12, 4, generator=generator)
+    sparse = mi.TabularMDP(dense.transitions.to_sparse(), dense.discount)
+    policy = torch.softmax(torch.randn(12, 4, generator=generator, dtype=torch.float64), -1)
+    rhs = torch.randn(12, generator=generator, dtype=torch.float64)
+    chosen = mi.factorize_policy(sparse, policy)
+    assert isinstance(chosen, DenseLU)  # 12·4·12 entries ≥ 12²/10
+    assert isinstance(mi.factorize_policy(sparse, policy, "sparse_lu"), SparseLU)
+    reference = mi.factorize_policy(dense, policy)
+    for transpose in (False, True):
+        torch.testing.assert_close(
+            chosen.solve(rhs, transpose=transpose), reference.solve(rhs, transpose=transpose), rtol=1e-12, atol=1e-14
+        )
+    sparse_grid = random_mdp(400, 2, generator=generator, sparse=True, density=0.005)
+    few = torch.full((400, 2), 0.5, dtype=torch.float64)
+    assert not isinstance(mi.factorize_policy(sparse_grid, few), DenseLU)  # few entries: SuperLU

@@ -29,8 +29,9 @@ def from_pairs(cls: type[Demonstrations], states, actions) -> Demonstrations:
 
     Args:
         cls: The :class:`Demonstrations` class to build.
-        states: ``(N,)`` integer states (a tensor, array or sequence).
-        actions: ``(N,)`` integer actions, ``actions[n]`` taken in ``states[n]``.
+        states (Tensor | numpy.ndarray | Sequence[int]): ``(N,)`` integer states.
+        actions (Tensor | numpy.ndarray | Sequence[int]): ``(N,)`` integer actions, ``actions[n]``
+            taken in ``states[n]``.
 
     Returns:
         N trajectories of length 1.
@@ -65,7 +66,7 @@ def from_table(
 
     Args:
         cls: The :class:`Demonstrations` class to build.
-        table: A pandas ``DataFrame`` or a mapping of column name to a 1-D sequence.
+        table (pandas.DataFrame | Mapping[str, Sequence]): One row per unit and period.
         state: The column of integer states.
         action: The column of integer actions.
         unit: The column of unit ids (any sortable values), or ``None``.

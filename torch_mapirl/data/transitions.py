@@ -64,8 +64,8 @@ class TransitionEstimate:
 
         Args:
             discount: γ (the agent's discount).
-            features: Optional features (see :class:`TabularMDP`).
-            initial: Optional start distribution.
+            features (Tensor | None): Optional features (see :class:`TabularMDP`).
+            initial (Tensor | None): Optional start distribution.
 
         Returns:
             The MDP, in float64.
@@ -192,7 +192,8 @@ def increment_transitions(
     """The ``(S, A, S)`` transitions of the increment form for given ``p_j`` (e.g. a paper's own).
 
     Args:
-        probabilities: ``(J + 1,)`` probabilities of moving up by ``j = 0..J`` states; they must sum to 1.
+        probabilities (Tensor | Sequence[float]): ``(J + 1,)`` probabilities of moving up by
+            ``j = 0..J`` states; they must sum to 1.
         num_states: S.
         num_actions: A.
         resets: Actions that move the state to a fixed base before the increment.

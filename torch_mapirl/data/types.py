@@ -184,8 +184,8 @@ class Demonstrations:
         see :func:`torch_mapirl.data.panel.from_pairs`.
 
         Args:
-            states: ``(N,)`` integer states.
-            actions: ``(N,)`` integer actions.
+            states (Tensor | numpy.ndarray | Sequence[int]): ``(N,)`` integer states.
+            actions (Tensor | numpy.ndarray | Sequence[int]): ``(N,)`` integer actions.
 
         Returns:
             N trajectories of length 1.
@@ -208,7 +208,7 @@ class Demonstrations:
         :func:`torch_mapirl.data.panel.from_table` for the rules and errors.
 
         Args:
-            table: One row per unit and period.
+            table (pandas.DataFrame | Mapping[str, Sequence]): One row per unit and period.
             state: The state column.
             action: The action column.
             unit: The unit-id column (``None``: one unit).

@@ -12,7 +12,6 @@ bin 0). The data are Rust's public NFXP files as converted to a panel by econirl
 from __future__ import annotations
 
 import csv
-import hashlib
 import math
 import os
 import time
@@ -25,6 +24,7 @@ import torch_mapirl as mi
 from torch_mapirl.atomic import atomic_write_csv, atomic_write_text
 from torch_mapirl.data import estimate_transitions, increment_transitions
 from torch_mapirl.errors import FileFormatError
+from torch_mapirl.reading import check_sha256
 
 __all__ = [
     "PANEL_SHA256",
@@ -119,7 +119,7 @@ def load_panel(path: str, groups) -> dict[str, np.ndarray]:
 
     Args:
         path: ``data/rust1987/rust_bus_original.csv``.
-        groups: Bus groups to keep (1–4).
+        groups (Sequence[int]): Bus groups to keep (1–4).
 
     Returns:
         Columns ``bus_id``, ``period``, ``mileage``, ``mileage_bin``, ``replaced``, ``group``.
@@ -128,10 +128,7 @@ def load_panel(path: str, groups) -> dict[str, np.ndarray]:
         FileNotFoundError: No file at ``path``.
         FileFormatError: The file's SHA-256 is not the committed one's, or a column is missing.
     """
-    with open(path, "rb") as handle:
-        digest = hashlib.sha256(handle.read()).hexdigest()
-    if digest != PANEL_SHA256:
-        raise FileFormatError(f"{path} has SHA-256 {digest}, not the committed panel's {PANEL_SHA256}")
+    check_sha256(path, PANEL_SHA256, "Rust (1987) panel")
     with open(path, newline="", encoding="utf-8") as handle:
         rows = list(csv.DictReader(handle))
     missing = [c for c in _COLUMNS if rows and c not in rows[0]]
@@ -207,7 +204,7 @@ def replacement_probabilities(row: RustRow, rc_scales=(0.5, 1.0, 1.5)) -> dict[f
 
     Args:
         row: A fitted row (its θ₁, RC and p̂).
-        rc_scales: Multipliers of the estimated RC.
+        rc_scales (Sequence[float]): Multipliers of the estimated RC.
 
     Returns:
         Scale → ``(90,)`` replacement probability per bin.

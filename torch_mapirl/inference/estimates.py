@@ -105,17 +105,18 @@ class Estimates:
         head = (
             f"{'':<{width}}{'coef':>12}{'std err':>11}{'z':>9}{'P>|z|':>9}{f'[{edge:.3f}':>12}{f'{1 - edge:.3f}]':>11}"
         )
-        rule = "=" * len(head)
         facts = [
             ("Likelihood:", self.likelihood, "Log-likelihood:", f"{self.log_likelihood:.5f}"),
             ("Observations:", str(self.num_observations), "Parameters:", str(len(self.names))),
-            ("Covariance:", self.covariance_type, "Certified:", "yes" if self.certified else "no"),
+            ("Certified:", "yes" if self.certified else "no", "Clusters:", str(self.num_clusters or "—")),
         ]
-        if self.num_clusters is not None:
-            facts.append(("Clusters:", str(self.num_clusters), "", ""))
-        lines = [(title or "Estimates").center(len(head)), rule]
-        lines += [f"{a:<15}{b:<{len(head) - 40}}{c:<16}{d:>9}" for a, b, c, d in facts]
-        lines += [rule, head, "-" * len(head)]
+        left = max(len(b) for _, b, _, _ in facts) + 2
+        right = max(len(d) for _, _, _, d in facts)
+        size = max(len(head), 14 + left + 16 + right, 14 + len(self.covariance_type))
+        rule = "=" * size
+        lines = [(title or "Estimates").center(size), rule]
+        lines += [f"{a:<14}{b:<{left}}{c:<16}{d:>{right}}" for a, b, c, d in facts]
+        lines += [f"{'Covariance:':<14}{self.covariance_type}", rule, head, "-" * size]
         for i, name in enumerate(self.names):
             values = (self.estimate[i], self.standard_errors[i], self.z_values[i], self.p_values[i], lower[i], upper[i])
             e, s, z, p, lo, hi = (float(v) for v in values)
@@ -147,7 +148,7 @@ def estimate(
             only, for a likelihood with ``log_choice_probabilities``.
         cluster: For ``"robust"`` and ``"opg"``: ``"trajectory"`` (each trajectory or panel unit one cluster) or
             ``None`` (each choice alone).
-        names: One name per coordinate of θ (default: the parameter names with indices).
+        names (Sequence[str] | None): One name per coordinate of θ (default: the parameter names with indices).
 
     Returns:
         The :class:`Estimates`.

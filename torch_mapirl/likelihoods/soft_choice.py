@@ -120,11 +120,18 @@ class SoftChoiceLikelihood(Likelihood):
         return self.data_scale * (self.counts * log_policy).sum(dim=(-2, -1))
 
     def fixed_point(self, sa_reward: Tensor) -> tuple[Tensor, Tensor]:
-        """``(Q, V)`` of one ``(S, A)`` reward, warm-started from the previous call.
+        """``(Q, V)`` of one ``(S, A)`` reward (detached), warm-started from the previous call.
+
+        Args:
+            sa_reward: ``(S, A)`` reward on the MDP's dtype and device.
+
+        Returns:
+            ``(Q, V)``: ``(S, A)`` soft action values and ``(S,)`` soft values.
 
         Raises:
             ConvergenceWarning: (warned) the cap was reached before the tolerance.
         """
+        sa_reward = sa_reward.detach()
         centre = 0.5 * (sa_reward.amax() + sa_reward.amin())  # only shifts V by centre/(1 − γ)
         centred = sa_reward - centre
         start = self._start if self._start is not None and self._start.shape[0] == self.mdp.num_states else None
@@ -148,6 +155,10 @@ class SoftChoiceLikelihood(Likelihood):
         self._start, self.last_iterations = values.detach(), iterations
         shift = centre / (1.0 - self.mdp.discount)
         return q + shift, values + shift
+
+    def _apply(self, fn, recurse=True):
+        self._start = None  # a warm start on the old device or dtype would not fit the moved MDP
+        return super()._apply(fn, recurse)
 
     def extra_repr(self) -> str:
         """σ, the number of observed choices and the aggregation."""

@@ -25,6 +25,8 @@ __all__ = ["policy_system", "factorize_policy"]
 # of one policy's system; beyond that the per-policy minimum-degree ordering is kept.
 _SHARED_PATTERN_RATIO = 1.25
 _PLAN_KEY = "sparse_lu_plan"
+# A stochastic policy's system with more than S²/10 entries is built and factored dense.
+_DENSE_FILL_DIVISOR = 10
 
 
 def policy_system(mdp: TabularMDP, policy: Tensor, *, validate: bool = True) -> Tensor:
@@ -81,6 +83,10 @@ def factorize_policy(mdp: TabularMDP, policy: Tensor, backend: str = "auto", *, 
     if not mdp.is_sparse:
         system = _policy_system(mdp, policy)
         return DenseLU(system) if backend in ("auto", "dense") else factorize(system, backend)
+    if policy.dtype != torch.int64 and backend in ("auto", "dense"):
+        dense = _dense_stochastic_system(mdp, policy, force=backend == "dense")
+        if dense is not None:
+            return DenseLU(dense)
     on_cpu_lu = backend == "sparse_lu" or (backend == "auto" and mdp.device.type == "cpu")
     if on_cpu_lu and policy.dtype == torch.int64:
         plan = _shared_ordering(mdp)
@@ -91,6 +97,23 @@ def factorize_policy(mdp: TabularMDP, policy: Tensor, backend: str = "auto", *, 
             inner = SparseLU(csr.gather_rows_csr(permuted_rows, rows), ordering="natural")
             return PermutedFactorization(inner, order, position)
     return factorize(_policy_system(mdp, policy), backend)
+
+
+def _dense_stochastic_system(mdp: TabularMDP, policy: Tensor, *, force: bool) -> Tensor | None:
+    r"""``I − γT^π`` of a stochastic policy on a sparse MDP as a dense matrix, when that is the cheaper form.
+
+    Mixing every action's rows makes ``T^π`` far denser than ``T``: when its entries reach a
+    tenth of ``S²`` (``force``: always) it is accumulated straight into a dense matrix, which
+    skips the sort of a CSR build and lets a dense LU (faster than SuperLU at that fill) factor it.
+    """
+    S = mdp.num_states
+    rows, cols, values = mdp.policy_entries(policy)
+    if not force and rows.numel() * _DENSE_FILL_DIVISOR < S * S:
+        return None
+    system = torch.zeros(S, S, dtype=mdp.dtype, device=mdp.device)
+    system.index_put_((rows, cols), values * -mdp.discount, accumulate=True)
+    system.diagonal().add_(1.0)
+    return system
 
 
 def _shared_ordering(mdp: TabularMDP) -> tuple[Tensor, Tensor, Tensor] | None:
