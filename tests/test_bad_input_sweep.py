@@ -45,6 +45,14 @@ def _mdp():
     return _problem()[0]
 
 
+def _frozen_lake_with(state: int, action: int, entries: list):
+    import gymnasium as gym
+
+    env = gym.make("FrozenLake-v1")
+    env.unwrapped.P[state][action] = entries
+    return env
+
+
 def _reward_with(value, index=3):
     reward = _problem()[1].clone()
     reward[index] = value
@@ -204,6 +212,42 @@ SWEEP = {
         lambda: envs.racetrack.load_track("/no/such/track.txt"),
         "racetrack map file '/no/such/track.txt' does not exist",
     ),
+    # --- the second sweep's unclear errors (issue 24)
+    "laplace.level.str": (lambda: mi.laplace(_posterior()).credible_interval(level="0.95"), "level must be a number"),
+    "nuts.target_accept.str": (
+        lambda: mi.sample_posterior(_posterior(), 4, warmup_steps=2, target_accept="0.8"),
+        "target_accept must be a number in \\(0, 1\\); got '0.8'",
+    ),
+    "nuts.max_tree_depth.zero": (
+        lambda: mi.sample_posterior(_posterior(), 4, warmup_steps=2, max_tree_depth=0),
+        "max_tree_depth must be an int >= 1; got 0",
+    ),
+    "nuts.posterior.result": (
+        lambda: mi.sample_posterior(mi.fit_map(_posterior(), max_steps=1), 4, warmup_steps=2),
+        "posterior must be a LogPosterior; got MAPResult",
+    ),
+    "reward.batch.empty": (
+        lambda: mi.BoltzmannLikelihood(_mdp(), _problem()[3])(torch.zeros(0, _mdp().num_states, dtype=torch.float64)),
+        "reward is an empty batch",
+    ),
+    "reward.device.meta": (
+        lambda: mi.OptimalQ(_mdp())(torch.zeros(_mdp().num_states, device="meta", dtype=torch.float64)),
+        "reward is on the meta device",
+    ),
+    "study.worker.no_colon": (
+        lambda: __import__("torch_mapirl.experiments.study", fromlist=["run_tasks"]).run_tasks(
+            [__import__("torch_mapirl.experiments.study", fromlist=["Task"]).Task("/nonexistent/x.json", "pkg.mod.fn")]
+        ),
+        "worker 'pkg.mod.fn' must be 'module:function'",
+    ),
+    "to_tabular_mdp.entry.three_tuple": (
+        lambda: envs.to_tabular_mdp(_frozen_lake_with(0, 0, [(1.0, 0, 0.0)])),
+        "env.P\\[0\\]\\[0\\]\\[0\\] = \\(1.0, 0, 0.0\\) must be a 4-tuple",
+    ),
+    "to_tabular_mdp.entry.next_state": (
+        lambda: envs.to_tabular_mdp(_frozen_lake_with(0, 0, [(1.0, 99, 0.0, False)])),
+        "env.P\\[0\\]\\[0\\]\\[0\\] has next state 99, outside the 16 states",
+    ),
 }
 
 
@@ -218,3 +262,8 @@ def test_bad_input_gets_a_named_error(case):
 def test_the_sweep_is_broad():
     families = {case.split(".")[0] for case in SWEEP}
     assert len(SWEEP) >= 80 and len(families) >= 20
+
+
+def test_to_tabular_mdp_accepts_a_gymnasium_id():
+    model = envs.to_tabular_mdp("CliffWalking-v1")
+    assert (model.mdp.num_states, model.mdp.num_actions) == (48, 4) and bool(model.terminal[47])

@@ -16,6 +16,7 @@ import torch
 import torch_mapirl as mi
 from torch_mapirl import envs
 from torch_mapirl.atomic import atomic_write_text
+from torch_mapirl.reading import with_checksum
 
 
 def _problem(seed=0, beta=10.0, prior=None, demos_seed=None):
@@ -88,7 +89,7 @@ def test_the_same_problem_resumes_and_a_version_1_checkpoint_resumes_with_a_warn
     assert torch.equal(resumed.weight, full.weight) and resumed.history == full.history
     old = torch.load(checkpoint, weights_only=True)
     old["version"] = 1
-    del old["fingerprint"]
+    del old["fingerprint"], old["checksum"]  # what version 1 wrote: neither
     torch.save(old, tmp_path / "v1.pt")
     with pytest.warns(UserWarning, match="version 1, which holds no fingerprint"):
         mi.fit_map(_problem(), max_steps=6, rtol=None, gtol=None, checkpoint=tmp_path / "v1.pt")
@@ -123,19 +124,30 @@ def test_damaged_checkpoints_are_named_with_their_problem(tmp_path, checkpoint):
         tmp_path, checkpoint, "fit_map checkpoint", lambda path: mi.fit_map(_problem(), max_steps=5, checkpoint=path)
     )
     payload = torch.load(checkpoint, weights_only=True)
+    nan_weight = {"weight": torch.full_like(payload["reward_model"]["weight"], float("nan"))}
     for key, value, message in [
         ("history", None, "has no 'history' entry"),
         ("status", "not-a-status", "has status 'not-a-status', which is none of"),
         ("step", "three", "entry 'step' is a str, expected int"),
+        ("history", [0.5, "x"], "entry 'history' is 'x', expected a list of finite log posteriors"),
+        ("history", [0.5, float("nan")], "entry 'history' is nan"),
+        ("elapsed", float("nan"), "entry 'elapsed' is nan, expected finite seconds >= 0"),
+        ("elapsed", -3.0, "entry 'elapsed' is -3.0"),
+        ("step", -3, "entry 'step' is -3, expected an int >= 0"),
+        ("reward_model", nan_weight, "entry .reward_model.*weight.* is .a tensor with a non-finite entry"),
     ]:
         altered = dict(payload)
         if value is None:
             del altered[key]
         else:
             altered[key] = value
-        torch.save(altered, tmp_path / "altered.pt")
+        # re-sealed with a fresh checksum, as a hand editor who knows the format would: the field checks still refuse
+        torch.save(with_checksum(altered), tmp_path / "altered.pt")
         with pytest.raises(mi.FileFormatError, match=message):
             mi.fit_map(_problem(), max_steps=5, checkpoint=tmp_path / "altered.pt")
+        torch.save(altered, tmp_path / "unsealed.pt")  # and without: the checksum no longer matches
+        with pytest.raises(mi.FileFormatError, match="does not match its content checksum"):
+            mi.fit_map(_problem(), max_steps=5, checkpoint=tmp_path / "unsealed.pt")
     torch.save({"format": "something else"}, tmp_path / "foreign.pt")
     with pytest.raises(mi.FileFormatError, match="is not a fit_map checkpoint file"):
         mi.fit_map(_problem(), max_steps=5, checkpoint=tmp_path / "foreign.pt")
@@ -148,14 +160,21 @@ def test_damaged_demonstrations_are_named_with_their_problem(tmp_path):
     _assert_damaged_copies_refused(tmp_path, source, "demonstrations", mi.Demonstrations.load)
     payload = torch.load(source, weights_only=True)
     del payload["lengths"]
-    torch.save(payload, tmp_path / "nolengths.pt")
+    torch.save(with_checksum(payload), tmp_path / "nolengths.pt")
     with pytest.raises(mi.FileFormatError, match="has no 'lengths' entry"):
         mi.Demonstrations.load(tmp_path / "nolengths.pt")
     payload = torch.load(source, weights_only=True)
     payload["lengths"] = torch.tensor([5, 1])  # longer than the padded rows
-    torch.save(payload, tmp_path / "tampered.pt")
+    torch.save(payload, tmp_path / "unsealed.pt")
+    with pytest.raises(mi.FileFormatError, match="does not match its content checksum"):
+        mi.Demonstrations.load(tmp_path / "unsealed.pt")
+    torch.save(with_checksum(payload), tmp_path / "tampered.pt")
     with pytest.raises(mi.DemonstrationError, match="demonstrations file '.*tampered.pt' holds invalid data"):
         mi.Demonstrations.load(tmp_path / "tampered.pt")
+    del payload["checksum"]
+    payload["version"] = 1  # a version-1 file never had a checksum, and is still read
+    torch.save({**payload, "lengths": torch.tensor([2, 1])}, tmp_path / "v1.pt")
+    assert mi.Demonstrations.load(tmp_path / "v1.pt").total_steps == 3
     with pytest.raises(FileNotFoundError, match="demonstrations file '.*missing.pt' does not exist"):
         mi.Demonstrations.load(tmp_path / "missing.pt")
 
@@ -219,9 +238,48 @@ def test_damaged_posterior_draws_are_named_with_their_problem(tmp_path):
     _assert_damaged_copies_refused(tmp_path, source, "PosteriorSamples", mi.PosteriorSamples.load)
     payload = torch.load(source, weights_only=True)
     payload["kernel"] = 3
-    torch.save(payload, tmp_path / "altered.pt")
+    torch.save(with_checksum(payload), tmp_path / "altered.pt")
     with pytest.raises(mi.FileFormatError, match="entry 'kernel' is a int, expected str"):
         mi.PosteriorSamples.load(tmp_path / "altered.pt")
+    # the issue's hand edits, each re-sealed with a fresh checksum: the field checks name them
+    for key, value, message in [
+        ("samples", torch.zeros(6), "entry 'samples' is shape \\(6,\\)"),
+        (
+            "samples",
+            torch.full((2, 3, 2), float("nan"), dtype=torch.float64),
+            "entry 'samples' is nan at \\(0, 0, 0\\)",
+        ),
+        (
+            "acceptance",
+            torch.ones(3),
+            "entry 'acceptance' is shape \\(3,\\), expected one value per chain, shape \\(2,\\)",
+        ),
+        ("acceptance", torch.tensor([1.5, 0.5]), "entry 'acceptance' is \\[1.5, 0.5\\], expected probabilities"),
+        ("step_size", torch.tensor([-3.0, 1.0]), "entry 'step_size' is \\[-3.0, 1.0\\], expected step sizes > 0"),
+        ("elapsed", float("nan"), "entry 'elapsed' is nan, expected finite seconds"),
+        ("divergences", torch.tensor([-1.0, 0.0]), "entry 'divergences' is"),
+    ]:
+        edited = {**torch.load(source, weights_only=True), key: value}
+        torch.save(with_checksum(edited), tmp_path / "edited.pt")
+        with pytest.raises(mi.FileFormatError, match=message):
+            mi.PosteriorSamples.load(tmp_path / "edited.pt")
+
+
+def test_a_flipped_byte_inside_the_draws_is_caught_by_the_checksum(tmp_path):
+    """Torch's zip reader does not check the stored records, so one flipped byte of a draw loads."""
+    samples = torch.linspace(-2.0, 2.0, 12, dtype=torch.float64).reshape(2, 3, 2)
+    draws = mi.PosteriorSamples(samples, "nuts", torch.ones(2), torch.zeros(2), torch.ones(2), 1.0)
+    source = tmp_path / "draws.pt"
+    draws.save(source)
+    data = bytearray(source.read_bytes())
+    at = bytes(data).find(samples.numpy().tobytes())
+    assert at > 0
+    data[at + 6] ^= 0x40  # the exponent of the first draw
+    flipped = tmp_path / "flipped.pt"
+    flipped.write_bytes(bytes(data))
+    assert not torch.equal(torch.load(flipped, weights_only=True)["samples"], samples)  # torch reads it
+    with pytest.raises(mi.FileFormatError, match="does not match its content checksum"):
+        mi.PosteriorSamples.load(flipped)
 
 
 def test_a_damaged_study_result_is_named_and_says_how_to_redo_it(tmp_path):
@@ -250,3 +308,18 @@ def test_a_learning_rate_changed_mid_fit_does_not_make_the_checkpoint_foreign(tm
         resumed, torch.optim.SGD(resumed.parameters(), lr=0.01), max_steps=6, rtol=None, gtol=None, checkpoint=path
     )
     assert result.steps == 6
+
+
+def test_a_converged_checkpoint_with_a_flipped_weight_byte_is_refused(tmp_path):
+    """The issue's case: it was reloaded and returned as CONVERGED_RTOL at a point that is not the MAP."""
+    path = tmp_path / "fit.pt"
+    result = mi.fit_map(_problem(), checkpoint=path)
+    assert result.status.converged
+    weight = torch.load(path, weights_only=True)["reward_model"]["weight"]
+    data = bytearray(path.read_bytes())
+    at = bytes(data).find(weight.numpy().tobytes())
+    assert at > 0
+    data[at + 3] ^= 0x01
+    path.write_bytes(bytes(data))
+    with pytest.raises(mi.FileFormatError, match="fit.pt' does not match its content checksum"):
+        mi.fit_map(_problem(), checkpoint=path)

@@ -74,6 +74,25 @@ def check_tolerance(value, name: str, *, positive: bool = False, allow_none: boo
     return float(value)
 
 
+def check_fraction(value, name: str) -> float:
+    """Return ``value`` as a float if it is a real number strictly between 0 and 1.
+
+    Args:
+        value (object): The argument (a probability, a level, a target rate).
+        name: Its name, for the message.
+
+    Returns:
+        ``value`` as a Python ``float``.
+
+    Raises:
+        ArgumentError: ``"<name> must be a number in (0, 1); got <value>"`` — for a string
+            such as ``'0.95'`` too, which would otherwise fail deep inside with ``'<' not supported``.
+    """
+    if isinstance(value, bool) or not isinstance(value, numbers.Real) or not 0.0 < value < 1.0:
+        raise ArgumentError(f"{name} must be a number in (0, 1); got {value!r}")
+    return float(value)
+
+
 def as_tensor(value):
     """A NumPy array or scalar as a tensor (a copy, same dtype); anything else unchanged.
 

@@ -18,7 +18,63 @@ import torch
 
 from torch_mapirl.errors import FileFormatError
 
-__all__ = ["read_torch_file", "require_entries", "read_text_file", "read_json_file", "check_sha256"]
+__all__ = [
+    "read_torch_file",
+    "require_entries",
+    "read_text_file",
+    "read_json_file",
+    "check_sha256",
+    "content_checksum",
+    "with_checksum",
+]
+
+#: The entry of a library file that holds the SHA-256 of everything else in it.
+CHECKSUM_ENTRY = "checksum"
+
+
+def content_checksum(payload: dict) -> str:
+    """SHA-256 of a file's content, canonically: every entry but the checksum, in sorted order.
+
+    Tensors contribute their dtype, shape and raw bytes; floats their exact hex form; dicts
+    their entries sorted by key; so equal content gives an equal digest however it was built,
+    and one flipped bit of any value changes it.
+
+    Args:
+        payload: The dict a library file holds.
+
+    Returns:
+        The hex digest.
+    """
+    digest = hashlib.sha256()
+    _feed(digest, {key: value for key, value in payload.items() if key != CHECKSUM_ENTRY})
+    return digest.hexdigest()
+
+
+def with_checksum(payload: dict) -> dict:
+    """``payload`` with its :func:`content_checksum` under ``"checksum"`` (what writers save)."""
+    return {**payload, CHECKSUM_ENTRY: content_checksum(payload)}
+
+
+def _feed(digest, value) -> None:
+    if isinstance(value, torch.Tensor):
+        flat = value.detach().cpu().contiguous().reshape(-1)
+        digest.update(f"T{value.dtype}{tuple(value.shape)}".encode())
+        digest.update(flat.view(torch.uint8).numpy().tobytes() if flat.numel() else b"")
+    elif isinstance(value, dict):
+        digest.update(b"{")
+        for key in sorted(value, key=repr):
+            _feed(digest, key)
+            _feed(digest, value[key])
+        digest.update(b"}")
+    elif isinstance(value, (list, tuple)):
+        digest.update(b"[" if isinstance(value, list) else b"(")
+        for item in value:
+            _feed(digest, item)
+        digest.update(b"]")
+    elif isinstance(value, float):
+        digest.update(b"f" + value.hex().encode())
+    else:  # int, bool, str, None: their repr is exact
+        digest.update(f"{type(value).__name__}:{value!r};".encode())
 
 
 def check_sha256(path: str | os.PathLike, expected: str, kind: str) -> None:
@@ -40,14 +96,18 @@ def check_sha256(path: str | os.PathLike, expected: str, kind: str) -> None:
         raise FileFormatError(f"{kind} file {name!r} has SHA-256 {digest}, not the recorded {expected}")
 
 
-def read_torch_file(path: str | os.PathLike, kind: str, file_format: str, versions) -> dict:
-    """Load a ``torch.save`` dict of the library and check its format and version.
+def read_torch_file(
+    path: str | os.PathLike, kind: str, file_format: str, versions, *, checksummed_from: int | None = None
+) -> dict:
+    """Load a ``torch.save`` dict of the library and check its format, version and checksum.
 
     Args:
         path: The file.
         kind: What the file should hold, for messages (e.g. ``"fit_map checkpoint"``).
         file_format: The expected ``format`` entry.
         versions (Collection[int]): The ``version`` entries this reader understands.
+        checksummed_from: The first version written with a content checksum: such files must
+            carry one, and it must match their content (older versions are read without).
 
     Returns:
         The dict (tensors on the CPU).
@@ -55,7 +115,8 @@ def read_torch_file(path: str | os.PathLike, kind: str, file_format: str, versio
     Raises:
         FileNotFoundError: The file does not exist (the path is named).
         FileFormatError: The file is empty, truncated, corrupted, not a torch file, a pickle of
-            arbitrary objects, another kind of file, or another version.
+            arbitrary objects, another kind of file, or another version; or its content does not
+            match its checksum (a value was altered), or a checksummed version lacks one.
     """
     name = _existing(path, kind)
     if os.path.isdir(name):
@@ -76,7 +137,24 @@ def read_torch_file(path: str | os.PathLike, kind: str, file_format: str, versio
         raise FileFormatError(
             f"{kind} file {name!r} has version {payload.get('version')!r}; this torch_mapirl reads {tuple(versions)}"
         )
+    _check_checksum(payload, name, kind, checksummed_from)
     return payload
+
+
+def _check_checksum(payload: dict, name: str, kind: str, checksummed_from: int | None) -> None:
+    recorded = payload.get(CHECKSUM_ENTRY)
+    if recorded is None:
+        if checksummed_from is not None and payload["version"] >= checksummed_from:
+            raise FileFormatError(
+                f"{kind} file {name!r} (version {payload['version']}) has no {CHECKSUM_ENTRY!r} entry: "
+                "it was altered or written by something else"
+            )
+        return
+    if recorded != content_checksum(payload):
+        raise FileFormatError(
+            f"{kind} file {name!r} does not match its content checksum: a value in it was altered or damaged "
+            "after it was written"
+        )
 
 
 def require_entries(payload: dict, entries: dict[str, type | tuple[type, ...]], path, kind: str) -> None:

@@ -108,7 +108,7 @@ def test_a_shift_invariant_posterior_is_not_positive_definite(generator):
 def test_bad_arguments_are_named(generator):
     _, posterior = _problem(generator, mi.GaussianPrior(loc=0.0, scale=1.0))
     approximation = mi.laplace(posterior)
-    with pytest.raises(mi.ArgumentError, match="level must lie in"):
+    with pytest.raises(mi.ArgumentError, match="level must be a number in \\(0, 1\\)"):
         approximation.credible_interval(1.5)
     with pytest.raises(mi.ArgumentError, match="num_samples must be an int >= 1; got 0"):
         approximation.sample(0)

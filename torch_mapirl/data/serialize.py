@@ -1,7 +1,8 @@
 """The on-disk format of demonstrations: one ``torch.save`` dict, readable with ``weights_only=True``.
 
-The dict holds ``format`` (``"torch_mapirl.Demonstrations"``), ``version`` (1) and the padded
-``states``, ``actions`` and ``lengths`` tensors on the CPU, exactly as the container stores them.
+The dict holds ``format`` (``"torch_mapirl.Demonstrations"``), ``version`` (2), the padded
+``states``, ``actions`` and ``lengths`` tensors on the CPU, exactly as the container stores them,
+and a ``checksum`` of that content (version 1 files, without one, are still read).
 """
 
 from __future__ import annotations
@@ -12,7 +13,7 @@ from typing import TYPE_CHECKING
 from torch import Tensor
 
 from torch_mapirl.atomic import atomic_torch_save
-from torch_mapirl.reading import read_torch_file, require_entries
+from torch_mapirl.reading import read_torch_file, require_entries, with_checksum
 
 if TYPE_CHECKING:
     from torch_mapirl.data.types import Demonstrations
@@ -20,7 +21,7 @@ if TYPE_CHECKING:
 __all__ = ["FORMAT", "VERSION", "save", "load_padded"]
 
 FORMAT = "torch_mapirl.Demonstrations"
-VERSION = 1
+VERSION = 2  # 2: with a content checksum
 
 
 def save(demonstrations: Demonstrations, path: str | os.PathLike) -> None:
@@ -37,7 +38,7 @@ def save(demonstrations: Demonstrations, path: str | os.PathLike) -> None:
         "actions": demonstrations.actions.cpu(),
         "lengths": demonstrations.lengths.cpu(),
     }
-    atomic_torch_save(payload, path)
+    atomic_torch_save(with_checksum(payload), path)
 
 
 def load_padded(path: str | os.PathLike) -> tuple[Tensor, Tensor, Tensor]:
@@ -52,9 +53,9 @@ def load_padded(path: str | os.PathLike) -> tuple[Tensor, Tensor, Tensor]:
 
     Raises:
         FileNotFoundError: The file does not exist.
-        FileFormatError: The file is empty, damaged, of another kind or version, or lacks an
-            entry (the file and the problem are named).
+        FileFormatError: The file is empty, damaged, of another kind or version, lacks an
+            entry, or does not match its checksum (the file and the problem are named).
     """
-    payload = read_torch_file(path, "demonstrations", FORMAT, (VERSION,))
+    payload = read_torch_file(path, "demonstrations", FORMAT, (1, VERSION), checksummed_from=2)
     require_entries(payload, {"states": Tensor, "actions": Tensor, "lengths": Tensor}, path, "demonstrations")
     return payload["states"], payload["actions"], payload["lengths"]

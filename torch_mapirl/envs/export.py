@@ -53,8 +53,9 @@ def to_tabular_mdp(
     """Read an env's ``P`` model into a :class:`TabularMDP` and an expected reward.
 
     Args:
-        env: A gymnasium env (wrappers are looked through) with Discrete observation and
-            action spaces and a ``P[s][a] = [(prob, next_state, reward, terminated), ...]`` model.
+        env (gymnasium.Env | str): A gymnasium env (wrappers are looked through), or its id for
+            ``gymnasium.make``, with Discrete observation and action spaces and a
+            ``P[s][a] = [(prob, next_state, reward, terminated), ...]`` model.
         discount: γ; the env's own model discount when it has one, else 0.99.
         initial (Tensor | None): Start distribution; defaults to the env's ``initial_state_distrib``.
         features (Tensor | None): Reward features Φ for :class:`~torch_mapirl.LinearReward`:
@@ -73,9 +74,12 @@ def to_tabular_mdp(
         A :class:`TabularModel` ``(mdp, reward, terminal)``.
 
     Raises:
-        ArgumentError: The env has no ``P`` or its spaces are not Discrete.
+        ArgumentError: The env has no ``P``, its spaces are not Discrete, or an entry of ``P``
+            is not a 4-tuple, has a next state out of range or a non-finite value (named).
         MDPValidationError: The model's probabilities are invalid (from :class:`TabularMDP`).
     """
+    if isinstance(env, str):  # a gymnasium id, e.g. "CliffWalking-v1"
+        env = gym.make(env)
     base = env.unwrapped
     model = getattr(base, "P", None)
     if not isinstance(model, dict):
@@ -126,6 +130,20 @@ def _choose_features(features, own, num_states: int):
     return features
 
 
+def _entry(entry, s: int, a: int, index: int, S: int) -> tuple:
+    """``(prob, next_state, reward, terminated)`` of one model entry, or an error naming it."""
+    where = f"env.P[{s}][{a}][{index}]"
+    if not isinstance(entry, (tuple, list)) or len(entry) != 4:
+        raise ArgumentError(
+            f"{where} = {entry!r} must be a 4-tuple (probability, next_state, reward, terminated), "
+            "as gymnasium's toy-text models are"
+        )
+    next_state = entry[1]
+    if isinstance(next_state, bool) or not isinstance(next_state, (int, np.integer)) or not 0 <= next_state < S:
+        raise ArgumentError(f"{where} has next state {next_state!r}, outside the {S} states [0, {S})")
+    return entry
+
+
 def _read_model(model: dict, S: int, A: int):
     """Flatten ``P`` into action-major COO triplets, expected rewards and the terminal mask."""
     rows, cols, probs = [], [], []
@@ -137,7 +155,8 @@ def _read_model(model: dict, S: int, A: int):
         for a in range(A):
             if a not in model[s]:
                 raise ArgumentError(f"env.P[{s}] has no entry for action {a}")
-            for index, (prob, next_state, r, done) in enumerate(model[s][a]):
+            for index, entry in enumerate(model[s][a]):
+                prob, next_state, r, done = _entry(entry, s, a, index, S)
                 if not (math.isfinite(float(r)) and math.isfinite(float(prob))):
                     raise ArgumentError(
                         f"env.P[{s}][{a}][{index}] = (prob {prob}, next state {next_state}, reward {r}): the "

@@ -2,7 +2,8 @@
 
 A study is a list of :class:`Task` s. Each task names a worker function (``"module:function"``,
 importable where it runs) and its keyword arguments, and owns one result file. A task whose
-file exists is finished and never runs again, so a killed study picks up where it stopped.
+file holds a result is finished and never runs again, so a killed study picks up where it
+stopped; a result file damaged afterwards (truncated, edited) is moved aside and computed again.
 
 :func:`run_tasks` runs the rest on one of two backends, with the same result files:
 
@@ -27,7 +28,7 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 
 from torch_mapirl.arguments import check_int
-from torch_mapirl.errors import ArgumentError, TaskFailedError
+from torch_mapirl.errors import ArgumentError, FileFormatError, TaskFailedError
 from torch_mapirl.experiments.backends import BACKENDS, WorkerDied
 from torch_mapirl.experiments.progress import StudyProgress
 from torch_mapirl.experiments.task_execution import land_outcome
@@ -68,8 +69,38 @@ def _check_tasks(tasks: list[Task]) -> None:
         duplicate = next(p for p in paths if paths.count(p) > 1)
         raise ArgumentError(f"two tasks write the same result file {duplicate!r}")
     for task in tasks:
+        module, colon, function = task.worker.partition(":") if isinstance(task.worker, str) else ("", "", "")
+        if not (module and colon and function):
+            raise ArgumentError(
+                f"task {task.path!r}: worker {task.worker!r} must be 'module:function' "
+                "(e.g. 'tests.experiments._workers:square'), importable where the task runs"
+            )
         if (task.files_argument is None) != (task.files_to is None):
             raise ArgumentError(f"task {task.path!r}: files_argument and files_to go together (one is None)")
+
+
+def _finished(path: str) -> bool:
+    """Whether ``path`` holds a finished result; a damaged one is moved aside, to be computed again.
+
+    Results are written atomically, so a damaged file was truncated or edited afterwards; it is
+    kept beside (``<name>.damaged``, numbered if taken) rather than deleted.
+    """
+    if not os.path.exists(path):
+        return False
+    try:
+        result = read_json_file(path, "study result")
+        if isinstance(result, dict):
+            return True
+        problem = f"study result file {path!r} holds a {type(result).__name__}, not a JSON object"
+    except FileFormatError as error:
+        problem = str(error).split("; delete it")[0]
+    aside, number = f"{path}.damaged", 1
+    while os.path.exists(aside):
+        number += 1
+        aside = f"{path}.damaged{number}"
+    os.replace(path, aside)
+    _log.warning("%s; moved it to %s and running its task again", problem, aside)
+    return False
 
 
 def _open_backend(backend: str, processes: int, address: str | None, num_cpus: int):
@@ -139,7 +170,7 @@ def run_tasks(
     check_int(num_cpus, "num_cpus")
     check_int(max_retries, "max_retries", minimum=0)
     _check_tasks(tasks)
-    todo = deque(sorted((t for t in tasks if not os.path.exists(t.path)), key=lambda t: -t.cost))
+    todo = deque(sorted((t for t in tasks if not _finished(t.path)), key=lambda t: -t.cost))
     if not todo:
         return []
     driver = _Driver(_open_backend(backend, processes, address, num_cpus), todo, max_retries, progress, on_done)

@@ -35,6 +35,26 @@ def _path_part(name: str, value) -> str:
     return text
 
 
+def _refuse_aliases(name: str, values: Sequence) -> None:
+    """Two values of one argument must differ both as values and as file names (1, 1.0, '1' do not)."""
+    seen: dict[str, object] = {}
+    for value in values:
+        part = _path_part(name, value)
+        # named alike (1 and '1'), or equal under another name (1 and 1.0); None is no grid value
+        twin = seen.get(part, next((v for v in seen.values() if _same(v, value)), None))
+        if twin is not None:
+            raise ArgumentError(
+                f"grid[{name!r}] holds {twin!r} and {value!r}, which would be one task twice "
+                f"(equal values, or both named {part!r}); give each value once, of one type"
+            )
+        seen[part] = value
+
+
+def _same(a, b) -> bool:
+    """Equal as arguments: ``1 == 1.0`` (but a str equals only the same str)."""
+    return (isinstance(a, str) == isinstance(b, str)) and a == b
+
+
 def grid_tasks(
     out_dir: str,
     worker: str,
@@ -58,8 +78,9 @@ def grid_tasks(
         The tasks, in ``itertools.product`` order of ``grid``.
 
     Raises:
-        ArgumentError: An empty grid or value list, a name in both ``grid`` and ``fixed``, or a
-            value that cannot name a file.
+        ArgumentError: An empty grid or value list, a name in both ``grid`` and ``fixed``, a
+            value that cannot name a file, or two values of one argument that are one task twice
+            (equal, like ``1`` and ``1.0``, or named alike, like ``1`` and ``'1'``).
     """
     if not grid:
         raise ArgumentError("grid must name at least one argument")
@@ -69,6 +90,7 @@ def grid_tasks(
             raise ArgumentError(f"grid[{name!r}] is empty; give at least one value")
         if name in fixed:
             raise ArgumentError(f"argument {name!r} is both in grid and in fixed")
+        _refuse_aliases(name, values)
     tasks = []
     for combination in itertools.product(*grid.values()):
         arguments = dict(zip(grid, combination, strict=True))

@@ -1,19 +1,23 @@
 r"""Checkpoints of :func:`~torch_mapirl.fit_map`: written atomically, read back bit for bit.
 
-A checkpoint is a ``torch.save`` dict in format ``torch_mapirl.fit_map.checkpoint``, version 2:
+A checkpoint is a ``torch.save`` dict in format ``torch_mapirl.fit_map.checkpoint``, version 3:
 ``step``, ``history``, ``elapsed``, ``status`` (a :class:`~torch_mapirl.MAPStatus` value, or
 ``None`` for an unfinished fit), optionally ``kink_steps`` and ``last_step``, the
 ``state_dict`` of the reward model and of the optimizer, and the ``fingerprint`` of the fit
 (:mod:`torch_mapirl.fitting.fingerprint`): a checkpoint is resumed only by the fit that wrote
 it — same MDP, data, prior, likelihood and hyperparameters, reward-model structure, optimizer
 and settings — and any other is refused naming what differs.
-Version 1 files (no fingerprint) still resume, with a warning that they cannot be checked.
+Version 3 adds a ``checksum`` of the content: a file with one altered value is refused. Its
+fields are checked too (a finite weight, a history of finite floats, finite elapsed seconds).
+Version 2 files (no checksum) still resume; version 1 files (no fingerprint) with a warning that
+they cannot be checked.
 It is written to a temporary file and renamed into place, so a reader sees the old checkpoint
 or the new one, never half of one.
 """
 
 from __future__ import annotations
 
+import math
 import os
 import warnings
 from dataclasses import dataclass, field
@@ -25,15 +29,15 @@ from torch_mapirl.errors import ArgumentError, FileFormatError
 from torch_mapirl.fitting.fingerprint import check_fingerprint, fit_fingerprint
 from torch_mapirl.fitting.records import MAPStatus
 from torch_mapirl.posterior import LogPosterior
-from torch_mapirl.reading import read_torch_file, require_entries
+from torch_mapirl.reading import read_torch_file, require_entries, with_checksum
 
 __all__ = ["FitState", "save_checkpoint", "load_checkpoint", "CHECKPOINT_FORMAT", "CHECKPOINT_VERSION"]
 
 #: The ``format`` entry of every checkpoint.
 CHECKPOINT_FORMAT = "torch_mapirl.fit_map.checkpoint"
 #: The checkpoint version this module writes and reads.
-CHECKPOINT_VERSION = 2
-_READABLE_VERSIONS = (1, 2)
+CHECKPOINT_VERSION = 3
+_READABLE_VERSIONS = (1, 2, 3)
 _ENTRIES = {
     "step": int,
     "history": list,
@@ -97,7 +101,7 @@ def save_checkpoint(
         "optimizer": optimizer.state_dict(),
         "fingerprint": fit_fingerprint(posterior, optimizer) if fingerprint is None else fingerprint,
     }
-    atomic_torch_save(payload, path)
+    atomic_torch_save(with_checksum(payload), path)
 
 
 def load_checkpoint(
@@ -119,13 +123,16 @@ def load_checkpoint(
         The saved :class:`FitState`.
 
     Raises:
-        FileFormatError: The file is empty, damaged, not a checkpoint, of another version, or
-            holds an entry of the wrong type or an unknown status (the file is named).
+        FileFormatError: The file is empty, damaged, not a checkpoint, of another version, does
+            not match its checksum, or holds an entry of the wrong type or value (a non-finite
+            weight or history, negative or non-finite elapsed seconds, an unknown status; the
+            file and the entry are named).
         ArgumentError: The checkpoint was written by another fit (each differing part — MDP,
             demonstrations, prior, likelihood, reward model, optimizer — is named).
     """
-    payload = read_torch_file(path, "fit_map checkpoint", CHECKPOINT_FORMAT, _READABLE_VERSIONS)
+    payload = read_torch_file(path, "fit_map checkpoint", CHECKPOINT_FORMAT, _READABLE_VERSIONS, checksummed_from=3)
     require_entries(payload, _ENTRIES, path, "fit_map checkpoint")
+    _check_fields(payload, os.fspath(path))
     statuses = [status.value for status in MAPStatus]
     if payload["status"] is not None and payload["status"] not in statuses:
         raise FileFormatError(
@@ -163,3 +170,24 @@ def load_checkpoint(
             "the file was altered"
         )
     return FitState(payload["step"], payload["history"], payload["elapsed"], payload["status"], kink_steps, last_step)
+
+
+def _check_fields(payload: dict, name: str) -> None:
+    """Refuse impossible values that a rewritten file could carry with a fresh checksum."""
+
+    def refuse(entry: str, found, expected: str) -> None:
+        raise FileFormatError(
+            f"fit_map checkpoint file {name!r} entry {entry!r} is {found!r}, expected {expected}: the file was altered"
+        )
+
+    step, history, elapsed = payload["step"], payload["history"], payload["elapsed"]
+    if isinstance(step, bool) or step < 0:
+        refuse("step", step, "an int >= 0")
+    bad = [v for v in history if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v)]
+    if bad:
+        refuse("history", bad[0], "a list of finite log posteriors")
+    if isinstance(elapsed, bool) or not (math.isfinite(elapsed) and elapsed >= 0):
+        refuse("elapsed", elapsed, "finite seconds >= 0")
+    for key, value in payload["reward_model"].items():
+        if isinstance(value, torch.Tensor) and value.is_floating_point() and not bool(torch.isfinite(value).all()):
+            refuse(f"reward_model[{key!r}]", "a tensor with a non-finite entry", "finite parameters")

@@ -25,6 +25,7 @@ from dataclasses import dataclass
 import torch
 from torch import Tensor
 
+from torch_mapirl.arguments import check_fraction
 from torch_mapirl.errors import ArgumentError
 from torch_mapirl.inference.laplace import laplace
 from torch_mapirl.inference.potential import parameter_space
@@ -91,8 +92,7 @@ class Estimates:
         Raises:
             ArgumentError: ``level`` outside (0, 1).
         """
-        if isinstance(level, bool) or not isinstance(level, (int, float)) or not 0.0 < level < 1.0:
-            raise ArgumentError(f"level must be a number in (0, 1); got {level!r}")
+        level = check_fraction(level, "level")
         quantile = math.sqrt(2.0) * float(torch.erfinv(torch.tensor(level, dtype=torch.float64)))
         spread = quantile * self.standard_errors
         return self.estimate - spread, self.estimate + spread

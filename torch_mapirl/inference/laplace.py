@@ -14,7 +14,7 @@ from dataclasses import dataclass
 import torch
 from torch import Tensor
 
-from torch_mapirl.arguments import as_generator, check_int
+from torch_mapirl.arguments import as_generator, check_fraction, check_int
 from torch_mapirl.errors import ArgumentError, MapIRLError, NotPositiveDefiniteError
 from torch_mapirl.inference.potential import ParameterSpace, log_posterior_function, parameter_space
 from torch_mapirl.map import MAPResult, MAPStatus, fit_map
@@ -66,7 +66,16 @@ class LaplacePosterior:
 
     @property
     def distribution(self) -> torch.distributions.MultivariateNormal:
-        """The untruncated Gaussian of the free coordinates (``loc = mean[free]``)."""
+        """The untruncated Gaussian of the free coordinates (``loc = mean[free]``).
+
+        Raises:
+            ArgumentError: Every coordinate sits on the prior's box, so there is no Gaussian.
+        """
+        if not bool(self.free.any()):
+            raise ArgumentError(
+                "every coordinate of the MAP sits on the prior's box (free is all false): the Laplace approximation "
+                "is the point mass at the MAP, with no Gaussian part"
+            )
         return torch.distributions.MultivariateNormal(self.mean[self.free], scale_tril=self.scale_tril)
 
     def marginal_std(self) -> Tensor:
@@ -90,8 +99,7 @@ class LaplacePosterior:
         Raises:
             ArgumentError: ``level`` outside (0, 1).
         """
-        if not 0.0 < level < 1.0:
-            raise ArgumentError(f"level must lie in (0, 1); got {level!r}")
+        level = check_fraction(level, "level")
         std = self.marginal_std()
         normal = torch.distributions.Normal(torch.zeros_like(self.mean), torch.ones_like(self.mean))
         spread = std.clamp_min(torch.finfo(std.dtype).tiny)

@@ -25,7 +25,7 @@ import time
 import torch
 from torch import Tensor
 
-from torch_mapirl.arguments import as_generator, check_int
+from torch_mapirl.arguments import as_generator, check_fraction, check_int
 from torch_mapirl.errors import ArgumentError
 from torch_mapirl.inference.chains import counted_chain, iteration_hook, parallel_chains, sum_caches
 from torch_mapirl.inference.potential import ParameterSpace, WhitenedPotential, parameter_space
@@ -105,6 +105,8 @@ def sample_posterior(
             flat (``None``), which leaves the posterior improper in directions the data ignore.
         NonFiniteError: The log posterior became non-finite during sampling.
     """
+    if not isinstance(posterior, LogPosterior):
+        raise ArgumentError(f"posterior must be a LogPosterior; got {type(posterior).__name__}")
     check_int(num_samples, "num_samples")
     check_int(warmup_steps, "warmup_steps", minimum=0)
     check_int(num_chains, "num_chains")
@@ -116,8 +118,8 @@ def sample_posterior(
             "sample_posterior needs a proper prior: posterior.prior is None (flat and improper); "
             "use a UniformPrior box or a Gaussian/Laplace prior"
         )
-    if not 0.0 < target_accept < 1.0:
-        raise ArgumentError(f"target_accept must lie in (0, 1); got {target_accept!r}")
+    target_accept = check_fraction(target_accept, "target_accept")
+    check_int(max_tree_depth, "max_tree_depth")
     generator = as_generator(0 if generator is None else generator)
     progress = sys.stderr.isatty() if progress is None else progress
     start = time.perf_counter()

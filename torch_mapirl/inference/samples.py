@@ -18,14 +18,15 @@ from torch import Tensor
 from torch_mapirl.arguments import check_int
 from torch_mapirl.atomic import atomic_torch_save
 from torch_mapirl.errors import ArgumentError, SamplerWarning
+from torch_mapirl.inference.sample_files import check_loaded_samples
 from torch_mapirl.mdp import TabularMDP, near_best
-from torch_mapirl.reading import read_torch_file, require_entries
+from torch_mapirl.reading import read_torch_file, require_entries, with_checksum
 from torch_mapirl.solve import CacheInfo, OptimalQ
 
 __all__ = ["PosteriorSamples"]
 
 _FORMAT = "torch_mapirl.PosteriorSamples"
-_VERSION = 1
+_VERSION = 2  # 2: with a content checksum
 _ENTRIES = {
     "samples": Tensor,
     "kernel": str,
@@ -288,7 +289,7 @@ class PosteriorSamples:
             "seed": self.seed,
             "extra": self.extra,
         }
-        atomic_torch_save(payload, path)
+        atomic_torch_save(with_checksum(payload), path)
 
     @classmethod
     def load(cls, path: str | os.PathLike) -> PosteriorSamples:
@@ -302,10 +303,13 @@ class PosteriorSamples:
 
         Raises:
             FileNotFoundError: The file does not exist.
-            FileFormatError: It is empty, damaged, another kind of file, or lacks an entry.
+            FileFormatError: It is empty, damaged, another kind of file, lacks an entry, does not
+                match its checksum, or holds a field of the wrong shape or a non-finite draw
+                (the field is named).
         """
-        payload = read_torch_file(path, "PosteriorSamples", _FORMAT, (_VERSION,))
+        payload = read_torch_file(path, "PosteriorSamples", _FORMAT, (1, _VERSION), checksummed_from=2)
         require_entries(payload, _ENTRIES, path, "PosteriorSamples")
+        check_loaded_samples(payload, os.fspath(path))
         cache = payload["cache"]
         return cls(
             samples=payload["samples"],

@@ -74,7 +74,8 @@ def check_reward(mdp, reward: Tensor, name: str = "reward") -> CheckedReward:
 
     Raises:
         MDPTypeError: ``reward`` is not a floating tensor.
-        ArgumentError: Its shape fits neither layout.
+        ArgumentError: Its shape fits neither layout, it is an empty batch, or it is on the meta
+            device (no values).
         NonFiniteError: An entry is NaN or infinite (the first one is named).
     """
     reward = as_tensor(reward)
@@ -82,6 +83,11 @@ def check_reward(mdp, reward: Tensor, name: str = "reward") -> CheckedReward:
         raise MDPTypeError(f"{name} must be a torch.Tensor or NumPy array; got {type(reward).__name__}")
     if not reward.is_floating_point():
         raise MDPTypeError(f"{name} must be a floating tensor; got {reward.dtype}")
+    if reward.device.type == "meta":
+        raise ArgumentError(
+            f"{name} is on the meta device and holds no values: materialize the reward model first "
+            "(module.to_empty(device='cpu') and initialize its parameters)"
+        )
     S, A = mdp.num_states, mdp.num_actions
     shape = tuple(reward.shape)
     reward = reward.to(device=mdp.device, dtype=mdp.dtype)
@@ -91,8 +97,10 @@ def check_reward(mdp, reward: Tensor, name: str = "reward") -> CheckedReward:
         state_only = True
     else:
         raise ArgumentError(f"{name} must have shape (..., {S}) or (..., {S}, {A}) for this MDP; got {shape}")
-    _check_values(mdp, reward, name)
     batch = reward.shape[:-1] if state_only else reward.shape[:-2]
+    if reward.numel() == 0:
+        raise ArgumentError(f"{name} is an empty batch (shape {shape}): give at least one reward")
+    _check_values(mdp, reward, name)
     return CheckedReward(reward, state_only, batch)
 
 

@@ -13,11 +13,43 @@ dies, Ray ends the tasks it owns: the workers leased to a dead job are killed by
 from __future__ import annotations
 
 import logging
+import socket
 
+from torch_mapirl.errors import ArgumentError
 from torch_mapirl.experiments.backends import WorkerDied
 from torch_mapirl.experiments.task_execution import execute_task
 
-__all__ = ["RayBackend"]
+__all__ = ["RayBackend", "check_reachable"]
+
+
+# A cluster's head answers a TCP connection at once; ray.init itself retries a dead address for minutes.
+_CONNECT_SECONDS = 5.0
+
+
+def check_reachable(address: str) -> None:
+    """Refuse, within seconds, an address no Ray head answers at (``ray.init`` would hang on it).
+
+    Args:
+        address: ``"host:port"`` (a head's GCS) or ``"ray://host:port"`` (Ray Client).
+
+    Raises:
+        ArgumentError: The address is not of either form, its host does not resolve, or nothing
+            accepts a connection at its port within 5 s.
+    """
+    target = address[len("ray://") :] if address.startswith("ray://") else address
+    host, colon, port = target.rpartition(":")
+    if not colon or not host or not port.isdigit():
+        raise ArgumentError(
+            f"address {address!r} is not 'host:port', 'ray://host:port' or 'auto' "
+            "(the address `ray start --head` printed)"
+        )
+    try:
+        socket.create_connection((host, int(port)), timeout=_CONNECT_SECONDS).close()
+    except OSError as error:
+        raise ArgumentError(
+            f"no Ray cluster answers at address {address!r} ({type(error).__name__}: {error}); start one with "
+            "`ray start --head` and pass the address it prints, or omit the address for a private local Ray"
+        ) from error
 
 
 class RayBackend:
@@ -34,6 +66,8 @@ class RayBackend:
 
         self._ray = ray
         self._owned = not ray.is_initialized()
+        if self._owned and address not in (None, "auto", "local"):
+            check_reachable(address)  # before ray.init, which retries a dead address for minutes
         if self._owned:
             options = {"num_cpus": local_cpus} if address is None else {}
             # "local": a private Ray even when `ray start` runs one on this machine
