@@ -16,6 +16,7 @@ import torch
 
 import torch_mapirl as mi
 from torch_mapirl import envs
+from torch_mapirl.experiments.study_cli import positive_int
 
 
 class FeatureMLP(torch.nn.Module):
@@ -40,11 +41,13 @@ def main(argv=None) -> float:
     parser = argparse.ArgumentParser(
         description=__doc__.splitlines()[0], formatter_class=argparse.ArgumentDefaultsHelpFormatter
     )
-    parser.add_argument("--size", type=int, default=16, help="gridworld side")
-    parser.add_argument("--block", type=int, default=4, help="feature block side")
-    parser.add_argument("--steps", type=int, default=200, help="Adam steps")
+    parser.add_argument("--size", type=positive_int, default=16, help="gridworld side")
+    parser.add_argument("--block", type=positive_int, default=4, help="feature block side (divides --size)")
+    parser.add_argument("--steps", type=positive_int, default=200, help="Adam steps")
     parser.add_argument("--seed", type=int, default=0, help="seed of w*, the data and the network")
     args = parser.parse_args(argv)
+    if args.size % args.block:
+        parser.error(f"--block {args.block} must divide --size {args.size} (the features are square blocks)")
     torch.manual_seed(args.seed)
     generator = torch.Generator().manual_seed(args.seed)
     mdp = envs.gridworld_mdp(args.size, args.block)

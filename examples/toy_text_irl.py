@@ -21,6 +21,7 @@ import torch
 
 import torch_mapirl as mi
 from torch_mapirl import envs
+from torch_mapirl.experiments.study_cli import positive_int
 
 
 def main(argv=None) -> float:
@@ -29,9 +30,9 @@ def main(argv=None) -> float:
         description=__doc__.splitlines()[0], formatter_class=argparse.ArgumentDefaultsHelpFormatter
     )
     parser.add_argument("--env", default="FrozenLake-v1", help="a gymnasium toy-text env id")
-    parser.add_argument("--map-name", default=None, help="FrozenLake map (4x4 or 8x8)")
-    parser.add_argument("--trajectories", type=int, default=100, help="expert trajectories")
-    parser.add_argument("--horizon", type=int, default=100, help="steps per trajectory at most")
+    parser.add_argument("--map-name", default=None, choices=("4x4", "8x8"), help="FrozenLake map")
+    parser.add_argument("--trajectories", type=positive_int, default=100, help="expert trajectories")
+    parser.add_argument("--horizon", type=positive_int, default=100, help="steps per trajectory at most")
     parser.add_argument("--beta", type=float, default=10.0, help="BIRL confidence β in the expert")
     parser.add_argument("--seed", type=int, default=0, help="seed of the demonstrations")
     args = parser.parse_args(argv)

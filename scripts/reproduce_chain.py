@@ -16,6 +16,7 @@ import json
 import os
 
 from torch_mapirl.experiments.chain import DEFAULT_BETA, chain_figure, plot_chain_figures, region_boundary_slope
+from torch_mapirl.experiments.study_cli import int_at_least
 
 SPEC_BOUNDARY = 3.8815
 
@@ -26,7 +27,7 @@ def main(argv=None) -> dict:
         description=__doc__.splitlines()[0], formatter_class=argparse.ArgumentDefaultsHelpFormatter
     )
     parser.add_argument("--beta", type=float, default=DEFAULT_BETA, help="BIRL confidence β")
-    parser.add_argument("--points", type=int, default=101, help="grid points per axis")
+    parser.add_argument("--points", type=int_at_least(2), default=101, help="grid points per axis (>= 2)")
     parser.add_argument("--out", default=os.path.join("results", "figure1.png"), help="PNG path ('' to skip)")
     parser.add_argument("--json", action="store_true", help="print the results as JSON on the last line")
     args = parser.parse_args(argv)

@@ -21,7 +21,14 @@ import torch
 from torch_mapirl.atomic import atomic_write_text
 from torch_mapirl.experiments.posterior import chain_study, valuewalk_study
 from torch_mapirl.experiments.posterior_table import figure_gridworld, posterior_tasks, write_posterior_table
-from torch_mapirl.experiments.study_cli import add_study_arguments, describe_backend, run_study
+from torch_mapirl.experiments.study_cli import (
+    add_study_arguments,
+    describe_backend,
+    int_at_least,
+    positive_int,
+    run_study,
+    table2_column,
+)
 
 
 def _write_json(path: str, payload: dict) -> None:
@@ -38,20 +45,30 @@ class _Formatter(argparse.RawDescriptionHelpFormatter, argparse.ArgumentDefaults
     """The module docstring as written, and every option's default."""
 
 
-def main() -> None:
+def main(argv=None) -> None:
     """Parse the command line and run one study."""
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=_Formatter)
     parser.add_argument("study", choices=("chain", "valuewalk", "table2", "figure"), help="which study to run")
     parser.add_argument("--out", default="results/posterior", help="result folder")
     add_study_arguments(parser, 1, "worker processes for table2")
-    parser.add_argument("--columns", nargs="*", default=None, help="table2 columns as N:M (all six when omitted)")
-    parser.add_argument("--priors", nargs="*", default=["gaussian", "uniform"], help="table2 priors")
-    parser.add_argument("--seeds", nargs="*", type=int, default=list(range(10)), help="table2 training sets")
-    parser.add_argument("--chains", type=int, default=None, help="table2 NUTS chains (4 when omitted)")
-    parser.add_argument("--warmup", type=int, default=None, help="table2 NUTS warm-up per chain (150 when omitted)")
-    parser.add_argument("--draws", type=int, default=None, help="table2 NUTS draws per chain (150 when omitted)")
-    parser.add_argument("--walk-steps", type=int, default=100_000, help="PolicyWalk steps (valuewalk)")
-    args = parser.parse_args()
+    parser.add_argument(
+        "--columns", nargs="+", type=table2_column, default=None, help="table2 columns as N:M (all six when omitted)"
+    )
+    parser.add_argument(
+        "--priors", nargs="+", choices=("gaussian", "uniform"), default=["gaussian", "uniform"], help="table2 priors"
+    )
+    parser.add_argument(
+        "--seeds", nargs="+", type=int_at_least(0), default=list(range(10)), help="table2 training sets"
+    )
+    parser.add_argument("--chains", type=positive_int, default=None, help="table2 NUTS chains (4 when omitted)")
+    parser.add_argument(
+        "--warmup", type=int_at_least(0), default=None, help="table2 NUTS warm-up per chain (150 when omitted)"
+    )
+    parser.add_argument(
+        "--draws", type=int_at_least(4), default=None, help="table2 NUTS draws per chain, >= 4 (150 when omitted)"
+    )
+    parser.add_argument("--walk-steps", type=positive_int, default=100_000, help="PolicyWalk steps (valuewalk)")
+    args = parser.parse_args(argv)
     torch.set_num_threads(1)
     if args.study == "chain":
         path = os.path.join(args.out, "chain.json")
@@ -64,7 +81,7 @@ def main() -> None:
             _write_json(path, valuewalk_study(args.out, walk_steps=args.walk_steps))
         _show(path)
     elif args.study == "table2":
-        columns = None if args.columns is None else [tuple(int(x) for x in c.split(":")) for c in args.columns]
+        columns = args.columns
         settings = {
             key: value
             for key, value in (("num_chains", args.chains), ("warmup_steps", args.warmup), ("num_samples", args.draws))

@@ -34,7 +34,7 @@ def parse(argv=None) -> argparse.Namespace:
     p = argparse.ArgumentParser(
         description=__doc__.splitlines()[0], formatter_class=argparse.ArgumentDefaultsHelpFormatter
     )
-    p.add_argument("--seeds", type=positive_int, default=10, help="training sets per expert")
+    p.add_argument("--seeds", type=positive_int, default=None, help="training sets per expert (10; --quick: 2)")
     p.add_argument(
         "--experts", nargs="+", choices=["slow", "fast"], default=["slow", "fast"], help="Table 3's two expert drivers"
     )
@@ -87,9 +87,10 @@ def rollouts(tasks, out: str) -> str:
 def main(argv=None):
     """Run the racetrack study and write its tables; returns ``(rows, tests)`` of :func:`write_racetrack`."""
     args = parse(argv)
-    seeds, overrides, out = args.seeds, None, args.out or "results"
-    if args.quick:
-        seeds, overrides = QUICK["seeds"], QUICK["overrides"]
+    seeds, overrides, out = 10 if args.seeds is None else args.seeds, None, args.out or "results"
+    if args.quick:  # an explicit --seeds is kept, not silently replaced by the quick default
+        seeds = QUICK["seeds"] if args.seeds is None else args.seeds
+        overrides = QUICK["overrides"]
         out = args.out or os.path.join("results", "racetrack-quick")
     tasks = racetrack_tasks(
         os.path.join(out, "racetrack"), experts=args.experts, seeds=range(seeds), overrides=overrides

@@ -46,7 +46,9 @@ def parse(argv=None) -> argparse.Namespace:
     p.add_argument(
         "--columns", nargs="+", choices=list(COLUMN_NAMES), default=list(COLUMN_NAMES), help="grid×features columns"
     )
-    p.add_argument("--seeds", type=positive_int, default=10, help="training sets per cell (seeds 0..n-1)")
+    p.add_argument(
+        "--seeds", type=positive_int, default=None, help="training sets per cell, seeds 0..n-1 (10; --quick: 2)"
+    )
     add_study_arguments(p, max(1, min(2, os.cpu_count() or 1)), "worker processes for the fits")
     p.add_argument("--out", default=None, help="results folder (default results/, results/table2-quick/ with --quick)")
     p.add_argument("--runs", default="runs", help="TensorBoard runs root")
@@ -61,10 +63,11 @@ def main(argv=None) -> list[dict]:
     """Run the Table 2 study, write and print its table; returns the table rows."""
     args = parse(argv)
     overrides = None
-    columns, seeds = args.columns, args.seeds
+    columns, seeds = args.columns, 10 if args.seeds is None else args.seeds
     out = args.out or "results"
-    if args.quick:
-        columns, seeds, overrides = QUICK["columns"], QUICK["seeds"], QUICK["overrides"]
+    if args.quick:  # an explicit --seeds is kept, not silently replaced by the quick default
+        columns, overrides = QUICK["columns"], QUICK["overrides"]
+        seeds = QUICK["seeds"] if args.seeds is None else args.seeds
         out = args.out or os.path.join("results", "table2-quick")
     if args.restarts != 1:
         overrides = {**(overrides or {}), "map_restarts": args.restarts}

@@ -216,3 +216,19 @@ def test_overflow_is_named_not_returned_as_nan(problem):
     huge = mi.policy_iteration(mdp, truth * 1e306)
     assert bool(torch.isfinite(huge.values).all())
     assert torch.equal(huge.policy, mi.policy_iteration(mdp, truth).policy)
+
+
+def test_a_start_outside_the_box_is_projected_with_one_warning(problem):
+    mdp, _, _, demos = problem
+    start = torch.zeros(mdp.num_features, dtype=torch.float64)
+    start[[2, 3]] = torch.tensor([3.0, -2.0], dtype=torch.float64)
+    posterior = mi.LogPosterior(
+        mi.LinearReward(mdp, start), mi.UniformPrior(-1.0, 1.0), mi.BoltzmannLikelihood(mdp, demos)
+    )
+    with pytest.warns(
+        UserWarning, match=r"outside the prior's box at 2 coordinate\(s\), first θ\[2\] = 3 outside \[-1, 1\]"
+    ) as caught:
+        result = mi.fit_map(posterior, max_steps=3)
+    assert len([w for w in caught if "outside the prior's box" in str(w.message)]) == 1
+    assert caught[0].filename == __file__  # it points at the caller's fit_map line
+    assert float(result.weight.abs().max()) <= 1.0

@@ -39,6 +39,7 @@ from torch_mapirl.fitting.optimizers import (
     parameter_bounds,
     project,
     trainable_parameters,
+    warn_if_outside,
 )
 from torch_mapirl.fitting.records import MAPResult, MAPStatus, StepInfo
 from torch_mapirl.fitting.restarts import check_restarts, fit_restarts, set_theta
@@ -264,6 +265,7 @@ class _Fit:
     def _start(self, state: FitState, criteria: AnyOf) -> tuple[StepInfo, MAPStatus | None]:
         """The starting (or resumed) point: projected, evaluated, shown to the callbacks and criteria."""
         if state.step == 0:
+            warn_if_outside(self.parameters, self.bounds)
             project(self.parameters, self.bounds)
         info = evaluate(self.objective, self.bounds, state.step, state.elapsed)
         if not state.history:

@@ -13,7 +13,7 @@ from collections.abc import Callable
 
 from torch_mapirl.experiments.study import BACKENDS, Task, run_tasks
 
-__all__ = ["add_study_arguments", "describe_backend", "run_study"]
+__all__ = ["add_study_arguments", "describe_backend", "run_study", "positive_int", "int_at_least", "table2_column"]
 
 
 def positive_int(text: str) -> int:
@@ -35,6 +35,50 @@ def positive_int(text: str) -> int:
     if value < 1:
         raise argparse.ArgumentTypeError(f"expected an int >= 1; got {value} (nothing would run)")
     return value
+
+
+def int_at_least(minimum: int) -> Callable[[str], int]:
+    """An ``argparse`` type: an int ≥ ``minimum`` (e.g. 4 draws, which an ESS needs; 2 grid points).
+
+    Args:
+        minimum: The smallest value that gives a meaningful run.
+
+    Returns:
+        The type function; it raises ``argparse.ArgumentTypeError`` (exit 2) otherwise.
+    """
+
+    def parse(text: str) -> int:
+        try:
+            value = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"expected an int >= {minimum}; got {text!r}") from None
+        if value < minimum:
+            raise argparse.ArgumentTypeError(f"expected an int >= {minimum}; got {value}")
+        return value
+
+    parse.__name__ = f"int >= {minimum}"
+    return parse
+
+
+def table2_column(text: str) -> tuple[int, int]:
+    """An ``argparse`` type: a Table 2 column ``N:M`` (grid side, block side), one of the paper's six.
+
+    Args:
+        text: e.g. ``"24:4"``.
+
+    Returns:
+        ``(N, M)``.
+
+    Raises:
+        argparse.ArgumentTypeError: Not two ints ``N:M``, or not one of the six columns.
+    """
+    from torch_mapirl.experiments.paper import TABLE2_COLUMNS
+
+    columns = [f"{n}:{m}" for n, m, _ in TABLE2_COLUMNS]
+    size, colon, block = text.partition(":")
+    if not (colon and size.isdigit() and block.isdigit()) or text not in columns:
+        raise argparse.ArgumentTypeError(f"expected a Table 2 column N:M, one of {' '.join(columns)}; got {text!r}")
+    return int(size), int(block)
 
 
 def add_study_arguments(parser: argparse.ArgumentParser, processes: int, processes_help: str) -> None:

@@ -6,6 +6,8 @@ the box, and :func:`project` clamps θ into it (exact for a box).
 
 from __future__ import annotations
 
+import warnings
+
 import torch
 from torch import Tensor
 
@@ -66,6 +68,36 @@ def parameter_bounds(posterior: LogPosterior, parameters: list[Tensor]) -> list[
         out.append((low[offset : offset + n].reshape(p.shape), high[offset : offset + n].reshape(p.shape)))
         offset += n
     return out
+
+
+def warn_if_outside(parameters: list[Tensor], bounds: list[tuple[Tensor, Tensor]] | None) -> None:
+    """Warn (once, naming the first coordinate) when the start lies outside the prior's box.
+
+    The fit projects it onto the box before the first evaluation, which moves a start the user
+    chose; that should not happen without a word.
+
+    Args:
+        parameters: The trainable parameters at the start.
+        bounds: Their ``(low, high)`` pairs, or ``None``.
+    """
+    if bounds is None:
+        return
+    offset, count, first = 0, 0, None
+    for p, (low, high) in zip(parameters, bounds, strict=True):
+        flat, lo, hi = p.detach().reshape(-1), low.expand_as(p).reshape(-1), high.expand_as(p).reshape(-1)
+        bad = ((flat < lo) | (flat > hi)).nonzero().reshape(-1)
+        if first is None and bad.numel():
+            i = int(bad[0])
+            first = (offset + i, float(flat[i]), float(lo[i]), float(hi[i]))
+        count, offset = count + bad.numel(), offset + flat.numel()
+    if first is not None:
+        index, value, lo, hi = first
+        warnings.warn(
+            f"fit_map: the start lies outside the prior's box at {count} coordinate(s), first θ[{index}] = "
+            f"{value:.6g} outside [{lo:.6g}, {hi:.6g}]; it is projected onto the box before the first step",
+            UserWarning,
+            stacklevel=5,
+        )
 
 
 @torch.no_grad()
