@@ -67,6 +67,8 @@ plugins:
           paths: ["."]
           options:
             docstring_style: google
+            scoped_crossrefs: true
+            relative_crossrefs: true
             show_source: false
             show_root_heading: true
             show_root_full_path: true

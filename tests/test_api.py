@@ -96,6 +96,7 @@ LAYERS = {
     "truncated": 0,
     "atomic": 0,
     "reading": 0,
+    "parent_watch": 0,
     "pictures": 0,
     "demonstrations": 1,
     "data": 1,

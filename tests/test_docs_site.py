@@ -16,6 +16,7 @@ import inspect
 import os
 import pathlib
 import pkgutil
+import re
 import subprocess
 import sys
 
@@ -115,3 +116,23 @@ def test_mkdocs_build_is_strict_clean(tmp_path):
     assert result.returncode == 0, result.stdout + result.stderr
     assert (tmp_path / "site" / "api" / "index.html").is_file()
     assert (tmp_path / "site" / "math" / "index.html").is_file()
+    # what a reader sees: no raw reST role (the site renders mkdocstrings cross-references only)
+    raw = re.compile(r":(func|class|meth|mod|attr|data|exc|obj):`")
+    shown = [
+        f"{page.relative_to(tmp_path / 'site')}: {match.group(0)}"
+        for page in (tmp_path / "site" / "api").rglob("*.html")
+        for match in raw.finditer(page.read_text(encoding="utf-8"))
+    ]
+    assert not shown, shown[:10]
+
+
+def test_docstrings_use_cross_references_not_rest_roles():
+    """Mkdocstrings' Google style does not render ``:func:`x```; it showed raw on 260 places of the API pages."""
+    raw = re.compile(r":(func|class|meth|mod|attr|data|exc|obj):`[^`]+`")
+    found = [
+        f"{path.relative_to(ROOT)}:{number}: {match.group(0)}"
+        for path in (pathlib.Path(ROOT) / "torch_mapirl").rglob("*.py")
+        for number, line in enumerate(path.read_text(encoding="utf-8").splitlines(), 1)
+        for match in raw.finditer(line)
+    ]
+    assert not found, f"write [`name`][] or [`name`][torch_mapirl.path] instead: {found[:10]}"

@@ -21,6 +21,7 @@ import torch_mapirl as mi
 from tests.helpers import random_transitions
 from torch_mapirl.fitting.hull import min_norm_element
 from torch_mapirl.fitting.kinks import certify
+from torch_mapirl.reading import with_checksum
 
 LIKELIHOODS = {
     "boltzmann": lambda mdp, demos, **kw: mi.BoltzmannLikelihood(mdp, demos, beta=5.0, **kw),
@@ -296,7 +297,8 @@ def test_a_converged_checkpoint_whose_point_is_not_certified_goes_on(tmp_path):
     first = _fit(_posterior(parts), checkpoint=path)
     payload = torch.load(path, weights_only=False)
     payload["reward_model"]["weight"] = torch.zeros_like(payload["reward_model"]["weight"])  # back at the tie
-    torch.save(payload, path)
+    # re-sealed, as a file written before certificates would carry a valid one: its point is re-certified
+    torch.save(with_checksum(payload), path)
     again = mi.fit_map(_posterior(parts), checkpoint=path)
     assert again.certified and again.steps > first.steps
     assert _close(again.log_posterior, first.log_posterior)

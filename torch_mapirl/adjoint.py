@@ -7,7 +7,7 @@ transpose ``Jᵀ`` is the adjoint gradient of Theorem 3: for cotangents ``(c, v)
 ``∂L/∂R = c + (E^π)ᵀ y`` — one transposed solve. ``J`` itself is one plain solve with the same
 factorization.
 
-:class:`Tangent` (``u ↦ J u``) and :class:`Adjoint` (``(c, v) ↦ Jᵀ(c, v)``) are each other's
+[`Tangent`][] (``u ↦ J u``) and [`Adjoint`][] (``(c, v) ↦ Jᵀ(c, v)``) are each other's
 backward (and forward-mode) derivative, so gradients of gradients, Hessians and
 Hessian-vector products through ``Q*`` cost one solve per direction with the region's cached
 factorization, and never re-solve the MDP. Both accept extra leading dims before the reward's
@@ -127,11 +127,11 @@ class Linearization:
 
 
 class Tangent(torch.autograd.Function):
-    """``u ↦ J u`` with backward ``Jᵀ`` (:class:`Adjoint`) and forward derivative ``J`` itself."""
+    """``u ↦ J u`` with backward ``Jᵀ`` ([`Adjoint`][]) and forward derivative ``J`` itself."""
 
     @staticmethod
     def forward(direction: Tensor, linearization: Linearization) -> tuple[Tensor, Tensor]:
-        """``(dq, dv) = J u`` (see :meth:`Linearization.tangent`)."""
+        """``(dq, dv) = J u`` (see [`Linearization.tangent`][])."""
         return linearization.tangent(direction)
 
     @staticmethod
@@ -157,11 +157,11 @@ class Tangent(torch.autograd.Function):
 
 
 class Adjoint(torch.autograd.Function):
-    """``(c, v) ↦ Jᵀ(c, v)`` with backward ``J`` (:class:`Tangent`) and forward derivative ``Jᵀ``."""
+    """``(c, v) ↦ Jᵀ(c, v)`` with backward ``J`` ([`Tangent`][]) and forward derivative ``Jᵀ``."""
 
     @staticmethod
     def forward(grad_q: Tensor | None, grad_values: Tensor | None, linearization: Linearization) -> Tensor:
-        """The reward gradient (see :meth:`Linearization.adjoint`)."""
+        """The reward gradient (see [`Linearization.adjoint`][])."""
         return linearization.adjoint(grad_q, grad_values)
 
     @staticmethod

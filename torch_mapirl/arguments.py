@@ -31,7 +31,7 @@ def check_int(
         name: Its name, as the caller spells it, for the message.
         minimum: Smallest accepted value.
         allow_none: Whether ``None`` is accepted (and returned unchanged).
-        error: The exception class to raise (an :class:`ArgumentError` by default).
+        error: The exception class to raise (an [`ArgumentError`][] by default).
 
     Returns:
         (int | None): ``value`` as a Python ``int``, or ``None``.
@@ -120,7 +120,7 @@ def as_generator(generator, name: str = "generator", *, error: type[Exception] =
         generator (torch.Generator | int): The generator or an int seed (not a bool).
         name: The argument's name, for the message.
         error: The exception class to raise (a subclass of ``ValueError``/``TypeError`` from
-            :mod:`torch_mapirl.errors`).
+            [`torch_mapirl.errors`][]).
 
     Returns:
         The generator.

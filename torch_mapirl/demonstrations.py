@@ -1,7 +1,7 @@
-"""Compatibility module: :class:`Demonstrations` now lives in :mod:`torch_mapirl.data`.
+"""Compatibility module: [`Demonstrations`][] now lives in [`torch_mapirl.data`][].
 
 ``from torch_mapirl.demonstrations import Demonstrations`` keeps working; new code should import
-from :mod:`torch_mapirl.data` (or use ``torch_mapirl.Demonstrations``).
+from [`torch_mapirl.data`][] (or use ``torch_mapirl.Demonstrations``).
 """
 
 from torch_mapirl.data.types import Demonstrations

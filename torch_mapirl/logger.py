@@ -1,6 +1,6 @@
 r"""TensorBoard logging of MAP fits and of posterior sampling (the only module that imports tensorboard).
 
-:class:`TensorBoardLogger` is a :func:`~torch_mapirl.fit_map` callback writing the tags
+[`TensorBoardLogger`][] is a [`fit_map`][torch_mapirl.fit_map] callback writing the tags
 ``train/log_posterior``, ``train/log_likelihood``, ``train/log_prior``,
 ``train/grad_norm``, ``solver/cache_hit_rate``, ``solver/solves`` and, when the true weight is
 known, ``eval/reward_error`` (‖w* − w^L‖₂), ``eval/value_loss`` (V* − V^L) and
@@ -31,11 +31,11 @@ class TensorBoardLogger:
         log_dir: Directory of the event files (created).
         true_weight: The true θ (``w*``); enables the ``eval/`` tags.
         true_reward: The true reward; derived from ``true_weight`` through the reward model's
-            features when omitted (works for :class:`~torch_mapirl.LinearReward`).
+            features when omitted (works for [`LinearReward`][torch_mapirl.LinearReward]).
         every: Log every this many steps (the first and last step are always logged).
         eval_every: Compute the ``eval/`` metrics (each costs an MDP solve) every this many steps.
         hparams: Hyperparameters to record at the end.
-        pictures: A :class:`~torch_mapirl.pictures.GridPictures` of the MDP's grid
+        pictures: A [`GridPictures`][torch_mapirl.pictures.GridPictures] of the MDP's grid
             (``envs.gridworld_pictures(size)``, ``envs.racetrack_pictures(track)``): images
             ``pictures/learned_reward``, ``pictures/greedy_policy`` (arrows over the learned
             reward) at the start, every ``picture_every`` steps and at the end, and
@@ -237,7 +237,7 @@ def write_series(
 
 
 class MCMCLogger:
-    """A :func:`~torch_mapirl.sample_posterior` callback writing the sampler to TensorBoard.
+    """A [`sample_posterior`][torch_mapirl.sample_posterior] callback writing the sampler to TensorBoard.
 
     Per iteration (every ``every``): ``mcmc/step_size`` of each chain (warm-up included, where
     adaptation shows). At the end: ``mcmc/ess_min``, ``mcmc/ess_median``, ``mcmc/rhat_max``
@@ -250,7 +250,7 @@ class MCMCLogger:
     Args:
         log_dir: Directory of the event files (created).
         every: Log the step size every this many iterations.
-        pictures: A :class:`~torch_mapirl.pictures.GridPictures` of the MDP's grid, or ``None``.
+        pictures: A [`GridPictures`][torch_mapirl.pictures.GridPictures] of the MDP's grid, or ``None``.
         reward_of (Callable[[Tensor], Tensor] | None): Maps draws ``(n, d)`` to rewards ``(n, S)`` or ``(n, S, A)``
             (e.g. ``mdp.linear_reward``); θ is the reward itself when omitted.
     """
@@ -278,7 +278,7 @@ class MCMCLogger:
             self.writer.add_scalar(f"mcmc/step_size/chain{chain}", step_size, iteration)
 
     def on_end(self, samples) -> None:
-        """Write the run's diagnostics (a :class:`~torch_mapirl.PosteriorSamples`) and close."""
+        """Write the run's diagnostics (a [`PosteriorSamples`][torch_mapirl.PosteriorSamples]) and close."""
         for tag, value in samples.summary().items():
             if isinstance(value, (int, float)) and tag not in ("chains", "draws"):
                 group = "solver" if tag == "cache_hit_rate" else "mcmc"

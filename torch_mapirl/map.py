@@ -4,15 +4,15 @@ The method is in docs/math.md, Algorithm 1: the region cache.
 ``fit_map`` minimizes ``−log P(R_θ | X)`` with any ``torch.optim`` optimizer (SGD, Adam, LBFGS,
 …), projects θ onto the prior's box after every step (exact for a box; docs/math.md, Projection), and stops on a
 step limit, on the relative change of the objective, on the projected-gradient norm, on a time
-limit, or on any stopping criterion of :mod:`torch_mapirl.fitting.stopping`. The
-region cache lives in the likelihood's :class:`~torch_mapirl.OptimalQ`, so Algorithm 1 is this
+limit, or on any stopping criterion of [`torch_mapirl.fitting.stopping`][]. The
+region cache lives in the likelihood's [`OptimalQ`][torch_mapirl.OptimalQ], so Algorithm 1 is this
 loop: every evaluation inside a known optimality region skips the MDP solve.
 
 Long fits checkpoint atomically and resume; because every computation is deterministic on CPU,
 an interrupted-and-resumed fit ends bit for bit where the uninterrupted one does.
 
-The parts live in :mod:`torch_mapirl.fitting`: the records (:class:`MAPStatus`,
-:class:`StepInfo`, :class:`MAPResult`), the stopping criteria, checkpoints, the memoized
+The parts live in [`torch_mapirl.fitting`][]: the records ([`MAPStatus`][],
+[`StepInfo`][], [`MAPResult`][]), the stopping criteria, checkpoints, the memoized
 objective and the read-only callbacks; this module puts them together.
 """
 
@@ -57,7 +57,7 @@ def default_optimizer(parameters, bounds=None) -> torch.optim.Optimizer:
     """L-BFGS with a strong-Wolfe line search, one iteration per ``fit_map`` step.
 
     With a box (``bounds``, one ``(low, high)`` per parameter) it is
-    :class:`~torch_mapirl.projected.BoundedLBFGS`: L-BFGS until a step leaves the box, then
+    [`BoundedLBFGS`][torch_mapirl.projected.BoundedLBFGS]: L-BFGS until a step leaves the box, then
     projected gradient with Armijo backtracking.
 
     ``max_eval`` must be set explicitly: torch derives it from ``max_iter`` (1.25·max_iter),
@@ -95,20 +95,20 @@ def fit_map(
     generator: torch.Generator | None = None,
     certify: bool = True,
 ) -> MAPResult:
-    r"""Maximize the log posterior; returns a :class:`MAPResult`.
+    r"""Maximize the log posterior; returns a [`MAPResult`][].
 
     Args:
         posterior: The objective.
         optimizer: An optimizer over ``posterior``'s parameters, or a factory called with the
             parameters (a class such as ``torch.optim.Adam`` or a ``functools.partial``).
-            Default: :func:`default_optimizer` (L-BFGS with strong Wolfe line search, switching
+            Default: [`default_optimizer`][] (L-BFGS with strong Wolfe line search, switching
             to projected gradient once a step leaves the prior's box).
         max_steps: Step limit.
         rtol: Stop when ``|f_t − f_{t−1}| ≤ rtol·max(1, |f_t|)``; ``None`` disables.
         gtol: Stop when the projected-gradient norm ≤ gtol; ``None`` disables.
-        callback: Called with a :class:`StepInfo` at step 0 and after every step; returning
+        callback: Called with a [`StepInfo`][] at step 0 and after every step; returning
             ``True`` stops the fit. An object with an ``on_end(result)`` method also gets the
-            result (as :class:`~torch_mapirl.TensorBoardLogger` does). A list or tuple of
+            result (as [`TensorBoardLogger`][torch_mapirl.logger.TensorBoardLogger] does). A list or tuple of
             callbacks is called in order. Callbacks run under ``torch.no_grad()`` and must not
             change θ (``StepInfo.theta`` is a copy they may use).
         checkpoint: Path of a checkpoint file. If it exists, the fit resumes from it (a fit
@@ -118,9 +118,9 @@ def fit_map(
             rewritten atomically every ``checkpoint_every`` steps and at the end.
         checkpoint_every: Steps between checkpoints.
         project: Clamp θ into the prior's box after every step.
-        stopping: A stopping criterion (see :mod:`torch_mapirl.fitting.stopping`), or a list or
+        stopping: A stopping criterion (see [`torch_mapirl.fitting.stopping`][]), or a list or
             tuple of them, asked after the ``rtol``, ``max_steps`` and ``gtol`` rules at every
-            point: it returns the :class:`MAPStatus` to stop with, ``True``
+            point: it returns the [`MAPStatus`][] to stop with, ``True``
             (``STOPPED_BY_CRITERION``), or ``None``/``False`` to go on.
         timeout_sec: Stop with ``MAPStatus.TIMEOUT`` after this many seconds of this call,
             checked after every evaluation; ``None`` disables. With restarts the limit is the
@@ -131,9 +131,9 @@ def fit_map(
             gets a fresh optimizer from ``optimizer`` (a factory or ``None``); the best is the
             highest certified fit (the highest of all when none is certified); callbacks see
             every fit's steps (each counted from 0) and ``on_end`` once, with the best result.
-            See :mod:`torch_mapirl.fitting.restarts`.
+            See `torch_mapirl.fitting.restarts`.
         generator: The ``torch.Generator`` (or an int seed) the restarts' starting points are drawn with.
-        certify: Certify a converged point (:mod:`torch_mapirl.fitting.kinks`): ``rtol`` and
+        certify: Certify a converged point ([`torch_mapirl.fitting.kinks`][]): ``rtol`` and
             ``gtol`` stop the fit only where no probe direction, across the tie-breaks of tied
             actions, raises the log posterior by more than ``rtol·max(1, |f|)``; elsewhere the
             fit takes the probe's better point as a kink step and goes on, and a step that does
@@ -142,7 +142,7 @@ def fit_map(
             ``MAPResult.stationarity`` is then ``None``), for comparison only.
 
     Returns:
-        The :class:`MAPResult`.
+        The [`MAPResult`][].
 
     Raises:
         NonFiniteError: The objective or its gradient is not finite; names the step.
@@ -234,7 +234,7 @@ class _Fit:
     def run(self, state: FitState, criteria: AnyOf, checkpoint, checkpoint_every: int) -> MAPResult:
         """Step until a callback or a criterion stops the fit; checkpoint on the way and at the end.
 
-        A converged status is only accepted at a certified point (:mod:`torch_mapirl.fitting.kinks`);
+        A converged status is only accepted at a certified point ([`torch_mapirl.fitting.kinks`][]);
         otherwise the certificate's better point is taken as a kink step and the fit goes on.
         """
         started = time.perf_counter() - state.elapsed

@@ -1,9 +1,9 @@
 r"""The paper's evaluation metrics (docs/math.md, Metrics), always against the TRUE reward.
 
-* :func:`reward_error` — ``‖w* − w^L‖₂``, unnormalized.
-* :func:`value_loss` — ``V* − V^L = αᵀV^{π*(w*)}(w*) − αᵀV^{π*(w^L)}(w*)``: the learned reward's
+* [`reward_error`][] — ``‖w* − w^L‖₂``, unnormalized.
+* [`value_loss`][] — ``V* − V^L = αᵀV^{π*(w*)}(w*) − αᵀV^{π*(w^L)}(w*)``: the learned reward's
   optimal policy (ties broken by lowest action index) scored on the true reward from α.
-* :func:`policy_disagreement` — the fraction of states whose sets of optimal actions differ.
+* [`policy_disagreement`][] — the fraction of states whose sets of optimal actions differ.
 """
 
 from __future__ import annotations

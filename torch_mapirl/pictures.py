@@ -1,8 +1,8 @@
 """Pictures of rewards and policies on a grid, as uint8 RGB arrays (numpy only, no plotting library).
 
-:class:`GridPictures` turns a state reward (and a greedy policy) of an MDP whose states sit on
+[`GridPictures`][] turns a state reward (and a greedy policy) of an MDP whose states sit on
 a grid — the gridworld's cells, the racetrack's locations — into images that
-:class:`~torch_mapirl.TensorBoardLogger` writes as image summaries: the learned and the true
+[`TensorBoardLogger`][torch_mapirl.logger.TensorBoardLogger] writes as image summaries: the learned and the true
 reward maps, the greedy policy as arrows, and a posterior's standard deviation map.
 """
 

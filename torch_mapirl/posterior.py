@@ -27,16 +27,16 @@ class LogPosterior(nn.Module):
     r"""``log P(θ) + log P(X | R_θ)`` for a reward model ``R_θ``.
 
     The prior is over the reward model's parameters θ, flattened in ``parameters()`` order — the
-    weight ``w`` for :class:`~torch_mapirl.LinearReward`, the reward itself for
-    :class:`~torch_mapirl.TabularReward`, every weight of a neural reward (a Gaussian prior is
+    weight ``w`` for [`LinearReward`][torch_mapirl.LinearReward], the reward itself for
+    [`TabularReward`][torch_mapirl.TabularReward], every weight of a neural reward (a Gaussian prior is
     then weight decay). A box prior is enforced by projection, not by ``−∞`` (docs/math.md, Projection):
-    ``forward`` uses the smooth density everywhere, and :meth:`in_support` tells whether θ
+    ``forward`` uses the smooth density everywhere, and [`in_support`][] tells whether θ
     is inside the box.
 
     Args:
         reward_model: Module whose ``forward()`` returns a reward ``(S,)`` or ``(S, A)``.
-        prior: A :class:`~torch_mapirl.priors.Prior`, or ``None`` for a flat prior.
-        likelihood: A :class:`~torch_mapirl.likelihoods.Likelihood`.
+        prior: A [`Prior`][torch_mapirl.priors.Prior], or ``None`` for a flat prior.
+        likelihood: A [`Likelihood`][torch_mapirl.likelihoods.Likelihood].
 
     Attributes:
         last_log_prior: The prior term of the last ``forward`` (detached).

@@ -3,7 +3,7 @@ r"""Priors over reward parameters, as ``nn.Module``s returning 0-dim log densiti
 Each prior is i.i.d. over the coordinates of the parameter θ (the reward weights ``w`` in every
 experiment of the paper; docs/math.md, Priors), optionally truncated to a box ``[low, high]`` — the
 paper's ``|R| ≤ Rmax``. The box is part of the prior: outside it the log density is ``−∞`` and
-:func:`~torch_mapirl.fit_map` projects onto it after every step. Truncation changes only the
+[`fit_map`][torch_mapirl.fit_map] projects onto it after every step. Truncation changes only the
 normalizer, so gradients inside the box are those of the untruncated density.
 
 Hyperparameters are buffers (they move with ``.to()``) and are validated like
@@ -101,7 +101,7 @@ class Prior(nn.Module):
         return log_density
 
     def _cached_normalizer(self, theta: Tensor) -> Tensor:
-        """:meth:`log_normalizer`, computed once per shape, dtype and device (it is a constant)."""
+        """[`log_normalizer`][], computed once per shape, dtype and device (it is a constant)."""
         key = (tuple(theta.shape), theta.dtype, theta.device) + tuple(
             (b.data_ptr(), b._version) for b in self.buffers()
         )

@@ -116,7 +116,7 @@ class BoundedLBFGS(torch.optim.Optimizer):
     fits to the box corners (MAP-B-U on 24²/36: ‖w*−w^L‖ 5.75, V gap 11.5 over 3 sets). Gaussian-
     prior MAPs lie well inside the box, where L-BFGS is much faster than a first-order method.
     This optimizer therefore runs L-BFGS (strong Wolfe, one iteration per step) until a step ends
-    outside the box, then switches for good to :class:`ProjectedGradient`.
+    outside the box, then switches for good to [`ProjectedGradient`][].
 
     Args:
         params (Iterable[Tensor]): Parameters.

@@ -4,7 +4,7 @@ Every ``torch.save`` file of the library (demonstrations, fit checkpoints, poste
 dict with a ``format`` and a ``version`` entry, read with ``weights_only=True``. ``torch.load``
 answers a damaged file with whatever its parser hits first (``OSError: [Errno 22]``, a miniz
 ``RuntimeError``, ``EOFError: ''``, a page of weights-only advice for a pickle): here each case
-becomes a :class:`~torch_mapirl.errors.FileFormatError` that says which file, what kind it was
+becomes a [`FileFormatError`][torch_mapirl.errors.FileFormatError] that says which file, what kind it was
 expected to be, and what is wrong with it.
 """
 
@@ -51,7 +51,7 @@ def content_checksum(payload: dict) -> str:
 
 
 def with_checksum(payload: dict) -> dict:
-    """``payload`` with its :func:`content_checksum` under ``"checksum"`` (what writers save)."""
+    """``payload`` with its [`content_checksum`][] under ``"checksum"`` (what writers save)."""
     return {**payload, CHECKSUM_ENTRY: content_checksum(payload)}
 
 
@@ -161,7 +161,7 @@ def require_entries(payload: dict, entries: dict[str, type | tuple[type, ...]], 
     """Check that ``payload`` has every entry, each of the expected type.
 
     Args:
-        payload: A dict from :func:`read_torch_file`.
+        payload: A dict from [`read_torch_file`][].
         entries: ``{name: type or tuple of types}``.
         path (str | os.PathLike): The file, for messages.
         kind: What the file holds, for messages.

@@ -1,4 +1,4 @@
-"""The region cache of :class:`~torch_mapirl.OptimalQ`: an LRU of optimality regions (Algorithm 1).
+"""The region cache of [`OptimalQ`][torch_mapirl.OptimalQ]: an LRU of optimality regions (Algorithm 1).
 
 A region is a deterministic policy with the factorization of its ``I − γT^π``; every reward
 whose greedy test passes against it shares its ``Q^π``. The cache is bounded by a count and by
@@ -17,7 +17,7 @@ from torch_mapirl.mdp import Factorization
 
 __all__ = ["Region", "CacheInfo", "RegionCache", "policy_key", "CACHE_COUNTERS"]
 
-#: The fields of :class:`CacheInfo` that count events (they add up across runs); the others
+#: The fields of [`CacheInfo`][] that count events (they add up across runs); the others
 #: (``regions``, ``capacity``, ``held_bytes``) describe the cache's state.
 CACHE_COUNTERS = ("hits", "misses", "solves", "factorizations", "tests", "sweeps")
 
@@ -33,7 +33,7 @@ class Region:
 
 @dataclass(frozen=True)
 class CacheInfo:
-    """Counters of an :class:`OptimalQ`.
+    """Counters of an [`OptimalQ`][].
 
     Attributes:
         hits: Evaluations answered from a cached region (no MDP solve).
@@ -65,7 +65,7 @@ class CacheInfo:
 
 
 class RegionCache:
-    """A bounded LRU of :class:`Region` entries keyed by the policy's bytes.
+    """A bounded LRU of [`Region`][] entries keyed by the policy's bytes.
 
     Args:
         capacity: Most regions kept; the least recently used is dropped beyond it.

@@ -1,9 +1,9 @@
 r"""Reward models: ``nn.Module``s whose ``forward()`` returns a reward tensor ``(S,)`` or ``(S, A)``.
 
-:class:`LinearReward` is ``R = Φw`` (docs/math.md, Shapes and conventions), the model of every experiment in the paper;
-:class:`TabularReward` holds the reward itself. Any other module whose ``forward()`` returns a
+[`LinearReward`][] is ``R = Φw`` (docs/math.md, Shapes and conventions), the model of every experiment in the paper;
+[`TabularReward`][] holds the reward itself. Any other module whose ``forward()`` returns a
 reward tensor (for example a small network over the features) works with
-:class:`~torch_mapirl.LogPosterior` in the same way.
+[`LogPosterior`][torch_mapirl.LogPosterior] in the same way.
 """
 
 from __future__ import annotations

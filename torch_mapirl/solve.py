@@ -5,7 +5,7 @@ This is Algorithm 1 of the paper (docs/math.md, Algorithm 1: the region cache) a
 * **Region test (Corollary 1).** ``π`` is optimal for ``R`` iff ``Q^π(s, a) ≤ V^π(s)`` for all
   ``(s, a)``. With a cached factorization of ``I − γT^π`` the test costs one solve and one
   sparse mat-vec; ``H^π`` is never formed. Ties within the tie threshold
-  (:func:`~torch_mapirl.mdp.greedy.tie_threshold`, on the reward without its mid-range) count
+  ([`tie_threshold`][torch_mapirl.mdp.greedy.tie_threshold], on the reward without its mid-range) count
   as inside.
 * **Hit.** The reward lies in a cached region: ``Q* = Q^π(R)`` comes from that solve, and no
   MDP is solved. The cache is scanned most-recently-used first, at most ``scan_limit`` regions.
@@ -15,7 +15,7 @@ This is Algorithm 1 of the paper (docs/math.md, Algorithm 1: the region cache) a
 * **Backward (Theorem 3, adjoint form).** For ``c = ∂L/∂Q``: ``y = (I − γT^π)^{-T}(γ Tᵀ c)``
   and ``∂L/∂R = c + (E^π)ᵀ y``: one transposed solve with the region's own factorization.
 
-The three modes of :class:`OptimalQ` give bit-identical values and gradients (away from region
+The three modes of [`OptimalQ`][] give bit-identical values and gradients (away from region
 boundaries, where ``Q*`` is differentiable): ``"cached"`` (the region cache), ``"warm"``
 (policy iteration warm-started from the previous policy, no cache) and ``"cold"`` (policy
 iteration from scratch at every call: the paper's baseline).
@@ -80,7 +80,7 @@ class OptimalQ(nn.Module):
         backend: Linear-solve backend of policy iteration.
         presweeps: Most Bellman sweeps from the nearest region's values (while no region is
             held, from ``min(min R, 0)/(1 − γ)``) before policy iteration on a miss
-            (``mode="cached"``; :mod:`torch_mapirl.mdp.presweep`): an int, or ``"auto"`` for
+            (``mode="cached"``; `torch_mapirl.mdp.presweep`): an int, or ``"auto"`` for
             none below 10 000 states, 400 from there and 2000 from 500 000 states on. ``Q*`` is
             unchanged (policy iteration still certifies it); at actions tied within the tie
             threshold the policy, and so the subgradient, may be another tied one, as with
@@ -146,7 +146,7 @@ class OptimalQ(nn.Module):
             return self._solve_all(reward).policies
 
     def region(self, reward: Tensor) -> Region:
-        """The :class:`Region` (policy and factorization) of one reward ``(S,)`` or ``(S, A)``."""
+        """The [`Region`][] (policy and factorization) of one reward ``(S,)`` or ``(S, A)``."""
         with torch.no_grad():
             regions = self._solve_all(reward).regions
         if len(regions) != 1:
@@ -305,7 +305,7 @@ class _OptimalQ(torch.autograd.Function):
     """``reward ↦ (Q*, V*)``; backward is the adjoint of Theorem 3, itself differentiable.
 
     Inside the reward's optimality region ``Q*`` is linear in the reward, so its derivative is
-    the region's linear map ``J`` (:mod:`torch_mapirl.adjoint`): backward applies ``Jᵀ``
+    the region's linear map ``J`` ([`torch_mapirl.adjoint`][]): backward applies ``Jᵀ``
     (one transposed solve), forward mode applies ``J`` (one plain solve), and both are
     autograd Functions of each other, so gradients of gradients work to any order. The
     derivative of ``J`` with respect to the reward is zero inside a region.
@@ -353,7 +353,7 @@ class _OptimalQ(torch.autograd.Function):
 
 
 def optimal_q(mdp: TabularMDP, reward: Tensor, *, return_values: bool = False, mode: str = "cold"):
-    """Functional form of :class:`OptimalQ` without a persistent cache (one-off calls).
+    """Functional form of [`OptimalQ`][] without a persistent cache (one-off calls).
 
     Args:
         mdp: The MDP.

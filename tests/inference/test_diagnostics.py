@@ -7,6 +7,7 @@ import torch
 
 import torch_mapirl as mi
 from tests.helpers import random_mdp
+from torch_mapirl import envs
 from torch_mapirl.inference.diagnostics import bulk_ess, coordinate_summary, sampler_problems, tail_ess
 from torch_mapirl.inference.samples import effective_sample_size
 
@@ -116,3 +117,31 @@ def test_ess_refuses_too_few_draws_and_names_frozen_coordinates():
     frozen = mi.PosteriorSamples(draws, "nuts", torch.ones(2), torch.zeros(2), torch.ones(2), 1.0)
     assert bool(torch.isnan(frozen.ess()[0])) and bool(torch.isfinite(frozen.ess()[1]))
     assert any("coordinates [0] never moved" in p for p in frozen.problems())
+
+
+def test_progress_lines_say_where_a_chain_is_and_how_long_it_has_left():
+    import io
+    from types import SimpleNamespace
+
+    from torch_mapirl.inference.progress_lines import ProgressLines
+
+    stream, seen = io.StringIO(), []
+    lines = ProgressLines(1, 4, 100, 50, then=lambda *args: seen.append(args[-1]), interval=0.0, stream=stream)
+    kernel = SimpleNamespace(step_size=0.03125)
+    lines(kernel, {}, "Warmup", 59)
+    lines(kernel, {}, "Sample", 119)
+    assert seen == [59, 119]  # the user's hook still sees every iteration
+    first, second = stream.getvalue().splitlines()
+    assert first.startswith("sample_posterior: chain 2/4, warm-up 60/100, step size 0.0312, ")
+    assert "sampling 20/50" in second and "s left in this chain" in second
+    assert lines.line("Sample", 74, 0.5, 30.0).endswith("30 s so far, about 30 s left in this chain")
+
+
+def test_progress_takes_lines_and_refuses_anything_else():
+    mdp = envs.gridworld_mdp(4, 2)
+    demos = mi.Demonstrations(torch.tensor([[0, 1, 2]]), torch.tensor([[0, 1, 0]]))
+    posterior = mi.LogPosterior(mi.LinearReward(mdp), mi.GaussianPrior(0.0, 0.5), mi.BoltzmannLikelihood(mdp, demos))
+    samples = mi.sample_posterior(posterior, 4, warmup_steps=4, num_chains=1, progress="lines", generator=0, warn=False)
+    assert samples.samples.shape == (1, 4, mdp.num_features)
+    with pytest.raises(mi.ArgumentError, match="progress must be True, False, 'lines' or None; got 'bar'"):
+        mi.sample_posterior(posterior, 4, warmup_steps=4, progress="bar")

@@ -1,8 +1,8 @@
 """Baselines of Tables 1–2 on the library's own pieces (layer 5; they do not import each other).
 
-:class:`PolicyWalk` (BIRL MCMC), :func:`mmp`, :func:`natpm` (and PlainPM as ``natural=False``),
-:func:`lp_irl` and :func:`mwal`. MaxEnt and PlainPM of Table 2 are also ``fit_map``
-configurations (MAP-E-U, MAP-J-U; see :mod:`torch_mapirl.experiments.table2`).
+[`PolicyWalk`][] (BIRL MCMC), [`mmp`][], [`natpm`][] (and PlainPM as ``natural=False``),
+[`lp_irl`][] and [`mwal`][]. MaxEnt and PlainPM of Table 2 are also ``fit_map``
+configurations (MAP-E-U, MAP-J-U; see [`torch_mapirl.experiments.table2`][]).
 """
 
 from torch_mapirl.baselines.lp_irl import LPIRLResult, lp_irl

@@ -15,7 +15,7 @@ concave piecewise-linear objective becomes an LP with one epigraph variable per 
 The LP is solved by SciPy's HiGHS (``scipy.optimize.linprog``): an LP needs a simplex or
 interior-point solver, torch has none, and writing one by hand would be worse than the
 well-kept one already installed with our SciPy dependency (the one use of SciPy outside
-the sparse LU of :mod:`torch_mapirl.mdp.linalg`).
+the sparse LU of [`torch_mapirl.mdp.linalg`][]).
 """
 
 from __future__ import annotations
@@ -100,7 +100,7 @@ def lp_irl(
             the LP is pushed to ``w = −1`` (measured on the 8×8 grid: V gap 8.7); or an int.
 
     Returns:
-        An :class:`LPIRLResult`.
+        An [`LPIRLResult`][].
 
     Raises:
         ArgumentError: No features or a bad argument.

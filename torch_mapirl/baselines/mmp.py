@@ -5,7 +5,7 @@ Minimizes ``c(w) = λ/2‖w‖² + ξ(w)^q`` with the slack
 loss function", Table 1; or Hamming: 1 on state-action pairs the expert never took) and
 ``μ̂_E = Φᵀρ̂_E``. The subgradient is ``λw + q ξ^{q−1}(Φᵀρ^{π̂} − μ̂_E)`` with ``π̂`` optimal for the
 loss-augmented reward; steps are ``α_t = α_0/√t``. MMP with the true prior means ``λ = 1/σ²``;
-without the loss it is MAP with :class:`~torch_mapirl.ValueLikelihood` and a Gaussian prior.
+without the loss it is MAP with [`ValueLikelihood`][torch_mapirl.ValueLikelihood] and a Gaussian prior.
 """
 
 from __future__ import annotations
@@ -51,7 +51,7 @@ class MMPResult:
 
 
 def _check_arguments(mdp: TabularMDP, power: int, loss: str | None, lam: float, step_size: float, steps: int) -> None:
-    """Validate :func:`mmp`'s arguments.
+    """Validate [`mmp`][]'s arguments.
 
     Raises:
         ArgumentError: The MDP has no features or an argument is out of range.
@@ -121,7 +121,7 @@ def mmp(
             subgradient. Without the loss, w = 0 is a fixed point under either horizon.
 
     Returns:
-        An :class:`MMPResult`.
+        An [`MMPResult`][].
     """
     _check_arguments(mdp, power, loss, lam, step_size, steps)
     count_steps = horizon_steps(demonstrations, horizon)

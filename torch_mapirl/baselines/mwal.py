@@ -71,7 +71,7 @@ def mwal(
             mixture can match it. ``"infinite"`` follows Syed & Schapire literally.
 
     Returns:
-        An :class:`MWALResult`.
+        An [`MWALResult`][].
     """
     if mdp.features is None or mdp.feature_kind != "state":
         raise ArgumentError("mwal needs an MDP with state features")

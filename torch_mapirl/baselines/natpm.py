@@ -1,7 +1,7 @@
 r"""NatPM: policy matching with the natural gradient (Neu & Szepesvári 2007; docs/math.md, PlainPM and NatPM).
 
 The objective is ``f_J(w) = −Σ μ̂_E(s)(J(s, a; w) − π̂_E(s, a))²`` with ``J = softmax(β_J Q*(Φw))``
-(as :class:`~torch_mapirl.PolicyMatchingLikelihood`). The natural gradient preconditions the
+(as [`PolicyMatchingLikelihood`][torch_mapirl.PolicyMatchingLikelihood]). The natural gradient preconditions the
 gradient ``g = ∇_w f_J`` by the metric ``G = J_wᵀ D J_w``, where ``J_w = ∂J/∂w`` (|S||A| × d) and
 ``D = diag(μ̂_E(s))`` repeated over actions: the direction is ``(G + εI)^{-1} g`` with
 ``ε = 1e-8·tr(G)/d``. ``J_w`` comes from ``∂Q*/∂w = Φ + γ T H_w`` with
@@ -114,7 +114,7 @@ def natpm(
         natural: Use the natural direction (NatPM) or the gradient (PlainPM).
 
     Returns:
-        A :class:`NatPMResult`.
+        A [`NatPMResult`][].
     """
     check_int(steps, "steps")
     if not (isinstance(policy_beta, (int, float)) and math.isfinite(policy_beta) and policy_beta > 0):

@@ -6,7 +6,7 @@ chain stays, which keeps the target restricted to the lattice invariant). The ta
 posterior ``P(w | X) ∝ P(X | R_w) P(w)``; acceptance is computed in log space.
 
 The solve skipping of PolicyWalk is exactly the region cache of
-:class:`~torch_mapirl.OptimalQ`: the likelihood first evaluates ``Q^π(w̃)`` with the current
+[`OptimalQ`][torch_mapirl.OptimalQ]: the likelihood first evaluates ``Q^π(w̃)`` with the current
 policy's cached factorization (the region test); only when π is no longer optimal does it run
 policy iteration, warm-started from the nearest cached policy. The estimate is the mean of the
 samples after burn-in; the samples are kept for inspection.
@@ -32,7 +32,7 @@ __all__ = ["PolicyWalk", "PolicyWalkResult"]
 
 @dataclass
 class PolicyWalkResult(PosteriorSamples):
-    """A PolicyWalk run: :class:`~torch_mapirl.PosteriorSamples` (one chain) plus the whole trace.
+    """A PolicyWalk run: [`PosteriorSamples`][torch_mapirl.PosteriorSamples] (one chain) plus the whole trace.
 
     ``samples`` holds the draws after burn-in as ``(1, n − burn_in, d)``, so PolicyWalk is
     judged by the same diagnostics (``ess``, ``rhat``, ``action_probabilities``) as NUTS;
@@ -74,11 +74,11 @@ def _burn_in_count(burn_in: float | int, num_samples: int) -> int:
 
 
 class PolicyWalk:
-    r"""Grid-walk MCMC over the weights of a :class:`~torch_mapirl.LogPosterior`.
+    r"""Grid-walk MCMC over the weights of a [`LogPosterior`][torch_mapirl.LogPosterior].
 
     Args:
         posterior: Posterior whose reward model has ``reward_at(weight)`` (e.g.
-            :class:`~torch_mapirl.LinearReward`) and whose prior has a box.
+            [`LinearReward`][torch_mapirl.LinearReward]) and whose prior has a box.
         step_size: Lattice spacing δ; default ``0.05·(high − low)/2`` (docs/math.md, PolicyWalk).
         num_samples: Chain length n.
         burn_in: Fraction (in [0, 1)) or number of leading samples dropped from the mean.
@@ -147,10 +147,10 @@ class PolicyWalk:
         return snapped.clamp(torch.zeros_like(self.levels), self.levels)
 
     def run(self, *, warn: bool = True) -> PolicyWalkResult:
-        """Run the chain; returns a :class:`PolicyWalkResult`.
+        """Run the chain; returns a [`PolicyWalkResult`][].
 
         Args:
-            warn: Raise a :class:`~torch_mapirl.errors.SamplerWarning` naming what makes the
+            warn: Raise a [`SamplerWarning`][torch_mapirl.errors.SamplerWarning] naming what makes the
                 draws unreliable (bulk ESS below 100, coordinates that never moved), if anything.
 
         Returns:

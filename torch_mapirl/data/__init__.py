@@ -1,12 +1,12 @@
 """Expert demonstrations, one module per job.
 
-* :mod:`~torch_mapirl.data.types`: the :class:`Demonstrations` container and its validation;
-* :mod:`~torch_mapirl.data.rollout`: seeded sampling of trajectories from an MDP and a policy;
-* :mod:`~torch_mapirl.data.statistics`: empirical counts, policy, visitation, occupancy and
+* [`types`][torch_mapirl.data.types]: the [`Demonstrations`][] container and its validation;
+* [`rollout`][torch_mapirl.data.rollout]: seeded sampling of trajectories from an MDP and a policy;
+* [`statistics`][torch_mapirl.data.statistics]: empirical counts, policy, visitation, occupancy and
   feature expectations;
-* :mod:`~torch_mapirl.data.serialize`: the on-disk format (save and load);
-* :mod:`~torch_mapirl.data.panel`: demonstrations from (state, action) pairs and panel tables;
-* :mod:`~torch_mapirl.data.transitions`: transition probabilities estimated from observed moves.
+* [`serialize`][torch_mapirl.data.serialize]: the on-disk format (save and load);
+* [`panel`][torch_mapirl.data.panel]: demonstrations from (state, action) pairs and panel tables;
+* [`transitions`][torch_mapirl.data.transitions]: transition probabilities estimated from observed moves.
 
 The container's methods (``sample``, ``counts``, ``occupancy``, ``save``, ...) are thin wrappers
 around the functions of the other three modules.

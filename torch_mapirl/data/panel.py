@@ -1,8 +1,8 @@
 """Demonstrations from the forms observed choices come in: bare pairs and long panel tables.
 
 A panel is one row per unit and period (a bus-month, a patient-day) with the unit's id, the
-period, the state and the action taken. :func:`from_table` sorts it, splits it into one
-trajectory per unit and period run, and checks every entry. :func:`from_pairs` takes
+period, the state and the action taken. [`from_table`][] sorts it, splits it into one
+trajectory per unit and period run, and checks every entry. [`from_pairs`][] takes
 (state, action) pairs with no order: each pair becomes a one-step trajectory, which every
 count-based statistic (and so the Boltzmann and soft-choice likelihoods) reads correctly; the
 trajectory-based ones (MaxEnt's occupancy, transition estimates) then see no moves.
@@ -28,7 +28,7 @@ def from_pairs(cls: type[Demonstrations], states, actions) -> Demonstrations:
     """One-step trajectories, one per observed (state, action) pair.
 
     Args:
-        cls: The :class:`Demonstrations` class to build.
+        cls: The [`Demonstrations`][] class to build.
         states (Tensor | numpy.ndarray | Sequence[int]): ``(N,)`` integer states.
         actions (Tensor | numpy.ndarray | Sequence[int]): ``(N,)`` integer actions, ``actions[n]``
             taken in ``states[n]``.
@@ -65,7 +65,7 @@ def from_table(
     ``period`` the rows are taken in their given order.
 
     Args:
-        cls: The :class:`Demonstrations` class to build.
+        cls: The [`Demonstrations`][] class to build.
         table (pandas.DataFrame | Mapping[str, Sequence]): One row per unit and period.
         state: The column of integer states.
         action: The column of integer actions.
@@ -101,7 +101,7 @@ def from_table(
 
 
 def panel_columns(table, *, state: str, action: str, unit: str | None, period: str | None):
-    """``(states, actions, units, periods)`` as NumPy arrays, each checked (see :func:`from_table`)."""
+    """``(states, actions, units, periods)`` as NumPy arrays, each checked (see [`from_table`][])."""
     columns = _columns(table)
     names = {"state": state, "action": action, "unit": unit, "period": period}
     for role, name in names.items():

@@ -42,10 +42,10 @@ def save(demonstrations: Demonstrations, path: str | os.PathLike) -> None:
 
 
 def load_padded(path: str | os.PathLike) -> tuple[Tensor, Tensor, Tensor]:
-    """Read the tensors written by :func:`save` (``torch.load(weights_only=True)``).
+    """Read the tensors written by [`save`][] (``torch.load(weights_only=True)``).
 
     Args:
-        path: A file written by :func:`save`.
+        path: A file written by [`save`][].
 
     Returns:
         ``(states, actions, lengths)``: the padded ``(M, H_max)`` tensors and the ``(M,)``

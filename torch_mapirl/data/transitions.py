@@ -60,11 +60,11 @@ class TransitionEstimate:
         return torch.sqrt(p * (1 - p) / self.num_moves)
 
     def mdp(self, discount: float, *, features=None, initial=None) -> TabularMDP:
-        """A :class:`TabularMDP` with these transitions.
+        """A [`TabularMDP`][] with these transitions.
 
         Args:
             discount: γ (the agent's discount).
-            features (Tensor | None): Optional features (see :class:`TabularMDP`).
+            features (Tensor | None): Optional features (see [`TabularMDP`][]).
             initial (Tensor | None): Optional start distribution.
 
         Returns:
@@ -99,7 +99,7 @@ def estimate_transitions(
         max_increment: For ``"increments"``: the largest ``j`` (default: the largest observed).
 
     Returns:
-        A :class:`TransitionEstimate`.
+        A [`TransitionEstimate`][].
 
     Raises:
         ArgumentError: An unknown form or option, a negative smoothing, or options of the other form.
@@ -125,7 +125,7 @@ def estimate_transitions(
 
 @dataclass(frozen=True)
 class _Sizes:
-    """What :meth:`Demonstrations.check_mdp` reads: the index ranges."""
+    """What [`Demonstrations.check_mdp`][] reads: the index ranges."""
 
     num_states: int
     num_actions: int

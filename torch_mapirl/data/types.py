@@ -1,8 +1,8 @@
-"""The :class:`Demonstrations` container: validated, padded state-action trajectories.
+"""The [`Demonstrations`][] container: validated, padded state-action trajectories.
 
-The container holds the data and checks it; sampling (:mod:`~torch_mapirl.data.rollout`),
-statistics (:mod:`~torch_mapirl.data.statistics`) and the file format
-(:mod:`~torch_mapirl.data.serialize`) live in their own modules, and the methods of the same
+The container holds the data and checks it; sampling ([`rollout`][torch_mapirl.data.rollout]),
+statistics ([`statistics`][torch_mapirl.data.statistics]) and the file format
+([`serialize`][torch_mapirl.data.serialize]) live in their own modules, and the methods of the same
 names here only delegate to them.
 """
 
@@ -38,7 +38,7 @@ class Demonstrations:
     Raises:
         DemonstrationError: No trajectories, an empty trajectory, mismatched states/actions,
             non-integer dtype, negative indices, or ``lengths`` that are not M integers in
-            ``[1, H]`` for tensors. Ranges against an MDP are checked by :meth:`check_mdp` and
+            ``[1, H]`` for tensors. Ranges against an MDP are checked by [`check_mdp`][] and
             by every statistic.
 
     Attributes:
@@ -150,7 +150,7 @@ class Demonstrations:
         """Roll out a policy in the exact model: ``s_1 ∼ α``, ``a_h ∼ π(s_h)``, ``s_{h+1} ∼ T``.
 
         Dense and sparse MDPs draw the same trajectories from the same generator state; see
-        :func:`torch_mapirl.data.rollout.sample_trajectories`.
+        [`torch_mapirl.data.rollout.sample_trajectories`][].
 
         Args:
             mdp: The MDP (its ``initial`` is α unless ``initial`` is given).
@@ -181,7 +181,7 @@ class Demonstrations:
         """Observed (state, action) pairs with no trajectories: one one-step trajectory per pair.
 
         Count-based likelihoods (Boltzmann, soft choice) read such data exactly as trajectories;
-        see :func:`torch_mapirl.data.panel.from_pairs`.
+        see [`torch_mapirl.data.panel.from_pairs`][].
 
         Args:
             states (Tensor | numpy.ndarray | Sequence[int]): ``(N,)`` integer states.
@@ -205,7 +205,7 @@ class Demonstrations:
         """Trajectories from a long panel table (a pandas DataFrame or a dict of columns).
 
         One trajectory per unit and run of consecutive periods; see
-        :func:`torch_mapirl.data.panel.from_table` for the rules and errors.
+        [`torch_mapirl.data.panel.from_table`][] for the rules and errors.
 
         Args:
             table (pandas.DataFrame | Mapping[str, Sequence]): One row per unit and period.
@@ -221,7 +221,7 @@ class Demonstrations:
 
     # ------------------------------------------------------------------ statistics
     def counts(self, mdp: TabularMDP) -> Tensor:
-        """``n(s, a)``: ``(S, A)`` visit counts in the MDP's dtype (:func:`statistics.counts`).
+        """``n(s, a)``: ``(S, A)`` visit counts in the MDP's dtype ([`statistics.counts`][]).
 
         Args:
             mdp: The MDP (range check, dtype and device).
@@ -282,16 +282,16 @@ class Demonstrations:
         """Write to ``path`` atomically (temp file + rename); loadable with ``weights_only=True``.
 
         Args:
-            path: Destination file (format: :mod:`torch_mapirl.data.serialize`).
+            path: Destination file (format: [`torch_mapirl.data.serialize`][]).
         """
         serialize.save(self, path)
 
     @classmethod
     def load(cls, path: str | os.PathLike) -> Demonstrations:
-        """Read demonstrations written by :meth:`save` (``torch.load(weights_only=True)``).
+        """Read demonstrations written by [`save`][] (``torch.load(weights_only=True)``).
 
         Args:
-            path: A file written by :meth:`save`.
+            path: A file written by [`save`][].
 
         Returns:
             The demonstrations, on the CPU.

@@ -1,4 +1,4 @@
-"""A gymnasium Env whose dynamics are exactly a :class:`~torch_mapirl.TabularMDP`.
+"""A gymnasium Env whose dynamics are exactly a [`TabularMDP`][torch_mapirl.TabularMDP].
 
 The transition model is exposed FrozenLake-style as ``P[s][a] = [(prob, next_state, reward,
 terminated), ...]`` built from the MDP's own transition matrix, and ``step`` samples from that

@@ -29,7 +29,7 @@ def chain_mdp(
     dtype: torch.dtype = torch.float64,
     device: torch.device | str | None = None,
 ) -> TabularMDP:
-    """The Figure 1 chain as a :class:`TabularMDP` with a uniform initial distribution.
+    """The Figure 1 chain as a [`TabularMDP`][] with a uniform initial distribution.
 
     Args:
         discount: γ (0.9 in the paper).
@@ -56,7 +56,7 @@ def chain_mdp(
 
 
 class ChainEnv(TabularEnv):
-    """Gymnasium view of :func:`chain_mdp` (id ``torch_mapirl/Chain-v0``).
+    """Gymnasium view of [`chain_mdp`][] (id ``torch_mapirl/Chain-v0``).
 
     Args:
         reward (Tensor | None): ``(5,)`` state reward; the true reward of the experiment by default.

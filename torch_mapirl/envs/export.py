@@ -1,4 +1,4 @@
-"""Convert a gymnasium env with a FrozenLake-style model ``P`` into a :class:`TabularMDP`.
+"""Convert a gymnasium env with a FrozenLake-style model ``P`` into a [`TabularMDP`][].
 
 Works for every env registered here and for gymnasium's toy-text envs (``FrozenLake-v1``,
 ``CliffWalking-v1``, ``Taxi-v4``). Terminal transitions end an episode in gymnasium, but an
@@ -28,7 +28,7 @@ _DENSE_LIMIT = 1_000_000
 
 
 class TabularModel(NamedTuple):
-    """What :func:`to_tabular_mdp` returns.
+    """What [`to_tabular_mdp`][] returns.
 
     Attributes:
         mdp: The transition model.
@@ -50,7 +50,7 @@ def to_tabular_mdp(
     sparse: bool | None = None,
     dtype: torch.dtype = torch.float64,
 ) -> TabularModel:
-    """Read an env's ``P`` model into a :class:`TabularMDP` and an expected reward.
+    """Read an env's ``P`` model into a [`TabularMDP`][] and an expected reward.
 
     Args:
         env (gymnasium.Env | str): A gymnasium env (wrappers are looked through), or its id for
@@ -58,7 +58,7 @@ def to_tabular_mdp(
             ``P[s][a] = [(prob, next_state, reward, terminated), ...]`` model.
         discount: γ; the env's own model discount when it has one, else 0.99.
         initial (Tensor | None): Start distribution; defaults to the env's ``initial_state_distrib``.
-        features (Tensor | None): Reward features Φ for :class:`~torch_mapirl.LinearReward`:
+        features (Tensor | None): Reward features Φ for [`LinearReward`][torch_mapirl.LinearReward]:
 
             * ``"auto"`` (default): the env's own model's state features if it has them
               (this library's envs), else ``"one_hot"``;
@@ -71,12 +71,12 @@ def to_tabular_mdp(
         dtype: float32 or float64.
 
     Returns:
-        A :class:`TabularModel` ``(mdp, reward, terminal)``.
+        A [`TabularModel`][] ``(mdp, reward, terminal)``.
 
     Raises:
         ArgumentError: The env has no ``P``, its spaces are not Discrete, or an entry of ``P``
             is not a 4-tuple, has a next state out of range or a non-finite value (named).
-        MDPValidationError: The model's probabilities are invalid (from :class:`TabularMDP`).
+        MDPValidationError: The model's probabilities are invalid (from [`TabularMDP`][]).
     """
     if isinstance(env, str):  # a gymnasium id, e.g. "CliffWalking-v1"
         env = gym.make(env)
@@ -118,7 +118,7 @@ def to_tabular_mdp(
 
 
 def _choose_features(features, own, num_states: int):
-    """Resolve the ``features`` argument (see :func:`to_tabular_mdp`)."""
+    """Resolve the ``features`` argument (see [`to_tabular_mdp`][])."""
     if isinstance(features, str):
         if features not in ("auto", "one_hot"):
             raise ArgumentError(f"features must be 'auto', 'one_hot', a tensor or None; got {features!r}")

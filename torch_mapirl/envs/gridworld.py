@@ -39,7 +39,7 @@ def gridworld_mdp(
     dtype: torch.dtype = torch.float64,
     device: torch.device | str | None = None,
 ) -> TabularMDP:
-    """Build the gridworld as a :class:`TabularMDP` with sparse block features.
+    """Build the gridworld as a [`TabularMDP`][] with sparse block features.
 
     Args:
         size: N, the grid side.
@@ -91,7 +91,7 @@ def gridworld_pictures(size: int, *, cell: int = 12) -> GridPictures:
         cell: Pixels per cell.
 
     Returns:
-        A :class:`~torch_mapirl.pictures.GridPictures` with arrows for the four moves.
+        A [`GridPictures`][torch_mapirl.pictures.GridPictures] with arrows for the four moves.
     """
     size = check_int(size, "size")
     return GridPictures(size, size, np.arange(size * size), MOVES, cell)
@@ -117,7 +117,7 @@ def sample_gridworld_weights(
 
 
 class GridWorldEnv(TabularEnv):
-    """Gymnasium view of :func:`gridworld_mdp` (id ``torch_mapirl/GridWorld-v0``).
+    """Gymnasium view of [`gridworld_mdp`][] (id ``torch_mapirl/GridWorld-v0``).
 
     Args:
         size: N.

@@ -138,7 +138,7 @@ def racetrack_pictures(track: RaceTrack | None = None, *, cell: int = 12) -> Gri
         cell: Pixels per grid cell.
 
     Returns:
-        A :class:`~torch_mapirl.pictures.GridPictures`.
+        A [`GridPictures`][torch_mapirl.pictures.GridPictures].
     """
     track = load_track() if track is None else track
     flat = track.cells[:, 0] * track.cols + track.cells[:, 1]
@@ -219,7 +219,7 @@ def _transition_entries(
 
 
 def _state_features(track: RaceTrack) -> torch.Tensor:
-    """The ``(S, 5)`` one-hot state features in :data:`FEATURE_NAMES` order."""
+    """The ``(S, 5)`` one-hot state features in `FEATURE_NAMES` order."""
     V = VELOCITIES
     features = torch.zeros(track.num_locations * V * V, len(FEATURE_NAMES), dtype=torch.float64)
     for loc in range(track.num_locations):
@@ -246,10 +246,10 @@ def racetrack_mdp(
     discount: float = 0.99,
     dtype: torch.dtype = torch.float64,
 ) -> TabularMDP:
-    """Build the racetrack as a sparse :class:`TabularMDP` with the 5 features.
+    """Build the racetrack as a sparse [`TabularMDP`][] with the 5 features.
 
     Args:
-        track: A :class:`RaceTrack`, a map path or map text; the default map when omitted.
+        track: A [`RaceTrack`][], a map path or map text; the default map when omitted.
         goal: ``"reset"`` (default: a goal state returns to the start distribution,
             the option under which the default map matches Table 4's fast expert) or
             ``"absorbing"``.
@@ -278,7 +278,7 @@ def racetrack_mdp(
 
 
 class RaceTrackEnv(TabularEnv):
-    """Gymnasium view of :func:`racetrack_mdp` (id ``torch_mapirl/RaceTrack-v0``).
+    """Gymnasium view of [`racetrack_mdp`][] (id ``torch_mapirl/RaceTrack-v0``).
 
     Episodes terminate on reaching a goal cell (the statistics of Table 4 run start to goal).
 

@@ -30,12 +30,12 @@ def episode_statistics(mdp: TabularMDP, policy: torch.Tensor, *, max_steps: int 
     many arrive).
 
     Args:
-        mdp: A racetrack MDP (features in :data:`FEATURE_NAMES` order).
+        mdp: A racetrack MDP (features in `FEATURE_NAMES` order).
         policy: ``(S,)`` deterministic or ``(S, A)`` stochastic.
         max_steps: Episode cap.
 
     Returns:
-        ``{name: expected count}`` for :data:`STATISTICS` plus ``reach_probability``.
+        ``{name: expected count}`` for `STATISTICS` plus ``reach_probability``.
     """
     transition = mdp.policy_matrix(policy).to(torch.float64)
     # one step is D ← (T^π)ᵀ D: transpose once (CSR stays CSR), not at every step
@@ -69,7 +69,7 @@ def sample_episodes(
     """Roll out ``count`` episodes of a deterministic policy from start to goal (or ``max_steps``).
 
     The goal state is included with the policy's action there, so an episode's length is its
-    steps to goal. Returns ragged ``(states, actions)`` lists for :class:`~torch_mapirl.Demonstrations`.
+    steps to goal. Returns ragged ``(states, actions)`` lists for [`Demonstrations`][torch_mapirl.Demonstrations].
     """
     S = mdp.num_states
     matrix = mdp.transition_matrix

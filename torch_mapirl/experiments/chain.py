@@ -3,7 +3,7 @@ r"""Figure 1: the posterior over ``(R(s1), R(s5))`` on the 5-state chain.
 The setting is in docs/math.md, The five-state chain of Figure 1.
 The chain's reward is ``r = (r1, 0, 0, 0, r5)`` with ``(r1, r5) ∈ [0, 1]²`` and the data are one
 optimal action (a1) per state. For each prior the posterior is evaluated on a grid; its MAP
-(by :func:`~torch_mapirl.fit_map` and by the grid), its mean (by quadrature) and the optimal
+(by [`fit_map`][torch_mapirl.fit_map] and by the grid), its mean (by quadrature) and the optimal
 policies of both are compared with the paper's claim: the MAP lies in the true policy's
 optimality region, the posterior mean does not.
 """

@@ -8,7 +8,7 @@ __all__ = ["TABLE2_COLUMNS", "TABLE2", "TABLE3", "TABLE4"]
 TABLE2_COLUMNS = ((24, 4, 36), (24, 2, 144), (24, 1, 576), (32, 4, 64), (32, 2, 256), (32, 1, 1024))
 
 _NA = None
-#: Table 2: metric → method → one value per column of :data:`TABLE2_COLUMNS` (None = "n.a.").
+#: Table 2: metric → method → one value per column of `TABLE2_COLUMNS` (None = "n.a.").
 TABLE2 = {
     "reward_error": {
         "NatPM": (3.04, 6.84, 16.83, 3.50, 8.88, 21.25),

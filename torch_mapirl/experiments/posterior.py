@@ -1,13 +1,13 @@
 r"""Posterior studies: NUTS and Laplace against quadrature, a ValueWalk-style benchmark, Table 2's BIRL rows.
 
-* :func:`chain_study` — Figure 1's chain (β = 1.1, Gaussian and uniform priors): the NUTS
+* [`chain_study`][] — Figure 1's chain (β = 1.1, Gaussian and uniform priors): the NUTS
   posterior mean and covariance against lattice quadrature, and the Laplace approximation.
-* :func:`valuewalk_study` — the setting of ValueWalk (Bajgar et al., UAI 2024) as closely as our
+* [`valuewalk_study`][] — the setting of ValueWalk (Bajgar et al., UAI 2024) as closely as our
   domains allow: a 12×12 gridworld, a tabular state reward (144 parameters), γ = 0.9, β = 1, a
   N(0, 10²) prior, 50 demonstrated state-action pairs; NUTS and our PolicyWalk on the same
   posterior in the same run, judged by the same diagnostics.
-* :func:`fit_nuts_cell` — one Table 2 training set with BIRL's posterior sampled by NUTS (a
-  worker of :mod:`torch_mapirl.experiments.study`).
+* [`fit_nuts_cell`][] — one Table 2 training set with BIRL's posterior sampled by NUTS (a
+  worker of [`torch_mapirl.experiments.study`][]).
 """
 
 from __future__ import annotations
@@ -171,11 +171,11 @@ def fit_nuts_cell(
         size: Gridworld side N.
         block: Feature block side M.
         seed: Training set.
-        settings: Overrides of :data:`NUTS_SETTINGS`.
-        draws_dir: Folder for the :class:`PosteriorSamples`, saved as ``seed<k>.pt`` (optional).
+        settings: Overrides of `NUTS_SETTINGS`.
+        draws_dir: Folder for the [`PosteriorSamples`][], saved as ``seed<k>.pt`` (optional).
 
     Returns:
-        The record of :func:`~torch_mapirl.experiments.table2_study.fit_cell` plus ``ess_min``,
+        The record of [`fit_cell`][torch_mapirl.experiments.table2_study.fit_cell] plus ``ess_min``,
         ``rhat_max``, the sampler's summary, and the MAP's metrics on the same set.
     """
     settings = {**NUTS_SETTINGS, **(settings or {})}

@@ -32,7 +32,7 @@ def posterior_tasks(
 ) -> list[Task]:
     """One task per (prior, column, training set); ``columns`` are ``(N, M)`` pairs (all six by default).
 
-    ``settings`` override the sampler's :data:`~torch_mapirl.experiments.posterior.NUTS_SETTINGS`.
+    ``settings`` override the sampler's `NUTS_SETTINGS`.
     """
     columns = [(n, m) for n, m, _ in TABLE2_COLUMNS] if columns is None else columns
     tasks = []

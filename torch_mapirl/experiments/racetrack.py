@@ -4,9 +4,9 @@ The setting is in docs/math.md, The racetrack of Tables 3 and 4.
 Both methods share the prior (``N(1, 1)`` on the goal weight, ``N(0, 1)`` on the rest, on
 ``[−2, 2]^5``) and the Boltzmann likelihood, and start from the same prior draw. A learned
 weight is scored by its greedy policy's *exact* expected per-episode counts
-(:func:`~torch_mapirl.envs.episode_statistics`: the state distribution propagated from the
+([`episode_statistics`][torch_mapirl.envs.episode_statistics]: the state distribution propagated from the
 start line to the goal), which is Table 4's "statistics of simulated policies" without
-Monte-Carlo noise. Records are resumable study tasks (:mod:`~torch_mapirl.experiments.study`).
+Monte-Carlo noise. Records are resumable study tasks ([`study`][torch_mapirl.experiments.study]).
 """
 
 from __future__ import annotations

@@ -67,7 +67,7 @@ class RunDirectory:
         atomic_write_text(self.file(name), json.dumps(payload, indent=2, sort_keys=True) + "\n")
 
     def add_metrics(self, row: dict) -> None:
-        """Append one row of per-step metrics (flushed by :meth:`write_metrics`)."""
+        """Append one row of per-step metrics (flushed by [`write_metrics`][])."""
         self.rows.append(row)
 
     def write_metrics(self) -> None:

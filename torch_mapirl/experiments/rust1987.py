@@ -159,13 +159,13 @@ def estimate_rust(panel: dict[str, np.ndarray], sample: str, beta: float, transi
     """Fit θ₁ and RC by maximum likelihood and report three kinds of standard error.
 
     Args:
-        panel: From :func:`load_panel`.
+        panel: From [`load_panel`][].
         sample: The row's sample name.
         beta: β.
         transitions: ``"estimated"`` (increments of this panel) or ``"paper"`` (Rust's p̂ for ``sample``).
 
     Returns:
-        The :class:`RustRow`.
+        The [`RustRow`][].
     """
     moves = mi.Demonstrations.from_table(
         {"id": panel["bus_id"], "period": panel["period"], "state": panel["mileage_bin"], "action": panel["replaced"]}

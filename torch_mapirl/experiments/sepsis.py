@@ -76,7 +76,7 @@ def load_sepsis(path: str) -> SepsisProblem:
         path: ``data/icu_sepsis/icu_sepsis_mdp.npz``.
 
     Returns:
-        The :class:`SepsisProblem`.
+        The [`SepsisProblem`][].
 
     Raises:
         FileFormatError: The file's SHA-256 is not the committed one's.

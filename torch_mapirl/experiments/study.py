@@ -1,18 +1,18 @@
 """Resumable studies: many independent fits, one JSON result file each, on one machine or a cluster.
 
-A study is a list of :class:`Task` s. Each task names a worker function (``"module:function"``,
+A study is a list of [`Task`][] s. Each task names a worker function (``"module:function"``,
 importable where it runs) and its keyword arguments, and owns one result file. A task whose
 file holds a result is finished and never runs again, so a killed study picks up where it
 stopped; a result file damaged afterwards (truncated, edited) is moved aside and computed again.
 
-:func:`run_tasks` runs the rest on one of two backends, with the same result files:
+[`run_tasks`][] runs the rest on one of two backends, with the same result files:
 
 * ``"processes"`` (default, embedded): spawned worker processes on this machine;
   ``processes=1`` runs the tasks in this process.
 * ``"ray"``: Ray core tasks, on a private local Ray or a cluster (``address``).
 
 Workers only compute; the driver writes every result and file (see
-:mod:`~torch_mapirl.experiments.task_execution`), atomically, first writer wins, so a study needs
+[`task_execution`][torch_mapirl.experiments.task_execution]), atomically, first writer wins, so a study needs
 no shared filesystem and a finished file is never rewritten. A task whose worker fails or dies
 is retried up to ``max_retries`` times. Ctrl-C cancels the tasks in flight and says how to
 resume.
@@ -178,7 +178,7 @@ def run_tasks(
 
 
 class _Driver:
-    """The loop of :func:`run_tasks`: keep the backend full, retry failures, land results."""
+    """The loop of [`run_tasks`][]: keep the backend full, retry failures, land results."""
 
     def __init__(self, runner, todo: deque, max_retries: int, progress: bool | None, on_done) -> None:
         self.runner, self.todo, self.max_retries, self.on_done = runner, todo, max_retries, on_done

@@ -2,7 +2,7 @@
 
 ``--backend {processes,ray}``, ``--address``, ``--processes``, ``--num-cpus``, ``--max-retries``
 and ``--no-progress`` mean the same in ``reproduce_table2.py``, ``reproduce_racetrack.py``,
-``reproduce_timing.py`` and ``reproduce_posterior.py table2``; :func:`run_study` runs the tasks
+``reproduce_timing.py`` and ``reproduce_posterior.py table2``; [`run_study`][] runs the tasks
 with them and turns Ctrl-C into exit status 130 once the runner has said how to resume.
 """
 
@@ -118,7 +118,7 @@ def describe_backend(args: argparse.Namespace) -> str:
 
 
 def run_study(tasks: list[Task], args: argparse.Namespace, on_done: Callable[[str], None] | None = None) -> list[str]:
-    """:func:`~torch_mapirl.experiments.study.run_tasks` with the shared options.
+    """[`run_tasks`][torch_mapirl.experiments.study.run_tasks] with the shared options.
 
     Raises:
         SystemExit: Status 130 on Ctrl-C, after the in-flight tasks are cancelled; a caller's

@@ -1,9 +1,9 @@
 """Your own grid of fits (β × prior × seed, …) as a resumable study on either backend.
 
-:func:`grid_tasks` turns a worker function and a grid of argument values into one
-:class:`~torch_mapirl.experiments.study.Task` per combination, each with its own result file
-named after its values; :func:`~torch_mapirl.experiments.study.run_tasks` runs them on this
-machine or a Ray cluster; :func:`sweep_rows` reads the results back as flat rows, one per
+[`grid_tasks`][] turns a worker function and a grid of argument values into one
+[`Task`][torch_mapirl.experiments.study.Task] per combination, each with its own result file
+named after its values; [`run_tasks`][torch_mapirl.experiments.study.run_tasks] runs them on this
+machine or a Ray cluster; [`sweep_rows`][] reads the results back as flat rows, one per
 combination, ready for a CSV or a DataFrame. docs/guide.md ("Studies on a cluster") walks
 through one end to end.
 """
@@ -105,7 +105,7 @@ def sweep_rows(tasks: list[Task], grid: dict[str, Sequence]) -> list[dict]:
     """The finished combinations as rows: the grid's values, then the worker's result.
 
     Args:
-        tasks: From :func:`grid_tasks`.
+        tasks: From [`grid_tasks`][].
         grid: The same grid (its keys become the first columns).
 
     Returns:

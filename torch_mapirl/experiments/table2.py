@@ -1,9 +1,9 @@
 r"""The Table 2 methods: one function per row, each fitting one training set (docs/math.md, The gridworld of Table 2).
 
-Every method sees the same :class:`~torch_mapirl.experiments.problems.Problem` (a fresh ``w*``
+Every method sees the same [`Problem`][torch_mapirl.experiments.problems.Problem] (a fresh ``w*``
 and 10×50 demonstrations from the set's seed) and returns the learned weight. The
 hyperparameters that the paper leaves open are fixed here, once, for all cells
-(:data:`HYPERPARAMETERS`; the reasons are in ``docs/results.md``).
+(`HYPERPARAMETERS`; the reasons are in ``docs/results.md``).
 """
 
 from __future__ import annotations
@@ -155,13 +155,13 @@ def fit_method(method: str, problem: Problem, *, log_dir: str | None = None, ove
     """Fit one Table 2 row's method to one problem.
 
     Args:
-        method: One of :data:`METHODS`.
+        method: One of `METHODS`.
         problem: The training set.
         log_dir: TensorBoard directory for MAP fits (baselines are logged by the caller).
-        overrides: Replacements for entries of :data:`HYPERPARAMETERS` (e.g. a shorter chain).
+        overrides: Replacements for entries of `HYPERPARAMETERS` (e.g. a shorter chain).
 
     Returns:
-        A :class:`Fit`.
+        A [`Fit`][].
 
     Raises:
         ArgumentError: Unknown method or hyperparameter.

@@ -1,9 +1,9 @@
 r"""The Table 2 study: 10 methods × 6 columns × 10 training sets, resumable and parallel.
 
 The setting is in docs/math.md, The gridworld of Table 2.
-Each fit is a :class:`~torch_mapirl.experiments.study.Task` whose result is
+Each fit is a [`Task`][torch_mapirl.experiments.study.Task] whose result is
 ``<out>/table2/fits/<method>/<grid>-d<d>/seed<k>.json``; its TensorBoard run goes to
-``<runs>/table2/gridworld<grid>-d<d>/<method>/seed<k>/``. :func:`write_table2` turns whatever
+``<runs>/table2/gridworld<grid>-d<d>/<method>/seed<k>/``. [`write_table2`][] turns whatever
 results exist into ``table2.csv`` (columns ``method,grid,features,metric,mean,std,n,paper``) and
 ``table2.md`` (ours beside the paper's, mean ± std).
 """
@@ -247,7 +247,7 @@ CLAIMS = (
 
 
 def check_claims(rows: list[dict]) -> list[dict]:
-    """Evaluate :data:`CLAIMS` per column on measured rows (and on the paper's values).
+    """Evaluate `CLAIMS` per column on measured rows (and on the paper's values).
 
     Returns:
         One dict per claim and column with ``holds`` (ours; ``None`` if a cell is missing),

@@ -1,7 +1,7 @@
 """What runs on a worker for one study task, and how its outcome lands on the driver.
 
 A worker never writes into the study's folders: it computes, and returns the result together
-with any files the task produced (TensorBoard runs, posterior draws) in an :class:`Outcome`.
+with any files the task produced (TensorBoard runs, posterior draws) in an [`Outcome`][].
 The driver writes them. A study therefore needs no filesystem shared between the driver and
 its workers, which is what a cluster without shared storage gives you, and a worker that
 outlives a killed driver has nowhere to write.
@@ -68,7 +68,7 @@ def execute_task(
         threads: ``torch.set_num_threads`` for this task (``None``: leave it).
 
     Returns:
-        The :class:`Outcome`.
+        The [`Outcome`][].
     """
     if threads is not None:
         import torch

@@ -1,9 +1,9 @@
 r"""Figure 2 and the caching claim (docs/math.md, Timing of Figure 2): error against CPU time, and cache speed-ups.
 
-* :func:`map_trace` — a MAP-B fit's ‖w*−w^L‖₂ and V*−V^L against the seconds since its start;
-* :func:`birl_trace` — the same for PolicyWalk's running posterior mean (20% burn-in of the
+* [`map_trace`][] — a MAP-B fit's ‖w*−w^L‖₂ and V*−V^L against the seconds since its start;
+* [`birl_trace`][] — the same for PolicyWalk's running posterior mean (20% burn-in of the
   chain so far), so that both curves answer "what would I have if I stopped now?";
-* :func:`cache_timing` — one MAP-B fit to convergence in each solve mode (cold policy
+* [`cache_timing`][] — one MAP-B fit to convergence in each solve mode (cold policy
   iteration, warm-started policy iteration, the region cache), for the 1.5–4.2× claim.
 
 Metrics are computed after the fits from the recorded iterates, so they never count as fit time.
@@ -137,7 +137,7 @@ def cache_timing(
 def trace_task(
     kind: str, size: int, block: int, seed: int, prior: str = "gaussian", beta: float = 100.0, samples: int = 10_000
 ) -> dict:
-    """A study worker (:mod:`~torch_mapirl.experiments.study`): ``kind`` ∈ {MAP-B, BIRL, cache}."""
+    """A study worker ([`study`][torch_mapirl.experiments.study]): ``kind`` ∈ {MAP-B, BIRL, cache}."""
     if kind == "cache":
         warm_up()
         modes = cache_timing(size, block, seed, beta=beta, prior=prior)

@@ -135,7 +135,7 @@ def _pictures(config: dict):
 def train(**options) -> dict:
     """Fit one configuration and write its run directory; returns the summary.
 
-    Keyword arguments override :data:`DEFAULTS`.
+    Keyword arguments override `DEFAULTS`.
     """
     config = {**DEFAULTS, **options}
     unknown = set(options) - set(DEFAULTS)

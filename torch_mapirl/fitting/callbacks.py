@@ -1,6 +1,6 @@
-r"""The callbacks of a :func:`~torch_mapirl.fit_map` fit, each run read-only.
+r"""The callbacks of a [`fit_map`][torch_mapirl.fit_map] fit, each run read-only.
 
-A callback is called with the :class:`StepInfo` of the starting point and of the point after
+A callback is called with the [`StepInfo`][] of the starting point and of the point after
 every step; returning ``True`` stops the fit. It runs under ``torch.no_grad()``, and θ is
 checked unchanged after it: a callback that changed the reward model's parameters would
 silently fork the fit from what the optimizer and its checkpoints know, so it is an error.
@@ -27,9 +27,9 @@ class ReadOnlyCallbacks:
     """Several callbacks as one: all are called in order; any of them may stop the fit.
 
     Args:
-        callbacks (Sequence[Callable]): Callables taking a :class:`StepInfo`; an object with an ``on_end(result)``
-            method also gets the :class:`MAPResult`.
-        unchanged: Returns whether θ still holds the values the last :class:`StepInfo` was
+        callbacks (Sequence[Callable]): Callables taking a [`StepInfo`][]; an object with an ``on_end(result)``
+            method also gets the [`MAPResult`][].
+        unchanged: Returns whether θ still holds the values the last [`StepInfo`][] was
             computed at.
 
     Raises:

@@ -1,6 +1,6 @@
-r"""The stationarity certificate of a :func:`~torch_mapirl.fit_map` point, on the fit's own objective.
+r"""The stationarity certificate of a [`fit_map`][torch_mapirl.fit_map] point, on the fit's own objective.
 
-:func:`~torch_mapirl.fitting.kinks.certify` works on flat vectors; this module hands it the
+[`certify`][torch_mapirl.fitting.kinks.certify] works on flat vectors; this module hands it the
 fit's memoized objective as ``θ ↦ (log posterior, gradient)``, the box as flat bounds, the
 step number as the seed of its samples and the last step's length as its first trial step,
 and puts θ back where it was.
@@ -29,12 +29,12 @@ def certify_point(objective: Objective, bounds, info: StepInfo, state: FitState,
     Args:
         objective: The fit's memoized objective (``−log posterior``).
         bounds (list[tuple[Tensor, Tensor]] | None): Per-parameter ``(low, high)`` of the box, or ``None``.
-        info: The current point's :class:`StepInfo`.
+        info: The current point's [`StepInfo`][].
         state: The fit's state (its step seeds the samples; its last step length sets the first trial).
         rtol: The gain tolerance, relative to ``max(1, |log posterior|)``.
 
     Returns:
-        The :class:`~torch_mapirl.fitting.kinks.KinkProbe`.
+        The [`KinkProbe`][torch_mapirl.fitting.kinks.KinkProbe].
     """
     parameters = objective.parameters
     theta = flat_parameters(objective.posterior.reward_model).detach().clone()

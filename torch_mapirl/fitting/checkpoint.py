@@ -1,10 +1,10 @@
-r"""Checkpoints of :func:`~torch_mapirl.fit_map`: written atomically, read back bit for bit.
+r"""Checkpoints of [`fit_map`][torch_mapirl.fit_map]: written atomically, read back bit for bit.
 
 A checkpoint is a ``torch.save`` dict in format ``torch_mapirl.fit_map.checkpoint``, version 3:
-``step``, ``history``, ``elapsed``, ``status`` (a :class:`~torch_mapirl.MAPStatus` value, or
+``step``, ``history``, ``elapsed``, ``status`` (a [`MAPStatus`][torch_mapirl.MAPStatus] value, or
 ``None`` for an unfinished fit), optionally ``kink_steps`` and ``last_step``, the
 ``state_dict`` of the reward model and of the optimizer, and the ``fingerprint`` of the fit
-(:mod:`torch_mapirl.fitting.fingerprint`): a checkpoint is resumed only by the fit that wrote
+([`torch_mapirl.fitting.fingerprint`][]): a checkpoint is resumed only by the fit that wrote
 it — same MDP, data, prior, likelihood and hyperparameters, reward-model structure, optimizer
 and settings — and any other is refused naming what differs.
 Version 3 adds a ``checksum`` of the content: a file with one altered value is refused. Its
@@ -56,7 +56,7 @@ class FitState:
         step: Steps taken.
         history: Log posterior after every step, starting with the initial point.
         elapsed: Seconds of fitting (across resumes).
-        status: The :class:`~torch_mapirl.MAPStatus` value it stopped with, or ``None``.
+        status: The [`MAPStatus`][torch_mapirl.MAPStatus] value it stopped with, or ``None``.
         kink_steps: Steps the stationarity certificate took off a kink.
         last_step: Length of the last step that moved θ (the certificate's first trial step
             is based on it, so a resumed fit needs it to go on bit for bit).
@@ -85,7 +85,7 @@ def save_checkpoint(
         posterior: The posterior being fitted (its reward model's state is saved).
         optimizer: The optimizer (its state is saved).
         state: Step, history, elapsed time and status.
-        fingerprint: The fit's :func:`~torch_mapirl.fitting.fingerprint.fit_fingerprint`, taken
+        fingerprint: The fit's [`fit_fingerprint`][torch_mapirl.fitting.fingerprint.fit_fingerprint], taken
             when the fit started (computed now when omitted).
     """
     payload = {
@@ -120,7 +120,7 @@ def load_checkpoint(
         fingerprint: This fit's fingerprint, taken when it started (computed now when omitted).
 
     Returns:
-        The saved :class:`FitState`.
+        The saved [`FitState`][].
 
     Raises:
         FileFormatError: The file is empty, damaged, not a checkpoint, of another version, does

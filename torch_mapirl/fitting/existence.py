@@ -3,7 +3,7 @@ r"""Whether a fit under a flat prior found a maximum or is running off to infini
 Without a prior nothing bounds θ: a Boltzmann likelihood whose demonstrations some reward
 explains perfectly tends to 0 from below as the reward grows, so its gradient vanishes and a
 fit "converges" at an arbitrary large θ; MaxEnt's objective can grow without bound. Such a θ
-is not a MAP. :func:`rises_along_ray` detects it after the fit stops: at a true maximum the
+is not a MAP. [`rises_along_ray`][] detects it after the fit stops: at a true maximum the
 objective cannot keep rising along the ray θ → 2θ → 4θ.
 """
 

@@ -2,7 +2,7 @@ r"""Fingerprints of everything that defines a fit, so that a checkpoint resumes 
 
 A checkpoint holds a reward model's and an optimizer's state. Loaded into another problem
 with the same parameter shapes — other data, another β, another prior — it would be accepted
-and, had it converged, returned as that problem's answer. :func:`fit_fingerprint` therefore
+and, had it converged, returned as that problem's answer. [`fit_fingerprint`][] therefore
 describes each part of a fit by a short readable summary and a SHA-256 digest of its contents:
 
 * ``mdp``: sizes, γ, the transition matrix, the start distribution and the features;
@@ -13,7 +13,7 @@ describes each part of a fit by a short readable summary and a SHA-256 digest of
   and buffers — not their values, which the fit changes;
 * ``optimizer``: its class and the settings of every parameter group.
 
-:func:`check_fingerprint` names each part that differs, with both summaries.
+[`check_fingerprint`][] names each part that differs, with both summaries.
 """
 
 from __future__ import annotations
@@ -36,11 +36,11 @@ def fit_fingerprint(posterior, optimizer: torch.optim.Optimizer) -> dict[str, di
     """``{part: {"summary": ..., "digest": ...}}`` for every part of the fit.
 
     Args:
-        posterior (LogPosterior): The :class:`~torch_mapirl.LogPosterior` being fitted.
+        posterior (LogPosterior): The [`LogPosterior`][torch_mapirl.LogPosterior] being fitted.
         optimizer: Its optimizer.
 
     Returns:
-        One entry per name in :data:`FINGERPRINT_PARTS`.
+        One entry per name in `FINGERPRINT_PARTS`.
     """
     likelihood = posterior.likelihood
     mdp, demonstrations = likelihood.mdp, likelihood.demonstrations
@@ -67,7 +67,7 @@ def check_fingerprint(saved, current: dict[str, dict[str, str]], path) -> None:
 
     Args:
         saved (dict): The checkpoint's fingerprint.
-        current: :func:`fit_fingerprint` of the fit being resumed.
+        current: [`fit_fingerprint`][] of the fit being resumed.
         path (str | os.PathLike): The checkpoint, for the message.
 
     Raises:

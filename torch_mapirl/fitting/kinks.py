@@ -7,7 +7,7 @@ search may stop on a kink: its gradient there is the gradient of one piece (the 
 solver picked), the line search along it finds no ascent, the objective "stops changing", and a
 change-based rule would call the start converged although other directions rise.
 
-Before :func:`~torch_mapirl.fit_map` reports a converged status it asks :func:`certify`. It
+Before [`fit_map`][torch_mapirl.fit_map] reports a converged status it asks [`certify`][]. It
 follows gradient sampling (Burke, Lewis & Overton, *A robust gradient sampling algorithm for
 nonsmooth, nonconvex optimization*, SIAM J. Optim. 15, 2005), turned to ascent and to a box:
 
@@ -25,7 +25,7 @@ nonsmooth, nonconvex optimization*, SIAM J. Optim. 15, 2005), turned to ascent a
 The point is **certified** when no probe and no sampled point gains more than
 ``rtol·max(1, |f|)``, the change the ``rtol`` rule accepts as no change, at the radius
 ``ε = 10⁻⁶·max(1, ‖θ‖∞)``. Otherwise the best gain found is a **kink step**: ``fit_map`` takes
-it and goes on. The measures are kept in a :class:`Stationarity`. The certificate tests the
+it and goes on. The measures are kept in a [`Stationarity`][]. The certificate tests the
 probed directions; it is not a proof over all directions.
 
 The samples are drawn from a generator seeded with the step number, so a fit stays bit for
@@ -69,7 +69,7 @@ _SYMMETRY_RTOL = 1e-3
 
 @dataclass(frozen=True)
 class Stationarity:
-    r"""The stationarity measures of a fit's end point (:func:`certify`).
+    r"""The stationarity measures of a fit's end point ([`certify`][]).
 
     Attributes:
         certified: No probe direction raised the log posterior by more than ``tolerance``:
@@ -113,7 +113,7 @@ class Stationarity:
             tolerance: The gain tolerance the fit used.
 
         Returns:
-            An uncertified :class:`Stationarity` whose slope is the gradient norm.
+            An uncertified [`Stationarity`][] whose slope is the gradient norm.
         """
         return cls(False, gradient_norm, gradient_norm, gradient_norm, math.nan, tolerance, False, 0.0, 0, 0, 0)
 
@@ -132,7 +132,7 @@ class Stationarity:
 
 @dataclass(frozen=True)
 class KinkProbe:
-    """What :func:`certify` found: the measures, and a better point when one exists.
+    """What [`certify`][] found: the measures, and a better point when one exists.
 
     Attributes:
         stationarity: The measures.
@@ -195,7 +195,7 @@ def certify(
             are short.
 
     Returns:
-        The :class:`KinkProbe`: the measures, and the best point found when it is higher.
+        The [`KinkProbe`][]: the measures, and the best point found when it is higher.
     """
     low, high = (None, None) if bounds is None else bounds
     evaluator = _Evaluator(value_and_gradient, low, high)

@@ -1,9 +1,9 @@
-r"""The objective of a :func:`~torch_mapirl.fit_map` fit and the evaluation of each point.
+r"""The objective of a [`fit_map`][torch_mapirl.fit_map] fit and the evaluation of each point.
 
-:class:`Objective` is ``−log posterior`` with its gradient, memoized on the exact parameter
+[`Objective`][] is ``−log posterior`` with its gradient, memoized on the exact parameter
 values: ``fit_map`` evaluates each new point for its stopping rules and callbacks, and the
-optimizer's first closure call of the next step then costs nothing. :func:`evaluate` turns one
-evaluation into a :class:`StepInfo`, checking that it is finite; errors raised while evaluating
+optimizer's first closure call of the next step then costs nothing. [`evaluate`][] turns one
+evaluation into a [`StepInfo`][], checking that it is finite; errors raised while evaluating
 or stepping keep their type and get a note naming the step.
 """
 
@@ -84,7 +84,7 @@ def add_note(error: BaseException, note: str) -> None:
 def _name_failure(error: Exception, step: int, evaluation: int, *, in_step: bool) -> Exception:
     """``error`` with the fit step and the evaluation attached.
 
-    A plain :class:`NonFiniteError` (a reward or gradient entry that is NaN or infinite) is
+    A plain [`NonFiniteError`][] (a reward or gradient entry that is NaN or infinite) is
     re-raised with them in its message, since the message is what users read; any other error
     keeps its type and object and gets them as a note.
     """
@@ -136,7 +136,7 @@ def evaluate(objective: Objective, bounds, step: int, elapsed: float) -> StepInf
         elapsed: Seconds of fitting so far.
 
     Returns:
-        The :class:`StepInfo` of this point.
+        The [`StepInfo`][] of this point.
 
     Raises:
         NonFiniteError: The objective or its gradient is not finite; names the step.

@@ -1,7 +1,7 @@
-r"""The parameters, box and optimizer of a :func:`~torch_mapirl.fit_map` fit.
+r"""The parameters, box and optimizer of a [`fit_map`][torch_mapirl.fit_map] fit.
 
 θ is the reward model's trainable parameters; with a box prior each parameter gets its slice of
-the box, and :func:`project` clamps θ into it (exact for a box).
+the box, and [`project`][] clamps θ into it (exact for a box).
 """
 
 from __future__ import annotations

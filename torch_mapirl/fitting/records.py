@@ -1,7 +1,7 @@
 r"""The records of a MAP fit: why it stopped, what callbacks see after each step, and the outcome.
 
-:func:`~torch_mapirl.fit_map` returns a :class:`MAPResult` whose ``status`` is a
-:class:`MAPStatus`; its callbacks and stopping criteria receive a :class:`StepInfo` for the
+[`fit_map`][torch_mapirl.fit_map] returns a [`MAPResult`][] whose ``status`` is a
+[`MAPStatus`][]; its callbacks and stopping criteria receive a [`StepInfo`][] for the
 starting point and for the point after every step. ``torch_mapirl.map`` re-exports all three.
 """
 
@@ -38,7 +38,7 @@ class MAPStatus(str, enum.Enum):
             ``rtol`` is disabled; ``MAPResult.stationarity`` gives the measures.
 
     A fit reports ``CONVERGED_RTOL`` or ``CONVERGED_GTOL`` only at a point its certificate
-    (:mod:`torch_mapirl.fitting.kinks`) found stationary: the rule fired *and* no probe
+    ([`torch_mapirl.fitting.kinks`][]) found stationary: the rule fired *and* no probe
     direction, across the tie-breaks of tied actions, raises the log posterior further.
     """
 
@@ -67,9 +67,9 @@ class StepInfo:
         log_likelihood: Its likelihood term.
         log_prior: Its prior term.
         grad_norm: Norm of the projected gradient of the log posterior.
-        posterior: The :class:`LogPosterior` being fitted, live. Callbacks run under
-            ``torch.no_grad()`` and must not change θ: :func:`~torch_mapirl.fit_map` raises an
-            :class:`~torch_mapirl.errors.ArgumentError` naming the callback if one does.
+        posterior: The [`LogPosterior`][] being fitted, live. Callbacks run under
+            ``torch.no_grad()`` and must not change θ: [`fit_map`][torch_mapirl.fit_map] raises an
+            [`ArgumentError`][torch_mapirl.errors.ArgumentError] naming the callback if one does.
         elapsed: Seconds of fitting so far (across resumes).
         theta: A detached copy of θ at this step (the reward model's trainable parameters,
             flattened); a callback may keep or change it freely.
@@ -89,18 +89,18 @@ class StepInfo:
         """Region-cache counters of the likelihood, if it uses ``Q*``.
 
         Returns:
-            The likelihood's :class:`~torch_mapirl.CacheInfo`, or ``None``.
+            The likelihood's [`CacheInfo`][torch_mapirl.CacheInfo], or ``None``.
         """
         return self.posterior.likelihood.cache_info()
 
 
 @dataclass
 class MAPResult:
-    """The outcome of :func:`~torch_mapirl.fit_map`.
+    """The outcome of [`fit_map`][torch_mapirl.fit_map].
 
     Attributes:
         weight: θ at the end (the reward model's parameters, flattened; ``w`` for a
-            :class:`~torch_mapirl.LinearReward`).
+            [`LinearReward`][torch_mapirl.LinearReward]).
         log_posterior: Final objective.
         log_likelihood: Its likelihood term.
         log_prior: Its prior term.
@@ -113,7 +113,7 @@ class MAPResult:
             first from the given θ, the others from the prior's draws); this result is the best
             of them. Empty for a single fit.
         stationarity: The stationarity measures at the end point
-            (:class:`~torch_mapirl.fitting.kinks.Stationarity`): whether it is certified, the
+            ([`Stationarity`][torch_mapirl.fitting.kinks.Stationarity]): whether it is certified, the
             largest directional derivative found, the projected-gradient and sampled-hull
             norms. Computed for every status but ``TIMEOUT`` (which only measures the gradient).
         kink_steps: Steps (counted in ``steps``) that the certificate took off a kink or a tie

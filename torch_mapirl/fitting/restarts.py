@@ -1,4 +1,4 @@
-r"""Restarts of :func:`~torch_mapirl.fit_map` from starting points drawn from the prior.
+r"""Restarts of [`fit_map`][torch_mapirl.fit_map] from starting points drawn from the prior.
 
 Some likelihoods are not concave in θ (policy matching's ``f_J``, MaxEnt under some
 horizons), and a single L-BFGS run can end in a poor local optimum. ``fit_map(...,
@@ -94,7 +94,7 @@ def fit_restarts(
     """``restarts`` fits from the current θ and the prior's draws; the best, with all recorded.
 
     Args:
-        fit: :func:`~torch_mapirl.fit_map` (passed in, as this module sits below it).
+        fit: [`fit_map`][torch_mapirl.fit_map] (passed in, as this module sits below it).
         posterior: The posterior.
         optimizer: An optimizer factory or ``None`` (each fit gets a fresh optimizer).
         callback: ``fit_map``'s callback argument: every fit's steps, ``on_end`` once with the best.

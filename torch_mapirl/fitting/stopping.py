@@ -1,6 +1,6 @@
-r"""Stopping criteria of :func:`~torch_mapirl.fit_map`: objects called on every step's :class:`StepInfo`.
+r"""Stopping criteria of [`fit_map`][torch_mapirl.fit_map]: objects called on every step's [`StepInfo`][].
 
-A criterion returns the :class:`MAPStatus` to stop with, or ``None`` to go on. ``fit_map`` asks,
+A criterion returns the [`MAPStatus`][] to stop with, or ``None`` to go on. ``fit_map`` asks,
 in this order, its own criteria for ``rtol``, ``max_steps`` and ``gtol``, then the user's
 ``stopping=`` criteria, then the one for ``timeout_sec``; the first that fires names the status::
 
@@ -10,7 +10,7 @@ in this order, its own criteria for ``rtol``, ``max_steps`` and ``gtol``, then t
 
     mi.fit_map(posterior, stopping=AbovePosterior())
 
-Any callable taking a :class:`StepInfo` works; it may also return ``True`` (read as
+Any callable taking a [`StepInfo`][] works; it may also return ``True`` (read as
 ``MAPStatus.STOPPED_BY_CRITERION``) or ``False``. Criteria are objects, as in BoTorch's
 ``botorch.optim.stopping``, so that they can keep state between steps; ``reset()`` (when a
 criterion has one) is called when a fit starts.
@@ -198,7 +198,7 @@ class AnyOf(StoppingCriterion):
     """Several criteria as one: they are asked in order and the first status returned wins.
 
     Args:
-        criteria: Callables taking a :class:`StepInfo` (nested lists are not flattened).
+        criteria: Callables taking a [`StepInfo`][] (nested lists are not flattened).
 
     Raises:
         ArgumentError: A criterion is not callable.
@@ -250,7 +250,7 @@ def stopping_rules(
         timeout_sec: Time limit in seconds, or ``None``.
 
     Returns:
-        An :class:`AnyOf` of ``rtol``, ``max_steps``, ``gtol``, the user's criteria, the timeout.
+        An [`AnyOf`][] of ``rtol``, ``max_steps``, ``gtol``, the user's criteria, the timeout.
 
     Raises:
         ArgumentError: A tolerance or the timeout is not a valid number, or ``stopping`` is not a

@@ -6,12 +6,15 @@ it, so a chain's draws are the same whether it runs here or in a worker process.
 
 from __future__ import annotations
 
+import os
 from dataclasses import dataclass, replace
 
 import torch
 from torch import Tensor
 
 from torch_mapirl.inference.potential import WhitenedPotential, parameter_space
+from torch_mapirl.inference.progress_lines import ProgressLines
+from torch_mapirl.parent_watch import init_worker
 from torch_mapirl.posterior import LogPosterior
 from torch_mapirl.region_cache import CACHE_COUNTERS, CacheInfo
 
@@ -51,12 +54,20 @@ def run_chain(potential, seed: int, options: dict, hook):
             sampler = NUTS(potential_fn=potential, max_tree_depth=options["max_tree_depth"], **shared)
         else:
             sampler = HMC(potential_fn=potential, num_steps=options["num_steps"], **shared)
+        if options["progress"] == "lines":
+            hook = ProgressLines(
+                options.get("chain", 0),
+                options.get("num_chains", 1),
+                options["warmup_steps"],
+                options["num_samples"],
+                hook,
+            )
         mcmc = MCMC(
             sampler,
             num_samples=options["num_samples"],
             warmup_steps=options["warmup_steps"],
             initial_params={"z": z0},
-            disable_progbar=not options["progress"],
+            disable_progbar=options["progress"] is not True,
             hook_fn=hook,
         )
         mcmc.run()
@@ -84,7 +95,9 @@ def _chain_in_worker(posterior: LogPosterior, center: Tensor, whitening: Tensor 
     """A worker process's chain: the same potential rebuilt around the parent's whitening."""
     torch.set_num_threads(1)
     potential = WhitenedPotential(posterior, parameter_space(posterior), center, whitening)
-    return counted_chain(potential, seed, {**options, "progress": False}, None)
+    # a bar would interleave across processes; lines name their chain
+    progress = "lines" if options["progress"] else False
+    return counted_chain(potential, seed, {**options, "progress": progress}, None)
 
 
 def parallel_chains(posterior: LogPosterior, potential: WhitenedPotential, seeds: list[int], options: dict, processes):
@@ -93,10 +106,15 @@ def parallel_chains(posterior: LogPosterior, potential: WhitenedPotential, seeds
     from multiprocessing import get_context
 
     workers = min(processes, len(seeds))
-    with ProcessPoolExecutor(workers, mp_context=get_context("spawn")) as pool:
+    # each chain's process ends with this one: a killed sampler leaves nothing computing
+    with ProcessPoolExecutor(
+        workers, mp_context=get_context("spawn"), initializer=init_worker, initargs=(os.getpid(),)
+    ) as pool:
         futures = [
-            pool.submit(_chain_in_worker, posterior, potential.center, potential.whitening, seed, options)
-            for seed in seeds
+            pool.submit(
+                _chain_in_worker, posterior, potential.center, potential.whitening, seed, {**options, "chain": i}
+            )
+            for i, seed in enumerate(seeds)
         ]
         return [future.result() for future in futures]
 

@@ -1,7 +1,7 @@
 r"""Diagnostics that speak: what is wrong with a set of draws, in words a user acts on, and a summary table.
 
-:func:`sampler_problems` lists what makes draws unreliable. ``sample_posterior`` (and
-PolicyWalk) raise them as one :class:`~torch_mapirl.errors.SamplerWarning` before the user
+[`sampler_problems`][] lists what makes draws unreliable. ``sample_posterior`` (and
+PolicyWalk) raise them as one [`SamplerWarning`][torch_mapirl.errors.SamplerWarning] before the user
 reads any number. The checks:
 
 * **R-hat** (split Gelman–Rubin) above 1.01 in any coordinate: the chains disagree;
@@ -15,7 +15,7 @@ reads any number. The checks:
   leapfrog steps its cap allows, so many trajectories were cut short;
 * **coordinates that never moved**, or an R-hat or ESS that is not finite.
 
-:func:`coordinate_summary` and :func:`summary_table` give per-coordinate mean, sd, 5%/50%/95%
+[`coordinate_summary`][] and [`summary_table`][] give per-coordinate mean, sd, 5%/50%/95%
 quantiles, bulk and tail ESS and R-hat, laid out like Pyro's ``MCMC.summary()``.
 """
 

@@ -1,7 +1,7 @@
 r"""Point estimates with standard errors, the way an estimation package reports them.
 
-Under a flat prior (``LogPosterior(model, None, likelihood)``) :func:`~torch_mapirl.fit_map` is
-maximum likelihood and :func:`estimate` reports:
+Under a flat prior (``LogPosterior(model, None, likelihood)``) [`fit_map`][torch_mapirl.fit_map] is
+maximum likelihood and [`estimate`][] reports:
 
 * ``covariance="observed"``: the inverse observed information ``(−∇² log L(θ̂))^{-1}``, the
   Laplace covariance at the MLE. It is the asymptotic covariance when the model is right.
@@ -14,7 +14,7 @@ maximum likelihood and :func:`estimate` reports:
 
 With a proper prior the same numbers are the Laplace posterior's mean and standard deviations.
 Either way the transitions are taken as known: in a two-stage estimate (transitions first,
-:func:`~torch_mapirl.data.estimate_transitions`) the errors ignore the first stage's noise.
+[`estimate_transitions`][torch_mapirl.data.estimate_transitions]) the errors ignore the first stage's noise.
 """
 
 from __future__ import annotations
@@ -125,7 +125,7 @@ class Estimates:
         return "\n".join(lines)
 
     def __str__(self) -> str:
-        """:meth:`summary` at 95%."""
+        """[`summary`][] at 95%."""
         return self.summary()
 
 
@@ -142,7 +142,7 @@ def estimate(
     Args:
         posterior: The posterior (``prior=None`` for maximum likelihood); its likelihood must sum
             over the data (``aggregate="sum"``).
-        result: Its :class:`~torch_mapirl.MAPResult`; :func:`~torch_mapirl.fit_map` runs when omitted.
+        result: Its [`MAPResult`][torch_mapirl.MAPResult]; [`fit_map`][torch_mapirl.fit_map] runs when omitted.
         covariance: ``"observed"`` (inverse observed information), ``"robust"`` (sandwich) or
             ``"opg"`` (inverse outer product of the scores, BHHH); the last two under a flat prior
             only, for a likelihood with ``log_choice_probabilities``.
@@ -151,12 +151,12 @@ def estimate(
         names (Sequence[str] | None): One name per coordinate of θ (default: the parameter names with indices).
 
     Returns:
-        The :class:`Estimates`.
+        The [`Estimates`][].
 
     Raises:
         ArgumentError: An unknown option, a likelihood that averages (``aggregate="mean"``), names
             of the wrong number, a robust covariance under a prior or for a likelihood without
-            per-choice terms, or a result :func:`~torch_mapirl.laplace` refuses (not certified,
+            per-choice terms, or a result [`laplace`][torch_mapirl.laplace] refuses (not certified,
             no maximum, another posterior).
         NotPositiveDefiniteError: ``−∇² log L`` is singular at θ̂ (a coordinate the data do not identify).
     """

@@ -2,7 +2,7 @@ r"""The Laplace approximation of a reward posterior at its MAP.
 
 Inside one optimality region ``Q*`` is linear in the reward, so the log posterior is smooth
 there and its Hessian is exact: ``−∇² log P(θ | X)`` at the MAP is computed through the
-second-order adjoint of :class:`~torch_mapirl.OptimalQ` (one plain and one transposed solve per
+second-order adjoint of [`OptimalQ`][torch_mapirl.OptimalQ] (one plain and one transposed solve per
 Hessian column, with the MAP region's cached factorization; no MDP is re-solved). The
 approximation is ``N(θ_MAP, (−∇² log P)^{-1})``, restricted to the prior's box.
 """
@@ -154,11 +154,11 @@ def laplace(posterior: LogPosterior, result: MAPResult | None = None) -> Laplace
     Args:
         posterior: The posterior; its reward model's parameters are left unchanged unless a fit
             is run.
-        result: A :class:`~torch_mapirl.MAPResult` of this posterior; when omitted,
-            :func:`~torch_mapirl.fit_map` runs first with its defaults.
+        result: A [`MAPResult`][torch_mapirl.MAPResult] of this posterior; when omitted,
+            [`fit_map`][torch_mapirl.fit_map] runs first with its defaults.
 
     Returns:
-        The :class:`LaplacePosterior`.
+        The [`LaplacePosterior`][].
 
     Raises:
         ArgumentError: ``result`` is not a ``MAPResult``, does not match the posterior's

@@ -1,7 +1,7 @@
 r"""Gradient MCMC on a reward posterior: Pyro's NUTS or HMC over an unconstrained, whitened θ.
 
 The log posterior is continuous and piecewise smooth in θ (smooth inside each optimality
-region), and its gradient is the one-solve adjoint of :class:`~torch_mapirl.OptimalQ`, cheap on
+region), and its gradient is the one-solve adjoint of [`OptimalQ`][torch_mapirl.OptimalQ], cheap on
 a region-cache hit. Three steps make Pyro's samplers efficient on it:
 
 1. **Unconstrained space.** A box prior's θ is reached through the bijection
@@ -85,17 +85,19 @@ def sample_posterior(
         processes: Run chains in this many spawned worker processes (1: one after another
             here). Draws are the same either way; each worker starts with an empty region
             cache, and ``callback.on_iteration`` is not called from workers.
-        progress: Show Pyro's progress bar; by default only on a terminal.
+        progress (bool | str | None): ``True``: Pyro's progress bar; ``"lines"``: a line every
+            10 s per chain with the time left (`progress_lines`);
+            ``False``: nothing; ``None`` (default): the bar on a terminal, lines elsewhere.
         callback (object | None): An object with ``on_iteration(chain, iteration, step_size)`` and/or
-            ``on_end(samples)`` (e.g. :class:`~torch_mapirl.logger.MCMCLogger`).
-        warn: After sampling, raise a :class:`~torch_mapirl.errors.SamplerWarning` that names
-            every problem :meth:`PosteriorSamples.problems` finds (R-hat > 1.01, bulk ESS
+            ``on_end(samples)`` (e.g. [`MCMCLogger`][torch_mapirl.logger.MCMCLogger]).
+        warn: After sampling, raise a [`SamplerWarning`][torch_mapirl.errors.SamplerWarning] that names
+            every problem [`PosteriorSamples.problems`][] finds (R-hat > 1.01, bulk ESS
             below 100 per chain, divergences, a collapsed step size, trees at the depth cap,
             coordinates that never moved). ``False`` for callers that report the diagnostics
             themselves.
 
     Returns:
-        :class:`PosteriorSamples` in θ-space, ``(chains, draws, d)``.
+        [`PosteriorSamples`][] in θ-space, ``(chains, draws, d)``.
 
     Warns:
         SamplerWarning: The draws are not reliable yet (with ``warn=True``).
@@ -121,7 +123,9 @@ def sample_posterior(
     target_accept = check_fraction(target_accept, "target_accept")
     check_int(max_tree_depth, "max_tree_depth")
     generator = as_generator(0 if generator is None else generator)
-    progress = sys.stderr.isatty() if progress is None else progress
+    if progress not in (None, True, False, "lines"):
+        raise ArgumentError(f"progress must be True, False, 'lines' or None; got {progress!r}")
+    progress = (True if sys.stderr.isatty() else "lines") if progress is None else progress
     start = time.perf_counter()
     space = parameter_space(posterior)
     initial = posterior.theta().detach() if initial is None else torch.as_tensor(initial, dtype=space.dtype)
@@ -137,11 +141,15 @@ def sample_posterior(
         "max_tree_depth": max_tree_depth,
         "num_steps": num_steps,
         "progress": progress,
+        "num_chains": num_chains,
     }
     if processes > 1:
         runs = parallel_chains(posterior, potential, seeds, options, processes)
     else:
-        runs = [counted_chain(potential, seed, options, iteration_hook(callback, i)) for i, seed in enumerate(seeds)]
+        runs = [
+            counted_chain(potential, seed, {**options, "chain": i}, iteration_hook(callback, i))
+            for i, seed in enumerate(seeds)
+        ]
     chains = [run[0] for run in runs]
     samples = PosteriorSamples(
         samples=torch.stack([c.theta for c in chains]),
@@ -169,17 +177,17 @@ def whitened_potential(
     """The potential centred at the ``u``-space mode, whitened by its Laplace covariance.
 
     ``z ∼ N(0, I)`` mapped through ``θ(center + W z)`` is the Laplace approximation in the
-    unconstrained space: unlike :func:`~torch_mapirl.laplace`, it stays non-degenerate when
+    unconstrained space: unlike [`laplace`][torch_mapirl.laplace], it stays non-degenerate when
     the MAP sits on the box, because the bijection's Jacobian pulls the ``u``-mode inside.
 
     Args:
         posterior: The posterior.
-        space: Its :class:`ParameterSpace`.
+        space: Its [`ParameterSpace`][].
         initial: θ from which the mode is searched.
         whiten: Compute ``W`` (else ``W = I``).
 
     Returns:
-        The :class:`WhitenedPotential`.
+        The [`WhitenedPotential`][].
     """
     potential = WhitenedPotential(posterior, space, torch.zeros(space.dimension, dtype=space.dtype), None)
     u = potential.u_of_theta(_inside(initial, space))

@@ -1,11 +1,11 @@
 r"""The log posterior as a function of one flat parameter vector θ, and the box it lives in.
 
 Laplace approximations and gradient samplers work on ``θ ↦ log P(θ | X)`` rather than on a
-module with parameters. :func:`log_posterior_function` evaluates a
-:class:`~torch_mapirl.LogPosterior` at any θ: its reward model through
-:func:`torch.func.functional_call` (the module's own parameters are never overwritten), its
+module with parameters. [`log_posterior_function`][] evaluates a
+[`LogPosterior`][torch_mapirl.LogPosterior] at any θ: its reward model through
+`torch.func.functional_call` (the module's own parameters are never overwritten), its
 prior and likelihood on the result, and gradients (and, through the adjoint of
-:mod:`torch_mapirl.adjoint`, second derivatives) flow to θ.
+[`torch_mapirl.adjoint`][], second derivatives) flow to θ.
 """
 
 from __future__ import annotations
@@ -72,10 +72,10 @@ def parameter_space(posterior: LogPosterior) -> ParameterSpace:
         posterior: The posterior.
 
     Returns:
-        Its :class:`ParameterSpace`.
+        Its [`ParameterSpace`][].
 
     Raises:
-        ArgumentError: ``posterior`` is not a :class:`~torch_mapirl.LogPosterior`, or its reward
+        ArgumentError: ``posterior`` is not a [`LogPosterior`][torch_mapirl.LogPosterior], or its reward
             model has no trainable parameters.
     """
     if not isinstance(posterior, LogPosterior):
@@ -107,7 +107,7 @@ def log_posterior_function(posterior: LogPosterior, space: ParameterSpace | None
 
     Args:
         posterior: The posterior.
-        space: Its :class:`ParameterSpace` (computed when omitted).
+        space: Its [`ParameterSpace`][] (computed when omitted).
 
     Returns:
         A function of θ returning a 0-dim tensor.
@@ -129,7 +129,7 @@ class WhitenedPotential:
 
     Args:
         posterior: The posterior.
-        space: Its :class:`ParameterSpace`.
+        space: Its [`ParameterSpace`][].
         center: ``(d,)`` the ``u`` at ``z = 0``.
         whitening: ``(d, d)`` ``W`` in ``u = center + W z`` (identity when ``None``).
     """

@@ -1,4 +1,4 @@
-"""What a :class:`~torch_mapirl.PosteriorSamples` file must hold to be read back.
+"""What a [`PosteriorSamples`][torch_mapirl.PosteriorSamples] file must hold to be read back.
 
 The checksum proves a file is what was written; these checks catch a file that was rewritten
 with a fresh checksum but impossible content (1-D draws, NaN draws, statistics for another

@@ -1,6 +1,6 @@
 r"""Posterior draws and their diagnostics, one type for every sampler (NUTS, HMC, PolicyWalk).
 
-Effective sample sizes and split R-hat come from :mod:`pyro.ops.stats` (the Gelman et al.
+Effective sample sizes and split R-hat come from `pyro.ops.stats` (the Gelman et al.
 estimators that Stan and ArviZ report). ``action_probabilities`` turns reward draws into what
 an IRL user asks of a posterior: per state, how probable it is that each action is optimal.
 """
@@ -96,12 +96,12 @@ class PosteriorSamples:
         """``(d,)`` effective sample size of each coordinate over all chains.
 
         Pyro's estimator (Geyer's initial monotone sequence on the Stan autocorrelation), whose
-        running minimum is taken with :func:`torch.cummin`: Pyro's own builds an ``N × N``
+        running minimum is taken with `torch.cummin`: Pyro's own builds an ``N × N``
         mask, which needs terabytes for a 10⁵-step PolicyWalk chain. Equal to
-        :func:`pyro.ops.stats.effective_sample_size` to rounding (tested).
+        `pyro.ops.stats.effective_sample_size` to rounding (tested).
 
         A coordinate that never moved has no autocorrelation to estimate: its ESS is NaN, and
-        :meth:`problems` (and so the sampler's ``SamplerWarning``) names it.
+        [`problems`][] (and so the sampler's ``SamplerWarning``) names it.
 
         Raises:
             ArgumentError: Fewer than 4 draws per chain (the estimator's pairs need them; on 2
@@ -147,7 +147,9 @@ class PosteriorSamples:
         return out
 
     def problems(self) -> list[str]:
-        """What makes these draws unreliable, in words (:func:`~torch_mapirl.inference.diagnostics.sampler_problems`).
+        """What makes these draws unreliable, in words.
+
+        The checks are [`sampler_problems`][torch_mapirl.inference.diagnostics.sampler_problems]'s.
 
         Returns:
             One sentence per problem: R-hat, ESS, divergences, a collapsed step size, trees at
@@ -167,11 +169,11 @@ class PosteriorSamples:
         )
 
     def warn_if_unreliable(self, who: str, stacklevel: int = 3) -> None:
-        """Raise a :class:`~torch_mapirl.errors.SamplerWarning` listing :meth:`problems`, if any.
+        """Raise a [`SamplerWarning`][torch_mapirl.errors.SamplerWarning] listing [`problems`][], if any.
 
         Args:
             who: The sampler's name for the message.
-            stacklevel: Passed to :func:`warnings.warn` (the sampler's caller by default).
+            stacklevel: Passed to `warnings.warn` (the sampler's caller by default).
         """
         problems = self.problems()
         if problems:
@@ -293,13 +295,13 @@ class PosteriorSamples:
 
     @classmethod
     def load(cls, path: str | os.PathLike) -> PosteriorSamples:
-        """Read draws written by :meth:`save`.
+        """Read draws written by [`save`][].
 
         Args:
             path: The file.
 
         Returns:
-            The :class:`PosteriorSamples`.
+            The [`PosteriorSamples`][].
 
         Raises:
             FileNotFoundError: The file does not exist.
@@ -342,7 +344,7 @@ def _default_reward_of(mdp: TabularMDP, dimension: int) -> Callable[[Tensor], Te
 
 
 def effective_sample_size(draws: Tensor) -> Tensor:
-    """ESS of ``(chains, draws, d)`` per coordinate, in linear memory (see :meth:`PosteriorSamples.ess`).
+    """ESS of ``(chains, draws, d)`` per coordinate, in linear memory (see [`PosteriorSamples.ess`][]).
 
     Args:
         draws: ``(C, N, d)`` with ``N ≥ 2``.

@@ -35,14 +35,14 @@ def check_positive(value, name: str) -> float:
 class Likelihood(nn.Module):
     r"""``log P(X | R) = β f(X; R)`` up to a constant, as a module of the reward.
 
-    Subclasses implement :meth:`forward`. Those that need ``Q*`` share one
-    :class:`~torch_mapirl.OptimalQ` (and so one region cache) held as ``self.optimal_q``.
+    Subclasses implement [`forward`][]. Those that need ``Q*`` share one
+    [`OptimalQ`][torch_mapirl.OptimalQ] (and so one region cache) held as ``self.optimal_q``.
 
     Args:
         mdp: The MDP the demonstrations come from.
         demonstrations: The expert data ``X``.
         beta: β > 0, the confidence in the expert.
-        optimal_q: An :class:`OptimalQ` to share; one is made when omitted and needed.
+        optimal_q: An [`OptimalQ`][] to share; one is made when omitted and needed.
         cache_size: Regions kept by the made ``OptimalQ``.
         cache_bytes: Memory budget of its factorizations (bytes; ``None``: no limit).
         cache_mode: ``"cached"``, ``"warm"`` or ``"cold"`` for the made ``OptimalQ``.
@@ -55,7 +55,7 @@ class Likelihood(nn.Module):
 
     Raises:
         ArgumentError: β is not a finite positive number, or ``aggregate`` is not one of
-            :data:`AGGREGATES`.
+            `AGGREGATES`.
         DemonstrationError: A demonstrated state or action is outside the MDP.
     """
 
@@ -64,7 +64,7 @@ class Likelihood(nn.Module):
     #: ``"mean"`` (f_E, f_J, f_V, f_G: per-trajectory empirical statistics).
     native_aggregate = "mean"
     #: Whether a flat prior can have a unique maximum: false for likelihoods unchanged (f_G) or
-    #: scaled (f_V) when the reward is scaled, which :func:`~torch_mapirl.fit_map` then refuses.
+    #: scaled (f_V) when the reward is scaled, which [`fit_map`][torch_mapirl.fit_map] then refuses.
     identified_without_prior = True
 
     def __init__(

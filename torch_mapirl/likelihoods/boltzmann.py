@@ -3,7 +3,7 @@ r"""The BIRL likelihood (Ramachandran & Amir 2007; Eq. 4; docs/math.md, Boltzman
 ``log P(X | R) = Σ_{s,a} n(s, a) [β Q*(s, a) − log Σ_b exp(β Q*(s, b))]``
 
 computed with a max-shifted log-softmax (stable for large ``β·Q``); the gradient flows through
-the adjoint of :class:`~torch_mapirl.OptimalQ`, i.e. ``c(s, a) = β[n(s, a) − p_β(a|s) Σ_b n(s, b)]``.
+the adjoint of [`OptimalQ`][torch_mapirl.OptimalQ], i.e. ``c(s, a) = β[n(s, a) − p_β(a|s) Σ_b n(s, b)]``.
 """
 
 from __future__ import annotations
@@ -24,7 +24,7 @@ class BoltzmannLikelihood(Likelihood):
         mdp (TabularMDP): The MDP.
         demonstrations (Demonstrations): Expert data; every step counts (docs/math.md, Shapes and conventions).
         beta: Boltzmann inverse temperature β (the authors' ``eta``).
-        **kwargs (object): ``optimal_q``, ``cache_size``, ``cache_mode`` (see :class:`Likelihood`).
+        **kwargs (object): ``optimal_q``, ``cache_size``, ``cache_mode`` (see [`Likelihood`][]).
     """
 
     def __init__(self, mdp, demonstrations, *, beta: float = 1.0, **kwargs) -> None:

@@ -3,7 +3,7 @@ r"""f_G: the MWAL game value (Syed & Schapire 2008; docs/math.md, MWAL game valu
 ``f_G(R) = min_i [V_i^{π*(R)} − V̂_i^E]`` with ``V_i^π = (Φᵀρ^π)_i``. It depends on ``R`` only
 through ``π*(R)``, so it is **piecewise constant and its gradient is zero almost everywhere**:
 it can be evaluated and compared inside the MAP framework, but gradient ascent cannot optimize
-it (use :mod:`torch_mapirl.baselines` MWAL for that). The returned tensor is connected to the
+it (use [`torch_mapirl.baselines`][] MWAL for that). The returned tensor is connected to the
 reward with an exactly zero gradient so that it composes with other terms.
 """
 

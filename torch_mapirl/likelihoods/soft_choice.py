@@ -44,8 +44,9 @@ class SoftChoiceLikelihood(Likelihood):
     r"""The dynamic discrete choice (logit) likelihood ``Σ_n log π_soft(a_n | s_n)``.
 
     Every observed (state, action) pair counts once: the data may be trajectories or a panel of
-    pairs (:meth:`Demonstrations.from_pairs`, :meth:`Demonstrations.from_table`). The MDP's
-    discount is the agent's (Rust's β); γ = 0 gives the static logit ``softmax(r(s, ·)/σ)``.
+    pairs ([`from_pairs`][torch_mapirl.data.types.Demonstrations.from_pairs],
+    [`from_table`][torch_mapirl.data.types.Demonstrations.from_table]). The MDP's discount is the
+    agent's (Rust's β); γ = 0 gives the static logit ``softmax(r(s, ·)/σ)``.
 
     Args:
         mdp (TabularMDP): The MDP, with the transitions the agent expects.

@@ -1,8 +1,8 @@
 """Tabular MDPs and their exact solvers (layer 0: imports only torch, numpy and, in linalg, scipy).
 
-The public seam other rooms build on: :class:`TabularMDP`; the solvers; policy evaluation with
-a given factorization (:func:`evaluate_policy`) and action values from values
-(:func:`q_values`); the checked-reward value (:func:`check_reward`); greedy policies with the
+The public seam other rooms build on: [`TabularMDP`][]; the solvers; policy evaluation with
+a given factorization ([`evaluate_policy`][]) and action values from values
+([`q_values`][]); the checked-reward value ([`check_reward`][]); greedy policies with the
 shared tie-breaking; the action-major reward layout; and the factorizations of ``I − γT^π``.
 """
 

@@ -7,7 +7,7 @@ invariance: with ``c = 1e8`` and ``γ = 0.9`` the values are ≈ 1e9, their roun
 solvers therefore subtract the reward's mid-range ``c`` before solving and add ``c/(1 − γ)``
 back to the values they return: the policies, the optimality-region test and every tie then
 depend only on the reward's spread, and a positive scaling of the reward scales every
-tolerance with it. Likelihoods take the offset out before they solve (:func:`split_offset`) and add its exact
+tolerance with it. Likelihoods take the offset out before they solve ([`split_offset`][]) and add its exact
 effect back, so that not even the rounding of the returned values carries it.
 """
 
@@ -55,7 +55,7 @@ def center_reward(reward: CheckedReward, discount: float) -> CenteredReward:
         discount: γ < 1 of the problem the values belong to.
 
     Returns:
-        The :class:`CenteredReward`; ``value_offset = c/(1 − γ)``.
+        The [`CenteredReward`][]; ``value_offset = c/(1 − γ)``.
     """
     tensor = reward.tensor
     offset = _mid_range(tensor, tuple(range(len(reward.batch), tensor.dim())))
@@ -93,7 +93,7 @@ def _mid_range(tensor: Tensor, dims: tuple[int, ...]) -> Tensor:
 
 
 def without_offset(mdp: TabularMDP, reward: Tensor) -> Tensor:
-    """The centred part of :func:`split_offset`, for functions a constant shift leaves unchanged.
+    """The centred part of [`split_offset`][], for functions a constant shift leaves unchanged.
 
     Args:
         mdp: The MDP, for the layout.

@@ -48,7 +48,7 @@ class CheckedReward:
         return self.tensor.reshape(-1, *self.tail)
 
     def unbatched(self) -> list[CheckedReward]:
-        """One :class:`CheckedReward` per batch element, in row-major order."""
+        """One [`CheckedReward`][] per batch element, in row-major order."""
         return [CheckedReward(r, self.state_only, torch.Size()) for r in self.flat()]
 
     def state_action(self, num_actions: int) -> Tensor:
@@ -70,7 +70,7 @@ def check_reward(mdp, reward: Tensor, name: str = "reward") -> CheckedReward:
         name: The argument's name, for messages.
 
     Returns:
-        A :class:`CheckedReward` on the MDP's device and dtype.
+        A [`CheckedReward`][] on the MDP's device and dtype.
 
     Raises:
         MDPTypeError: ``reward`` is not a floating tensor.

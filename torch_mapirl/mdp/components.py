@@ -1,6 +1,6 @@
 """Parsing of the MDP's components into their stored layouts, with messages naming the offender.
 
-:class:`~torch_mapirl.mdp.tabular.TabularMDP` stores transitions once, as the action-major
+[`TabularMDP`][torch_mapirl.mdp.tabular.TabularMDP] stores transitions once, as the action-major
 matrix ``T[a·S + s, s'] = P(s' | s, a)`` of shape ``(S·A, S)``, dense or CSR, and features
 dense or CSR. These functions turn what a user passes into those layouts, or raise.
 """

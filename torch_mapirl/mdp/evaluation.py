@@ -2,8 +2,8 @@ r"""Policy evaluation: the values of a fixed policy, and action values from stat
 
 ``V^π = (I − γT^π)^{-1} R^π`` by one linear solve per policy and
 ``Q(s, a) = R(s, a) + γ Σ_{s'} P(s'|s, a) V(s')`` (the paper's Eq. 1). These are the seam other
-rooms use: policy iteration, the region test of :class:`~torch_mapirl.OptimalQ` and the metrics
-all evaluate through :func:`evaluate_policy`, so a cached factorization gives bit-identical
+rooms use: policy iteration, the region test of [`OptimalQ`][torch_mapirl.OptimalQ] and the metrics
+all evaluate through [`evaluate_policy`][], so a cached factorization gives bit-identical
 values to the solver that made it.
 """
 
@@ -107,7 +107,7 @@ def evaluate_policy(
         factorization: A factorization of ``I − γT^π`` for this policy (cached or fresh).
 
     Returns:
-        The :class:`PolicyValues`.
+        The [`PolicyValues`][].
     """
     values = factorization.solve(policy_reward(reward, policy))
     return PolicyValues(q_values(mdp, reward, values), values)
@@ -121,7 +121,7 @@ def policy_evaluation(mdp: TabularMDP, reward: Tensor, policy: Tensor, *, backen
         reward: ``(..., S)`` or ``(..., S, A)``.
         policy: Deterministic ``(..., S)`` int actions, or stochastic ``(..., S, A)``
             probabilities; batch dims broadcast against the reward's.
-        backend: Linear-solve backend (:func:`~torch_mapirl.mdp.linalg.factorize`).
+        backend: Linear-solve backend ([`factorize`][torch_mapirl.mdp.linalg.factorize]).
 
     Returns:
         ``(..., S)`` values.

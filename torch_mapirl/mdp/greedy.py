@@ -30,7 +30,7 @@ def tie_threshold(q: Tensor, rtol: float | None = None) -> Tensor:
     Args:
         q: ``(..., S, A)`` action values.
         rtol: Tolerance relative to the values' spread;
-            :func:`~torch_mapirl.mdp.checks.tie_tolerance` by default.
+            [`tie_tolerance`][torch_mapirl.mdp.checks.tie_tolerance] by default.
 
     Returns:
         ``(..., 1, 1)`` thresholds, broadcastable against ``q``.
@@ -43,7 +43,7 @@ def tie_threshold(q: Tensor, rtol: float | None = None) -> Tensor:
 
 
 def near_best(q: Tensor, rtol: float | None = None) -> Tensor:
-    """The actions within the tie threshold (:func:`tie_threshold`) of each state's best.
+    """The actions within the tie threshold ([`tie_threshold`][]) of each state's best.
 
     Args:
         q: ``(..., S, A)`` action values.

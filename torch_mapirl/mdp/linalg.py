@@ -1,15 +1,15 @@
 r"""Linear-solve backends for policy evaluation and the adjoint (docs/math.md, Bellman equations and policy evaluation).
 
 Policy evaluation solves ``(I − γT^π) V = R^π`` and the adjoint of Theorem 3 solves
-``(I − γT^π)ᵀ y = b``. Both use one :class:`Factorization` of ``I − γT^π``, an object that
+``(I − γT^π)ᵀ y = b``. Both use one [`Factorization`][] of ``I − γT^π``, an object that
 later code (the region cache) keeps and solves with, plain or transposed:
 
-* :class:`DenseLU` — ``torch.linalg.lu_factor``; any device.
-* :class:`SparseLU` — scipy's SuperLU on CPU (torch has no CPU sparse factorization). For
+* [`DenseLU`][] — ``torch.linalg.lu_factor``; any device.
+* [`SparseLU`][] — scipy's SuperLU on CPU (torch has no CPU sparse factorization). For
   ``I − γT^π`` the matrix is row diagonally dominant, so SuperLU runs without pivoting in
   symmetric mode with a minimum-degree ordering of ``Aᵀ + A``; on the 316×316 gridworld
   (10⁵ states) this is ~2× faster than the default COLAMD and has half the fill.
-* :class:`IterativeSolver` — Jacobi-preconditioned BiCGSTAB on torch sparse tensors, for
+* [`IterativeSolver`][] — Jacobi-preconditioned BiCGSTAB on torch sparse tensors, for
   devices without a sparse factorization (CUDA). It holds no factors, only the matrix.
 
 A dense inverse is never formed.
@@ -103,7 +103,7 @@ class DenseLU(Factorization):
         return self._lu.nbytes + self._pivots.nbytes
 
     def solve(self, rhs: Tensor, *, transpose: bool = False) -> Tensor:
-        """Solve as :meth:`Factorization.solve`, with ``torch.linalg.lu_solve``."""
+        """Solve as [`Factorization.solve`][], with ``torch.linalg.lu_solve``."""
         self._check_rhs(rhs)
         column = rhs.dim() == 1
         x = torch.linalg.lu_solve(self._lu, self._pivots, rhs[:, None] if column else rhs, adjoint=transpose)
@@ -119,7 +119,7 @@ class SparseLU(Factorization):
             and fastest for diagonally dominant matrices such as ``I − γT^π``.
         ordering: ``"mmd"`` (minimum degree on ``Aᵀ + A``, computed by SuperLU) or
             ``"natural"`` (the matrix is already in a fill-reducing order, see
-            :class:`PermutedFactorization`).
+            [`PermutedFactorization`][]).
     """
 
     def __init__(self, matrix: Tensor, *, pivot: bool = False, ordering: str = "mmd") -> None:
@@ -162,7 +162,7 @@ class SparseLU(Factorization):
         return int(self._lu.nnz) * (self.dtype.itemsize + 4) + 2 * 4 * self.size
 
     def solve(self, rhs: Tensor, *, transpose: bool = False) -> Tensor:
-        """Solve as :meth:`Factorization.solve`, with SuperLU on the CPU (the result keeps ``rhs``'s dtype)."""
+        """Solve as [`Factorization.solve`][], with SuperLU on the CPU (the result keeps ``rhs``'s dtype)."""
         self._check_rhs(rhs)
         b = rhs.detach().cpu().numpy()
         x = self._lu.solve(np.ascontiguousarray(b), trans="N" if transpose else "T")
@@ -196,7 +196,7 @@ class PermutedFactorization(Factorization):
         return self.inner.nbytes + 2 * 8 * self.size
 
     def solve(self, rhs: Tensor, *, transpose: bool = False) -> Tensor:
-        """Solve as :meth:`Factorization.solve`, permuting ``rhs`` into ``B``'s order and back."""
+        """Solve as [`Factorization.solve`][], permuting ``rhs`` into ``B``'s order and back."""
         self._check_rhs(rhs)
         return self.inner.solve(rhs[self.order], transpose=transpose)[self.position]
 
@@ -246,7 +246,7 @@ class IterativeSolver(Factorization):
         return self._matrix_t
 
     def solve(self, rhs: Tensor, *, transpose: bool = False, initial: Tensor | None = None) -> Tensor:
-        """Solve as :meth:`Factorization.solve`; ``initial`` is an optional starting guess."""
+        """Solve as [`Factorization.solve`][]; ``initial`` is an optional starting guess."""
         self._check_rhs(rhs)
         matrix = self._transposed() if transpose else self._matrix
         column = rhs.dim() == 1
@@ -318,7 +318,7 @@ def factorize(matrix: Tensor, backend: str = "auto") -> Factorization:
             or ``"iterative"``.
 
     Returns:
-        A :class:`Factorization`.
+        A [`Factorization`][].
 
     Raises:
         ArgumentError: Unknown backend, or a matrix that is not square or of another layout.

@@ -66,7 +66,7 @@ def state_action_occupancy(
 ) -> Tensor:
     r"""Discounted state-action occupancy ``ρ^π(s, a) = Σ_t γ^t P(s_t = s, a_t = a)``.
 
-    Arguments as :func:`state_occupancy`.
+    Arguments as [`state_occupancy`][].
 
     Returns:
         ``(S, A)`` occupancy; for a deterministic stationary π it is ``d^π(s)·1[a = π(s)]``.

@@ -1,10 +1,10 @@
 r"""Howard's policy iteration with exact evaluation and warm starts.
 
 The recommended solver at γ = 0.99: each step evaluates the policy exactly with one
-factorization of ``I − γT^π`` (:mod:`torch_mapirl.mdp.linalg`) and improves it greedily with
-the deterministic tie-breaking of :mod:`torch_mapirl.mdp.greedy`, so it cannot cycle. The
+factorization of ``I − γT^π`` ([`torch_mapirl.mdp.linalg`][]) and improves it greedily with
+the deterministic tie-breaking of [`torch_mapirl.mdp.greedy`][], so it cannot cycle. The
 factorization of the final policy is returned: it is what the region cache of
-:class:`~torch_mapirl.OptimalQ` stores and what the adjoint gradient solves with.
+[`OptimalQ`][torch_mapirl.OptimalQ] stores and what the adjoint gradient solves with.
 """
 
 from __future__ import annotations
@@ -57,11 +57,11 @@ def policy_iteration(
         initial_policy: ``(..., S)`` warm start (e.g. the policy of a nearby reward); action 0
             everywhere when omitted, as in the authors' code.
         max_iterations: Cap on improvement steps per batch element (warns with
-            :class:`~torch_mapirl.errors.ConvergenceWarning` when reached).
-        backend: Linear-solve backend (:func:`~torch_mapirl.mdp.linalg.factorize`).
+            [`ConvergenceWarning`][torch_mapirl.errors.ConvergenceWarning] when reached).
+        backend: Linear-solve backend ([`factorize`][torch_mapirl.mdp.linalg.factorize]).
 
     Returns:
-        A :class:`SolveResult` with the factorization of the final policy's system.
+        A [`SolveResult`][] with the factorization of the final policy's system.
 
     Raises:
         ArgumentError: ``initial_policy`` is stochastic or out of range, or ``max_iterations``

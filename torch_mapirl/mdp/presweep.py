@@ -1,6 +1,6 @@
 r"""Bellman sweeps that bring a policy-iteration warm start closer to the optimum.
 
-On a large MDP a cache miss of :class:`~torch_mapirl.OptimalQ` starts policy iteration from the
+On a large MDP a cache miss of [`OptimalQ`][torch_mapirl.OptimalQ] starts policy iteration from the
 greedy step of the nearest cached region, and every further iteration factors ``I − γT^π``
 anew. One Bellman optimality sweep costs a sparse mat-vec, two orders of magnitude less than a
 factorization at 10⁵ states, and sweeps from a policy's own values rise monotonically toward
@@ -41,7 +41,7 @@ def presweep_policy(
         values: ``(S,)`` values ``V ≤ V*`` with ``V ≤ T V`` under ``reward``, so that the sweeps
             rise: a policy's values ``V^π``, or the constant ``min(min R, 0)/(1 − γ)``.
         policy: ``(S,)`` the current warm start; ties keep its actions.
-        max_sweeps: Most sweeps, in chunks of :data:`PRESWEEP_CHUNK`.
+        max_sweeps: Most sweeps, in chunks of `PRESWEEP_CHUNK`.
 
     Returns:
         ``(policy, sweeps)``: the improved warm start and the number of sweeps made.

@@ -95,7 +95,7 @@ def soft_value_iteration(
         backend: Linear-solve backend for Newton steps.
 
     Returns:
-        A :class:`SoftSolveResult`.
+        A [`SoftSolveResult`][].
 
     Raises:
         ArgumentError: A non-positive temperature or horizon, a discount outside its range, or
@@ -148,7 +148,7 @@ def soft_backups(
 
     Args:
         mdp: The MDP.
-        reward_cols: ``(S·A, b)`` from :func:`~torch_mapirl.mdp.columns.reward_columns`.
+        reward_cols: ``(S·A, b)`` from [`reward_columns`][torch_mapirl.mdp.columns.reward_columns].
         horizon: H ≥ 1.
         temperature: τ.
         gamma: Discount (the MDP's by default).
@@ -218,7 +218,7 @@ def _soft_newton(problem: _SoftProblem, max_iterations: int, backend: str) -> So
 
 
 def _newton_single(problem: _SoftProblem, max_iterations: int, backend: str) -> SoftSolveResult:
-    r"""Newton on ``V = B(V)`` from ``V = 0`` (:func:`soft_newton_fixed_point`)."""
+    r"""Newton on ``V = B(V)`` from ``V = 0`` ([`soft_newton_fixed_point`][])."""
     q, values, iterations, converged = soft_newton_fixed_point(
         problem.mdp,
         problem.reward.state_action(problem.mdp.num_actions),
@@ -257,7 +257,7 @@ def soft_newton_fixed_point(
         gamma: The discount, in [0, 1).
         rtol: Stop when ``‖B(V) − V‖∞ ≤ rtol · max(‖B(V)‖∞, ‖R‖∞)``.
         max_iterations: Cap on Newton steps.
-        backend: Linear-solve backend (:func:`~torch_mapirl.mdp.linalg.factorize`).
+        backend: Linear-solve backend ([`factorize`][torch_mapirl.mdp.linalg.factorize]).
         start: ``(S,)`` starting values; zeros when omitted.
 
     Returns:

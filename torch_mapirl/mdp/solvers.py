@@ -2,10 +2,10 @@
 
 Every solver accepts a reward ``(..., S)`` (state-only, ``R(s, a) = r(s)``) or ``(..., S, A)``
 with any leading batch dims, dense or sparse MDPs, float32/float64 and any device. Each family
-lives in its own module: :mod:`~torch_mapirl.mdp.policy_iteration`,
-:mod:`~torch_mapirl.mdp.value_iteration`, :mod:`~torch_mapirl.mdp.evaluation` (policy
-evaluation and ``Q`` from values) and :mod:`~torch_mapirl.mdp.soft` (soft value iteration);
-greedy policies and their tie-breaking are in :mod:`~torch_mapirl.mdp.greedy`.
+lives in its own module: [`policy_iteration`][torch_mapirl.mdp.policy_iteration],
+[`value_iteration`][torch_mapirl.mdp.value_iteration], [`evaluation`][torch_mapirl.mdp.evaluation] (policy
+evaluation and ``Q`` from values) and [`soft`][torch_mapirl.mdp.soft] (soft value iteration);
+greedy policies and their tie-breaking are in [`greedy`][torch_mapirl.mdp.greedy].
 """
 
 from torch_mapirl.mdp.evaluation import policy_evaluation, q_from_values

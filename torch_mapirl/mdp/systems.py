@@ -70,12 +70,12 @@ def factorize_policy(mdp: TabularMDP, policy: Tensor, backend: str = "auto", *, 
     Args:
         mdp: The MDP.
         policy: Deterministic ``(S,)`` or stochastic ``(S, A)`` policy.
-        backend: See :func:`torch_mapirl.mdp.linalg.factorize`.
+        backend: See [`torch_mapirl.mdp.linalg.factorize`][].
         validate: Check ``policy`` first; solvers that validated it already pass ``False``
             (deterministic policies must then be int64 on the MDP's device).
 
     Returns:
-        A :class:`~torch_mapirl.mdp.linalg.Factorization` that can be cached and reused.
+        A [`Factorization`][torch_mapirl.mdp.linalg.Factorization] that can be cached and reused.
     """
     mdp.require_discounted("factorize_policy (I − γT^π is singular at γ = 1)")
     if validate:

@@ -49,7 +49,7 @@ class TabularMDP:
     """
 
     #: ``cache`` holds data derived from the model by higher layers (e.g. the sparse-LU
-    #: ordering of :mod:`torch_mapirl.mdp.systems`); it is dropped by :meth:`to`.
+    #: ordering of [`torch_mapirl.mdp.systems`][]); it is dropped by [`to`][].
     cache: dict
 
     def __init__(self, transitions, discount, initial=None, features=None) -> None:
@@ -69,7 +69,7 @@ class TabularMDP:
     # ------------------------------------------------------------------ construction helpers
     @classmethod
     def _from_parts(cls, matrix, num_states, num_actions, discount, initial, features, kind):
-        """Assemble an MDP from components that are already valid (used by :meth:`to`)."""
+        """Assemble an MDP from components that are already valid (used by [`to`][])."""
         mdp = cls.__new__(cls)
         mdp._matrix, mdp._matrix_t, mdp._system_rows, mdp.cache = matrix, None, None, {}
         mdp.num_states, mdp.num_actions, mdp.discount = num_states, num_actions, discount
@@ -93,7 +93,7 @@ class TabularMDP:
     def moved_by(self, fn) -> TabularMDP:
         """The MDP moved the way ``fn`` moves a floating tensor, or ``self`` when nothing changes.
 
-        ``fn`` is the function :meth:`torch.nn.Module._apply` applies to parameters and buffers
+        ``fn`` is the function `torch.nn.Module._apply` applies to parameters and buffers
         (from ``.to()``, ``.cuda()``, ``.double()`` …); modules that hold an MDP call this so
         that moving the module moves its MDP too.
 
@@ -101,7 +101,7 @@ class TabularMDP:
             fn (Callable[[Tensor], Tensor]): A tensor-to-tensor function.
 
         Returns:
-            A :class:`TabularMDP` on ``fn``'s device and in its floating dtype.
+            A [`TabularMDP`][] on ``fn``'s device and in its floating dtype.
 
         Raises:
             MDPTypeError: ``fn`` asks for a dtype other than float32 or float64.
@@ -115,7 +115,7 @@ class TabularMDP:
         """Where ``fn`` would move this MDP, checked without copying anything.
 
         Args:
-            fn (Callable[[Tensor], Tensor]): A tensor-to-tensor function, as in :meth:`moved_by`.
+            fn (Callable[[Tensor], Tensor]): A tensor-to-tensor function, as in [`moved_by`][].
 
         Returns:
             The target device and dtype.
@@ -151,7 +151,7 @@ class TabularMDP:
             discount: The new γ in [0, 1).
 
         Returns:
-            A new :class:`TabularMDP`; derived data (transposes, orderings) is recomputed lazily.
+            A new [`TabularMDP`][]; derived data (transposes, orderings) is recomputed lazily.
         """
         return TabularMDP._from_parts(
             self._matrix,

@@ -1,7 +1,7 @@
 """Validation of MDP components, with messages that name argument, rule and first offender.
 
-Kept apart from :mod:`torch_mapirl.mdp.tabular` so that the class stays readable; every
-function here either returns a cleaned tensor or raises an error from :mod:`torch_mapirl.errors`.
+Kept apart from [`torch_mapirl.mdp.tabular`][] so that the class stays readable; every
+function here either returns a cleaned tensor or raises an error from [`torch_mapirl.errors`][].
 """
 
 from __future__ import annotations

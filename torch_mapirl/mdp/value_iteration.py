@@ -1,6 +1,6 @@
 r"""Value iteration ``V ← max_a (R_a + γ T_a V)``, batched over rewards.
 
-Rewards are laid out as action-major columns (:mod:`torch_mapirl.mdp.columns`) so that one
+Rewards are laid out as action-major columns ([`torch_mapirl.mdp.columns`][]) so that one
 sparse matrix-matrix product backs up a whole batch per sweep.
 """
 
@@ -24,7 +24,7 @@ from torch_mapirl.mdp.tabular import TabularMDP
 __all__ = ["value_iteration", "SWEEP_RTOL"]
 
 #: Default convergence tolerance of value sweeps relative to ``max(‖V − c/(1−γ)‖∞, ‖R − c‖∞)``
-#: (the values and reward without the reward's mid-range ``c``, :mod:`torch_mapirl.mdp.centering`):
+#: (the values and reward without the reward's mid-range ``c``, `torch_mapirl.mdp.centering`):
 #: 1e-12 in float64; float32 rounding alone is ~1e-7 relative, so it gets 1e-6.
 SWEEP_RTOL = {torch.float64: 1e-12, torch.float32: 1e-6}
 
@@ -51,11 +51,11 @@ def value_iteration(
         mdp: The MDP.
         reward: ``(..., S)`` or ``(..., S, A)``.
         rtol: Relative stopping tolerance; 1e-12 (float64) or 1e-6 (float32) by default.
-        max_iterations: Sweep cap (warns with :class:`ConvergenceWarning` when reached).
+        max_iterations: Sweep cap (warns with [`ConvergenceWarning`][] when reached).
         initial_values: Optional ``(..., S)`` starting values.
 
     Returns:
-        A :class:`SolveResult` (no factorizations).
+        A [`SolveResult`][] (no factorizations).
     """
     mdp.require_discounted("value_iteration")
     checked = check_reward(mdp, reward)

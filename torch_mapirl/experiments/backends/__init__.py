@@ -3,7 +3,7 @@
 Each backend is a thin adapter with the same four operations (``submit``, ``wait``, ``cancel``,
 ``close``), an ``in_flight_limit`` (tasks handed to it at once) and ``parallel`` (tasks it runs
 at once). Retries, ordering, result files, progress
-and interruption live once, in :func:`torch_mapirl.experiments.study.run_tasks`, so the backends
+and interruption live once, in [`torch_mapirl.experiments.study.run_tasks`][], so the backends
 cannot drift apart in what a study produces.
 """
 

@@ -1,6 +1,6 @@
 """The embedded backend: a pool of spawned worker processes on this machine (no server).
 
-Built on Pebble's process pool rather than :class:`concurrent.futures.ProcessPoolExecutor`,
+Built on Pebble's process pool rather than `ProcessPoolExecutor`,
 because a worker that dies there breaks the whole pool and fails every running task, while
 Pebble fails only the dead worker's task and starts a replacement: exactly what a retry needs.
 
@@ -11,31 +11,14 @@ the worker exits within half a second instead of computing fits nobody will coll
 from __future__ import annotations
 
 import os
-import threading
-import time
 from concurrent.futures import FIRST_COMPLETED, wait
 from multiprocessing import get_context
 
 from torch_mapirl.experiments.backends import WorkerDied
 from torch_mapirl.experiments.task_execution import execute_task
+from torch_mapirl.parent_watch import init_worker
 
 __all__ = ["ProcessBackend"]
-
-_PARENT_POLL_SECONDS = 0.5
-
-
-def _exit_with_parent(parent: int) -> None:
-    while os.getppid() == parent:
-        time.sleep(_PARENT_POLL_SECONDS)
-    os._exit(1)  # the driver is gone: nobody will collect this result
-
-
-def _init_worker(parent: int) -> None:
-    import torch
-
-    # one BLAS/OpenMP thread per process: the parallelism is across fits
-    torch.set_num_threads(1)
-    threading.Thread(target=_exit_with_parent, args=(parent,), daemon=True, name="parent-watch").start()
 
 
 class ProcessBackend:
@@ -49,7 +32,7 @@ class ProcessBackend:
         self.parallel = processes
         self._expired = pebble.ProcessExpired
         self._pool = pebble.ProcessPool(
-            max_workers=processes, initializer=_init_worker, initargs=(os.getpid(),), context=get_context("spawn")
+            max_workers=processes, initializer=init_worker, initargs=(os.getpid(),), context=get_context("spawn")
         )
 
     def submit(self, task):

@@ -87,7 +87,7 @@ class RayBackend:
 
     @property
     def in_flight_limit(self) -> int:
-        """Twice :attr:`parallel` (one cluster query).
+        """Twice [`parallel`][] (one cluster query).
 
         The second half waits in Ray's queue: it keeps every worker busy between two driver
         polls, and it is the pending demand an autoscaling cluster grows on.

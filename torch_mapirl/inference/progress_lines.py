@@ -1,0 +1,68 @@
+"""Progress of a sampler off a terminal: one line every few seconds, with an estimated time left.
+
+Pyro's progress bar needs a terminal; in a log file, a CI job or a notebook's captured output it
+shows nothing, and a 6-minute run looks hung. With ``progress="lines"`` (the default off a
+terminal) each chain prints, at most every ``interval`` seconds, where it is and how long it
+will still take at its pace so far::
+
+    sample_posterior: chain 1/2, warm-up 60/100, step size 0.0312, 14 s so far, about 33 s left
+"""
+
+from __future__ import annotations
+
+import sys
+import time
+
+__all__ = ["ProgressLines", "PROGRESS_INTERVAL_SECONDS"]
+
+#: Seconds between two progress lines of one chain.
+PROGRESS_INTERVAL_SECONDS = 10.0
+
+
+class ProgressLines:
+    """A Pyro ``hook_fn`` that prints a chain's progress to stderr every ``interval`` seconds.
+
+    Args:
+        chain: The chain's index (0-based).
+        num_chains: How many chains the run has.
+        warmup_steps: Warm-up iterations of the chain.
+        num_samples: Draws after warm-up.
+        then: Another hook to call on every iteration (or ``None``).
+        interval: Seconds between lines.
+        stream (TextIO | None): Where lines go (stderr by default).
+    """
+
+    def __init__(
+        self, chain, num_chains, warmup_steps, num_samples, then=None, interval=PROGRESS_INTERVAL_SECONDS, stream=None
+    ):
+        self.chain, self.num_chains = chain, num_chains
+        self.warmup_steps, self.num_samples = warmup_steps, num_samples
+        self.then, self.interval, self.stream = then, interval, stream
+        self.started = self.last = time.perf_counter()
+
+    def __call__(self, kernel, params, stage, iteration) -> None:
+        """Pyro's hook signature: print a line when ``interval`` has passed since the last."""
+        if self.then is not None:
+            self.then(kernel, params, stage, iteration)
+        now = time.perf_counter()
+        if now - self.last < self.interval:
+            return
+        self.last = now
+        print(
+            self.line(stage, iteration, float(kernel.step_size), now - self.started),
+            file=self.stream or sys.stderr,
+            flush=True,
+        )
+
+    def line(self, stage: str, iteration: int, step_size: float, elapsed: float) -> str:
+        """The progress line for ``iteration`` (counted over warm-up then sampling)."""
+        done = iteration + 1
+        total = self.warmup_steps + self.num_samples
+        phase = "warm-up" if stage.lower().startswith("warm") else "sampling"
+        count = done if phase == "warm-up" else done - self.warmup_steps
+        of = self.warmup_steps if phase == "warm-up" else self.num_samples
+        left = elapsed / done * (total - done)
+        return (
+            f"sample_posterior: chain {self.chain + 1}/{self.num_chains}, {phase} {count}/{of}, "
+            f"step size {step_size:.3g}, {elapsed:.0f} s so far, about {left:.0f} s left in this chain"
+        )
