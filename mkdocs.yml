@@ -56,7 +56,11 @@ markdown_extensions:
 
 extra_javascript:
   - javascripts/mathjax.js
-  - https://unpkg.com/mathjax@3/es5/tex-mml-chtml.js
+  # served with the site (docs_hooks/offline_mathjax.py copies it from a pinned PyPI package)
+  - javascripts/mathjax/tex-mml-chtml.js
+
+hooks:
+  - docs_hooks/offline_mathjax.py
 
 plugins:
   - search

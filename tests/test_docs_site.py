@@ -116,6 +116,18 @@ def test_mkdocs_build_is_strict_clean(tmp_path):
     assert result.returncode == 0, result.stdout + result.stderr
     assert (tmp_path / "site" / "api" / "index.html").is_file()
     assert (tmp_path / "site" / "math" / "index.html").is_file()
+    # the math renders offline: MathJax and its fonts are served with the site, no page loads a remote script
+    mathjax = tmp_path / "site" / "javascripts" / "mathjax"
+    assert (mathjax / "tex-mml-chtml.js").is_file() and (mathjax / "LICENSE").is_file()
+    assert (mathjax / "output" / "chtml" / "fonts" / "woff-v2" / "MathJax_Main-Regular.woff").is_file()
+    remote = [
+        str(page.relative_to(tmp_path / "site"))
+        for page in (tmp_path / "site").rglob("*.html")
+        if re.search(r'<script[^>]+src="(https?:)?//', page.read_text(encoding="utf-8"))
+    ]
+    assert not remote, remote[:5]
+    math_page = (tmp_path / "site" / "math" / "index.html").read_text(encoding="utf-8")
+    assert 'src="../javascripts/mathjax/tex-mml-chtml.js"' in math_page
     # what a reader sees: no raw reST role (the site renders mkdocstrings cross-references only)
     raw = re.compile(r":(func|class|meth|mod|attr|data|exc|obj):`")
     shown = [

@@ -12,6 +12,8 @@ from __future__ import annotations
 
 import sys
 import time
+from collections.abc import Callable
+from typing import TextIO
 
 __all__ = ["ProgressLines", "PROGRESS_INTERVAL_SECONDS"]
 
@@ -29,12 +31,19 @@ class ProgressLines:
         num_samples: Draws after warm-up.
         then: Another hook to call on every iteration (or ``None``).
         interval: Seconds between lines.
-        stream (TextIO | None): Where lines go (stderr by default).
+        stream: Where lines go (stderr by default).
     """
 
     def __init__(
-        self, chain, num_chains, warmup_steps, num_samples, then=None, interval=PROGRESS_INTERVAL_SECONDS, stream=None
-    ):
+        self,
+        chain: int,
+        num_chains: int,
+        warmup_steps: int,
+        num_samples: int,
+        then: Callable | None = None,
+        interval: float = PROGRESS_INTERVAL_SECONDS,
+        stream: TextIO | None = None,
+    ) -> None:
         self.chain, self.num_chains = chain, num_chains
         self.warmup_steps, self.num_samples = warmup_steps, num_samples
         self.then, self.interval, self.stream = then, interval, stream
