@@ -101,6 +101,7 @@ def test_the_documentation_pages_exist():
     assert "strict: true" in config
 
 
+@pytest.mark.slow
 @pytest.mark.skipif(
     importlib.util.find_spec("mkdocs") is None, reason='mkdocs is installed by the docs extra: pip install -e ".[docs]"'
 )

@@ -47,6 +47,15 @@ def test_fit_and_posterior_loggers_write_the_pictures(tmp_path):
     assert set(images) == {"pictures/learned_reward", "pictures/greedy_policy", "pictures/true_reward"}
     assert images["pictures/learned_reward"][0] == 0 and images["pictures/learned_reward"][-1] == result.steps
     assert images["pictures/true_reward"] == [0]
+    events = EventAccumulator(str(tmp_path / "fit"), size_guidance={"tensors": 0})
+    events.Reload()
+    scales = {tag for tag in events.Tags()["tensors"] if tag.endswith("colour_scale/text_summary")}
+    assert scales == {
+        "pictures/learned_reward/colour_scale/text_summary",
+        "pictures/true_reward/colour_scale/text_summary",
+    }
+    text = events.Tensors("pictures/true_reward/colour_scale/text_summary")[0].tensor_proto.string_val[0].decode()
+    assert text.startswith("red = +") and "blue = -" in text
     draws = mi.PosteriorSamples(
         samples=torch.randn(2, 5, mdp.num_features, dtype=torch.float64, generator=torch.Generator().manual_seed(0)),
         kernel="nuts",
@@ -75,3 +84,18 @@ def test_logger_eval_metrics_equal_the_metrics_functions_from_one_warm_solve(tmp
 
     mi.fit_map(posterior, callback=[logger, compare])
     assert len(gaps) > 10 and max(gaps) <= 1e-12
+
+
+def test_maps_carry_a_colour_bar_and_its_scale_in_words():
+    from torch_mapirl.pictures import GridPictures, color_scale, reward_colors, with_legend
+
+    values = np.array([0.8, -0.2, 0.0, 0.4])
+    image = GridPictures(2, 2, np.arange(4), cell=8).value_map(values)
+    legend = with_legend(image, cell=8)
+    assert legend.shape == (16, 16 + 4 + 8, 3) and legend.dtype == np.uint8
+    bar = legend[:, -1]  # the bar's last column, clear of the ticks
+    assert (bar[0] == reward_colors(np.array([1.0]))[0]).all()  # full red at the top
+    assert (bar[-1] == reward_colors(np.array([-1.0]))[0]).all()  # full blue at the bottom
+    assert bar[8].min() > 200  # near white in the middle
+    assert (legend[:, :16] == image).all()  # the map itself is unchanged
+    assert color_scale(values) == "red = +0.8, white = 0, blue = -0.8 (linear); dark grey: a cell with no state"

@@ -19,7 +19,7 @@ from torch_mapirl.arguments import check_int
 from torch_mapirl.errors import ArgumentError
 from torch_mapirl.map import MAPResult, StepInfo
 from torch_mapirl.mdp.solvers import greedy_policy, near_best, policy_evaluation, policy_iteration
-from torch_mapirl.pictures import GridPictures
+from torch_mapirl.pictures import GridPictures, color_scale, with_legend
 
 __all__ = ["TensorBoardLogger", "MCMCLogger", "write_series"]
 
@@ -155,16 +155,21 @@ class TensorBoardLogger:
         learned, q = self._learned(info)
         state_reward = _state_values(learned)
         policy = greedy_policy(q).cpu().numpy()
-        self.writer.add_image("pictures/learned_reward", pictures.value_map(state_reward), info.step, dataformats="HWC")
+        self._add_map("pictures/learned_reward", state_reward, info.step)
         arrows = pictures.policy_map(policy, state_reward)
         if arrows is not None:
             self.writer.add_image("pictures/greedy_policy", arrows, info.step, dataformats="HWC")
         truth = self._truth(posterior)
         if truth is not None and ("pictures", "truth") not in self._written:
             self._written.add(("pictures", "truth"))
-            self.writer.add_image(
-                "pictures/true_reward", pictures.value_map(_state_values(truth)), 0, dataformats="HWC"
-            )
+            self._add_map("pictures/true_reward", _state_values(truth), 0)
+
+    def _add_map(self, tag: str, values, step: int) -> None:
+        """A value map with its colour bar, and the bar's scale in words as a text summary beside it."""
+        self.writer.add_image(
+            tag, with_legend(self.pictures.value_map(values), self.pictures.cell), step, dataformats="HWC"
+        )
+        self.writer.add_text(f"{tag}/colour_scale", color_scale(values), step)
 
     def _write_training(self, info: StepInfo) -> None:
         if ("train", info.step) in self._written:
@@ -289,6 +294,7 @@ class MCMCLogger:
             rewards = rewards.detach().to("cpu", torch.float64)
             states = rewards.mean(-1) if rewards.dim() == 3 else rewards
             for name, values in (("posterior_mean", states.mean(0)), ("posterior_std", states.std(0))):
-                image = self.pictures.value_map(values.numpy())
+                image = with_legend(self.pictures.value_map(values.numpy()), self.pictures.cell)
                 self.writer.add_image(f"pictures/{name}", image, samples.num_draws, dataformats="HWC")
+                self.writer.add_text(f"pictures/{name}/colour_scale", color_scale(values.numpy()), samples.num_draws)
         self.writer.close()

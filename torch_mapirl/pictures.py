@@ -13,7 +13,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["reward_colors", "GridPictures"]
+__all__ = ["reward_colors", "GridPictures", "color_scale", "with_legend"]
 
 _WHITE = np.array([255.0, 255.0, 255.0])
 _RED = np.array([214.0, 39.0, 40.0])
@@ -36,6 +36,34 @@ def reward_colors(values: np.ndarray) -> np.ndarray:
     t = np.clip(values / (scale or 1.0), -1.0, 1.0)[:, None]
     colors = np.where(t >= 0, _WHITE + t * (_RED - _WHITE), _WHITE - t * (_BLUE - _WHITE))
     return colors.round().astype(np.uint8)
+
+
+def color_scale(values) -> str:
+    """What the colours of :func:`reward_colors` mean for ``values``, in words (the legend's text)."""
+    values = np.asarray(values, dtype=np.float64).reshape(-1)
+    scale = float(np.abs(values).max()) if values.size else 0.0
+    return f"red = +{scale:.4g}, white = 0, blue = -{scale:.4g} (linear); dark grey: a cell with no state"
+
+
+def with_legend(image: np.ndarray, cell: int = 12) -> np.ndarray:
+    """``image`` with a colour bar on its right: full red at the top, white in the middle, full blue below.
+
+    Black ticks mark +max, 0 and −max; the values they stand for are :func:`color_scale`'s.
+
+    Args:
+        image: ``(H, W, 3)`` uint8, e.g. from :meth:`GridPictures.value_map`.
+        cell: Width of the bar in pixels (a gap of half of it separates bar and image).
+
+    Returns:
+        ``(H, W + 1.5·cell, 3)`` uint8.
+    """
+    height = image.shape[0]
+    ramp = reward_colors(np.linspace(1.0, -1.0, height))
+    bar = np.repeat(ramp[:, None, :], cell, axis=1)
+    for row in (0, height // 2, height - 1):
+        bar[row, : max(2, cell // 3)] = _ARROW
+    gap = np.full((height, max(1, cell // 2), 3), 255, dtype=np.uint8)
+    return np.ascontiguousarray(np.concatenate([image, gap, bar], axis=1))
 
 
 @dataclass(frozen=True)

@@ -26,6 +26,7 @@ def _lattice_mean(walk: PolicyWalk) -> torch.Tensor:
     return (p[:, None] * weights).sum(0)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("prior", ["gaussian", "uniform"])
 def test_chain_posterior_mean_matches_lattice_quadrature(prior):
     walk = PolicyWalk(_chain_posterior(prior), step_size=0.1, num_samples=10000, burn_in=0.1, generator=7)

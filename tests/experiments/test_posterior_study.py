@@ -21,6 +21,7 @@ pytest.importorskip("pyro")
 TINY = {"num_chains": 2, "warmup_steps": 4, "num_samples": 8}
 
 
+@pytest.mark.slow
 def test_table2_nuts_cells_write_the_csv_markdown_and_figure(tmp_path, monkeypatch):
     monkeypatch.setattr("torch_mapirl.experiments.posterior.NUTS_SETTINGS", TINY)
     tasks = posterior_tasks(str(tmp_path), columns=[(24, 4)], priors=["gaussian"], seeds=[0])

@@ -61,6 +61,7 @@ def test_an_altered_panel_is_refused(tmp_path):
         load_panel(str(altered), (4,))
 
 
+@pytest.mark.slow
 def test_the_script_writes_its_table(tmp_path):
     script = os.path.join(ROOT, "scripts", "reproduce_rust.py")
     done = subprocess.run(

@@ -110,6 +110,7 @@ def test_train_on_the_chain(tmp_path):
     assert summary["policy_disagreement"] == 0.0 and summary["value_loss"] < 1e-9
 
 
+@pytest.mark.slow
 def test_reproduce_chain_matches_the_papers_claims(tmp_path):
     stdout = _run("reproduce_chain.py", "--points", "41", "--json", "--out", str(tmp_path / "fig.png"), cwd=tmp_path)
     result = json.loads(stdout.strip().splitlines()[-1])
@@ -134,6 +135,7 @@ def _has_matplotlib() -> bool:
     return True
 
 
+@pytest.mark.slow
 def test_reproduce_timing_writes_curves_and_cache_speedups(tmp_path):
     stdout = _run("reproduce_timing.py", "--sets", "1", "--samples", "300", "--out", str(tmp_path), cwd=tmp_path)
     with open(tmp_path / "figure2.json") as stream:
@@ -149,6 +151,7 @@ def test_reproduce_timing_writes_curves_and_cache_speedups(tmp_path):
     assert (tmp_path / "figure2.png").exists() == _has_matplotlib()
 
 
+@pytest.mark.slow
 def test_reproduce_racetrack_quick(tmp_path):
     stdout = _run(
         "reproduce_racetrack.py",

@@ -39,6 +39,7 @@ def _without_timings(path: str) -> dict:
     return {k: v for k, v in record.items() if k not in ("seconds", "extra")}
 
 
+@pytest.mark.slow
 def test_both_backends_write_byte_identical_tables_and_ship_the_tensorboard_runs(tmp_path):
     by_backend = {}
     for backend in ("processes", "ray"):
@@ -61,6 +62,7 @@ def test_both_backends_write_byte_identical_tables_and_ship_the_tensorboard_runs
         assert not list((tmp_path / backend).rglob(".*.files"))  # no manifest left once finished
 
 
+@pytest.mark.slow
 def test_a_user_sweep_and_retried_faults_run_on_a_two_node_cluster_with_files_landing_on_the_driver(tmp_path, caplog):
     from ray.cluster_utils import Cluster
 

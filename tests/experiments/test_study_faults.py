@@ -106,6 +106,7 @@ def _kill_group(driver: subprocess.Popen) -> None:
 BOTH = ["processes", pytest.param("ray", marks=pytest.mark.skipif(not HAVE_RAY, reason="ray is not installed"))]
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("backend", BOTH)
 def test_a_driver_killed_mid_study_leaves_no_worker_and_the_rerun_redoes_nothing(tmp_path, backend):
     results, pids = tmp_path / "results", tmp_path / "pids"
@@ -139,6 +140,7 @@ def test_a_driver_killed_mid_study_leaves_no_worker_and_the_rerun_redoes_nothing
 BOTH = ["processes", pytest.param("ray", marks=pytest.mark.skipif(not HAVE_RAY, reason="ray is not installed"))]
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("backend", BOTH)
 def test_ctrl_c_cancels_the_tasks_in_flight_and_says_how_to_resume(tmp_path, backend):
     pids = tmp_path / "pids"

@@ -30,6 +30,7 @@ def _tasks(tmp_path, values, **extra):
     return [Task(str(tmp_path / f"r{v}.json"), WORKER, {"value": v, **extra}, cost=v) for v in values]
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("processes", [1, 2])
 def test_interrupted_study_resumes_without_redoing_or_losing_fits(tmp_path, processes):
     marker = str(tmp_path / "executions.txt")
@@ -109,6 +110,7 @@ def test_missing_cells_have_an_empty_mean(tmp_path):
     assert [(r["mean"], r["n"], r["paper"]) for r in rows] == [("", 0, "0.85"), ("", 0, "10.74")]
 
 
+@pytest.mark.slow
 def test_quick_mode_writes_the_paper_column_beside_ours(tmp_path):
     out = subprocess.run(
         [

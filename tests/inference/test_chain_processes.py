@@ -8,6 +8,8 @@ import subprocess
 import sys
 import textwrap
 
+import pytest
+
 from tests.experiments.test_study_faults import _alive, _descendants, _wait_for
 
 _SAMPLER = textwrap.dedent(
@@ -23,6 +25,7 @@ _SAMPLER = textwrap.dedent(
 )
 
 
+@pytest.mark.slow
 def test_killing_the_sampler_ends_its_chain_processes(tmp_path):
     root = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
     driver = subprocess.Popen(

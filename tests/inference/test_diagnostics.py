@@ -49,6 +49,7 @@ def test_divergences_step_size_depth_and_frozen_coordinates_are_named():
     assert "900 leapfrog steps per iteration" in text and "cap of 1023 (max_tree_depth=10)" in text
 
 
+@pytest.mark.slow
 def test_a_short_nuts_run_warns_and_a_long_one_does_not():
     posterior = _posterior()
     options = {"warmup_steps": 10, "num_chains": 2, "progress": False}

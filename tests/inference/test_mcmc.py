@@ -30,6 +30,7 @@ def _sample(posterior, seed=0, **options):
     return mi.sample_posterior(posterior, draws, generator=torch.Generator().manual_seed(seed), **settings)
 
 
+@pytest.mark.slow
 def test_gaussian_answer_within_monte_carlo_error(generator):
     loc, scale = 0.3, 0.5
     _, posterior = _flat_likelihood_posterior(generator, mi.GaussianPrior(loc=loc, scale=scale))
@@ -41,6 +42,7 @@ def test_gaussian_answer_within_monte_carlo_error(generator):
     torch.testing.assert_close(covariance, scale**2 * torch.eye(3), atol=0.35 * scale**2, rtol=0)
 
 
+@pytest.mark.slow
 def test_box_prior_through_the_bijection_is_uniform(generator):
     # uniform on [-1, 2]: mean 0.5, variance 9/12, only right with the sigmoid's log-Jacobian
     _, posterior = _flat_likelihood_posterior(generator, mi.UniformPrior(-1.0, 2.0), features=2)
@@ -57,6 +59,7 @@ def _batch_means_error(draws: torch.Tensor, batches: int = 10) -> torch.Tensor:
     return means.std(0) / means.shape[0] ** 0.5
 
 
+@pytest.mark.slow
 def test_chain_mean_matches_quadrature_within_four_batch_means_errors():
     figure = chain_figure("gaussian", points=201)
     probability, grid = figure.log_posterior.exp(), figure.grid
@@ -80,6 +83,7 @@ def test_same_seed_same_draws_and_global_rng_untouched(generator):
     assert not torch.equal(first.samples, other.samples)
 
 
+@pytest.mark.slow
 def test_hmc_kernel_and_summary(generator):
     _, posterior = _flat_likelihood_posterior(generator, mi.GaussianPrior(loc=0.0, scale=1.0), features=2)
     samples = _sample(posterior, kernel="hmc", num_samples=100, warmup_steps=50, num_steps=5)
