@@ -39,7 +39,7 @@ def reward_colors(values: np.ndarray) -> np.ndarray:
 
 
 def color_scale(values) -> str:
-    """What the colours of :func:`reward_colors` mean for ``values``, in words (the legend's text)."""
+    """What the colours of [`reward_colors`][] mean for ``values``, in words (the legend's text)."""
     values = np.asarray(values, dtype=np.float64).reshape(-1)
     scale = float(np.abs(values).max()) if values.size else 0.0
     return f"red = +{scale:.4g}, white = 0, blue = -{scale:.4g} (linear); dark grey: a cell with no state"
@@ -48,10 +48,10 @@ def color_scale(values) -> str:
 def with_legend(image: np.ndarray, cell: int = 12) -> np.ndarray:
     """``image`` with a colour bar on its right: full red at the top, white in the middle, full blue below.
 
-    Black ticks mark +max, 0 and −max; the values they stand for are :func:`color_scale`'s.
+    Black ticks mark +max, 0 and −max; the values they stand for are [`color_scale`][]'s.
 
     Args:
-        image: ``(H, W, 3)`` uint8, e.g. from :meth:`GridPictures.value_map`.
+        image: ``(H, W, 3)`` uint8, e.g. from [`GridPictures.value_map`][].
         cell: Width of the bar in pixels (a gap of half of it separates bar and image).
 
     Returns:
