@@ -29,6 +29,7 @@ from torch_mapirl.arguments import check_fraction
 from torch_mapirl.errors import ArgumentError
 from torch_mapirl.inference.laplace import laplace
 from torch_mapirl.inference.potential import parameter_space
+from torch_mapirl.likelihoods.choice import ChoiceLikelihood
 from torch_mapirl.map import MAPResult
 from torch_mapirl.posterior import LogPosterior
 
@@ -220,7 +221,7 @@ def _score_covariance(posterior: LogPosterior, space, gaussian, cluster, *, sand
     likelihood = posterior.likelihood
     if posterior.prior is not None:
         raise ArgumentError("covariance='robust' and 'opg' are maximum-likelihood covariances: use prior=None")
-    if not hasattr(likelihood, "log_choice_probabilities"):
+    if not isinstance(likelihood, ChoiceLikelihood):
         raise ArgumentError(
             "covariance='robust' and 'opg' need per-choice log-likelihood terms, which "
             f"{type(likelihood).__name__} does not have (BoltzmannLikelihood and SoftChoiceLikelihood do); "

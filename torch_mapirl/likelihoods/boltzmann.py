@@ -11,39 +11,25 @@ from __future__ import annotations
 import torch
 from torch import Tensor
 
-from torch_mapirl.likelihoods.base import Likelihood
+from torch_mapirl.likelihoods.choice import ChoiceLikelihood
 from torch_mapirl.mdp.centering import without_offset
 
 __all__ = ["BoltzmannLikelihood"]
 
 
-class BoltzmannLikelihood(Likelihood):
-    """BIRL's Boltzmann likelihood of the demonstrated state-action counts.
+class BoltzmannLikelihood(ChoiceLikelihood):
+    """BIRL's Boltzmann likelihood of the demonstrated state-action counts, ``Σ n(s, a) log softmax_a(βQ*)``.
 
     Args:
         mdp (TabularMDP): The MDP.
         demonstrations (Demonstrations): Expert data; every step counts (docs/math.md, Shapes and conventions).
         beta: Boltzmann inverse temperature β (the authors' ``eta``).
-        **kwargs (object): ``optimal_q``, ``cache_size``, ``cache_mode`` (see [`Likelihood`][]).
+        **kwargs (object): ``optimal_q``, ``cache_size``, ``cache_mode``
+            (see [`Likelihood`][torch_mapirl.likelihoods.base.Likelihood]).
     """
 
     def __init__(self, mdp, demonstrations, *, beta: float = 1.0, **kwargs) -> None:
         super().__init__(mdp, demonstrations, beta=beta, **kwargs)
-        self.register_buffer("counts", demonstrations.counts(mdp))
-
-    native_aggregate = "sum"  # Eq. 4 is a sum over the demonstrated (s, a) pairs
-
-    def forward(self, reward: Tensor) -> Tensor:
-        """The log-likelihood ``Σ_{s,a} n(s, a) log softmax_a(β Q*(s, a))`` of the counts ``n``.
-
-        Args:
-            reward: ``(..., S)`` or ``(..., S, A)``.
-
-        Returns:
-            ``(...)``: one value per reward (0-dim for a single reward).
-        """
-        log_policy = self.log_choice_probabilities(reward)
-        return self.data_scale * (self.counts * log_policy).sum(dim=(-2, -1))
 
     def log_choice_probabilities(self, reward: Tensor) -> Tensor:
         """``log p_β(a|s) = log softmax_a(β Q*(s, a))``: ``(..., S, A)``, differentiable.

@@ -28,7 +28,8 @@ from torch import Tensor
 
 from torch_mapirl.arguments import check_int, check_tolerance
 from torch_mapirl.errors import ConvergenceWarning, MapIRLError
-from torch_mapirl.likelihoods.base import Likelihood, check_positive
+from torch_mapirl.likelihoods.base import check_positive
+from torch_mapirl.likelihoods.choice import ChoiceLikelihood
 from torch_mapirl.mdp.checks import check_reward
 from torch_mapirl.mdp.soft import soft_newton_fixed_point
 from torch_mapirl.mdp.systems import factorize_policy
@@ -40,7 +41,7 @@ __all__ = ["SoftChoiceLikelihood"]
 _DENSE_SECOND_ORDER_LIMIT = 4096
 
 
-class SoftChoiceLikelihood(Likelihood):
+class SoftChoiceLikelihood(ChoiceLikelihood):
     r"""The dynamic discrete choice (logit) likelihood ``Σ_n log π_soft(a_n | s_n)``.
 
     Every observed (state, action) pair counts once: the data may be trajectories or a panel of
@@ -68,7 +69,6 @@ class SoftChoiceLikelihood(Likelihood):
     """
 
     uses_optimal_q = False
-    native_aggregate = "sum"  # a sum over the observed choices
 
     def __init__(
         self,
@@ -87,7 +87,6 @@ class SoftChoiceLikelihood(Likelihood):
         self.rtol = SWEEP_RTOL[mdp.dtype] if rtol is None else check_tolerance(rtol, "rtol")
         self.max_iterations = check_int(max_iterations, "max_iterations")
         self.backend = backend
-        self.register_buffer("counts", demonstrations.counts(mdp))
         self.last_iterations = 0
         self._start: Tensor | None = None  # the last fixed point (of the centred reward): a warm start
 
@@ -107,18 +106,6 @@ class SoftChoiceLikelihood(Likelihood):
         checked = check_reward(self.mdp, reward)
         sa_reward = checked.state_action(self.mdp.num_actions)
         return _SoftChoice.apply(sa_reward, self)
-
-    def forward(self, reward: Tensor) -> Tensor:
-        """``Σ_{s,a} n(s, a) log π_soft(a|s)`` (times 1/N for ``aggregate="mean"``).
-
-        Args:
-            reward: ``(..., S)`` or ``(..., S, A)``.
-
-        Returns:
-            ``(...)``: one value per reward (0-dim for a single reward).
-        """
-        log_policy = self.log_choice_probabilities(reward)
-        return self.data_scale * (self.counts * log_policy).sum(dim=(-2, -1))
 
     def fixed_point(self, sa_reward: Tensor) -> tuple[Tensor, Tensor]:
         """``(Q, V)`` of one ``(S, A)`` reward (detached), warm-started from the previous call.
