@@ -1,6 +1,10 @@
 """The posterior beyond its mode: NUTS draws, diagnostics, action probabilities, and the Laplace approximation.
 
-    python examples/posterior_sampling.py
+    python examples/posterior_sampling.py      # ≈ 30 s with the defaults on a 2-core machine
+
+With the defaults (8×8 gridworld, 2 chains × 100 warm-up + 100 draws) it took 27 s here; the
+time grows with ``--size``, ``--warmup`` and ``--draws``. Off a terminal (a log file, CI) each
+chain prints a progress line every 10 s with the time it still needs.
 
 ``sample_posterior`` runs Pyro's NUTS on the cached adjoint gradient (whitened, unconstrained θ);
 ``PosteriorSamples`` carries ESS, R-hat and, per state, the posterior probability that each

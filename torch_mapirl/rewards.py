@@ -54,6 +54,8 @@ class LinearReward(nn.Module):
             coo = features.coalesce()
             features = csr.csr_from_coo(coo.indices()[0], coo.indices()[1], coo.values(), tuple(coo.shape))
         self.features = features
+        # transposed once, for every backward pass (and outside any torch.func transform)
+        self._features_t = csr.transpose(features) if features.layout == torch.sparse_csr else None
         self.num_features = int(features.shape[-1])
         if weight is None:
             weight = torch.zeros(self.num_features, dtype=features.dtype, device=features.device)
@@ -74,8 +76,8 @@ class LinearReward(nn.Module):
         weight = weight.to(dtype=features.dtype, device=features.device)
         if features.dim() == 3:
             return features @ weight
-        if features.layout == torch.sparse_csr:
-            return (features @ weight[:, None])[:, 0]
+        if features.layout == torch.sparse_csr:  # differentiable under torch.func too
+            return csr.product(features, weight, self._features_t)
         return features @ weight
 
     def _apply(self, fn, recurse=True):
@@ -84,6 +86,7 @@ class LinearReward(nn.Module):
         if self.features.layout == torch.sparse_csr:
             probe = fn(torch.zeros((), dtype=self.features.dtype, device=self.features.device))
             self.features = csr.to_device(self.features, probe.device, probe.dtype)
+            self._features_t = csr.transpose(self.features)
         else:
             self.features = fn(self.features)
         return self

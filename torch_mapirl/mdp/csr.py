@@ -115,3 +115,79 @@ def to_device(matrix: Tensor, device: torch.device | str | None, dtype: torch.dt
         matrix.values().to(device=device, dtype=dtype),
         tuple(matrix.shape),
     )
+
+
+def product(matrix: Tensor, dense: Tensor, matrix_t: Tensor | None = None) -> Tensor:
+    """``matrix @ dense`` for a CSR ``matrix`` and a ``(K,)`` or ``(K, b)`` ``dense``, differentiable in ``dense``.
+
+    torch's own CSR product has no rule for ``torch.func`` transforms (``grad``, ``vmap``,
+    ``jacrev`` fail with "Sparse CSR tensors do not have strides") and re-transposes the matrix
+    (a sort) in every backward pass. Here the backward is the product with ``matrix_t`` — pass
+    it when the same matrix is used often, so it is transposed once — and both directions have
+    a ``vmap`` rule, so gradients, Jacobians and Hessians through CSR features work.
+
+    Args:
+        matrix: ``(S, K)`` CSR.
+        dense: ``(K,)`` or ``(K, b)``.
+        matrix_t: ``matrix``'s transpose as CSR (computed in the backward when omitted).
+
+    Returns:
+        ``(S,)`` or ``(S, b)``.
+    """
+    return _Product.apply(dense, _Pair(matrix, matrix_t))
+
+
+class _Pair:
+    """A CSR matrix and its transpose, handed to the Function as one non-tensor argument.
+
+    torch.func lifts every tensor argument of an autograd Function into its own wrapper, which a
+    CSR tensor does not support; held here, the matrices pass through untouched.
+    """
+
+    __slots__ = ("matrix", "matrix_t")
+
+    def __init__(self, matrix: Tensor, matrix_t: Tensor | None) -> None:
+        self.matrix, self.matrix_t = matrix, matrix_t
+
+    def transposed(self) -> _Pair:
+        """The pair for ``Mᵀ`` (transposing ``M`` now if its transpose was not given)."""
+        return _Pair(transpose(self.matrix) if self.matrix_t is None else self.matrix_t, self.matrix)
+
+
+def _multiply(matrix: Tensor, dense: Tensor) -> Tensor:
+    if dense.dim() == 1:
+        return (matrix @ dense[:, None])[:, 0]
+    columns = dense.reshape(dense.shape[0], -1)
+    return (matrix @ columns).reshape(matrix.shape[0], *dense.shape[1:])
+
+
+class _Product(torch.autograd.Function):
+    """``x ↦ M x`` with backward ``Mᵀ g`` (itself a ``_Product``), forward derivative and vmap rule."""
+
+    @staticmethod
+    def forward(dense: Tensor, pair: _Pair) -> Tensor:
+        """The product."""
+        return _multiply(pair.matrix, dense)
+
+    @staticmethod
+    def setup_context(ctx, inputs, output) -> None:
+        """Keep the matrices (constants: no gradient flows into them)."""
+        ctx.pair = inputs[1]
+
+    @staticmethod
+    def backward(ctx, grad: Tensor):
+        """``Mᵀ grad``, differentiable again (a ``_Product`` with the roles swapped)."""
+        return _Product.apply(grad, ctx.pair.transposed()), None
+
+    @staticmethod
+    def jvp(ctx, dense_tangent: Tensor, _):
+        """The product is linear: its forward derivative is the product of the tangent."""
+        return _Product.apply(dense_tangent, ctx.pair)
+
+    @staticmethod
+    def vmap(info, in_dims, dense: Tensor, pair: _Pair):
+        """A batch of vectors is a matrix of columns: one product for the whole batch."""
+        if in_dims[0] is None:
+            return _Product.apply(dense, pair), None
+        moved = dense.movedim(in_dims[0], -1)  # (K, ..., batch)
+        return _Product.apply(moved, pair), moved.dim() - 1

@@ -65,6 +65,7 @@ class TabularMDP:
         self._features, self._feature_kind = validated_features(
             features, num_states, num_actions, matrix.dtype, matrix.device
         )
+        self._features_t = _csr_transpose(self._features)
 
     # ------------------------------------------------------------------ construction helpers
     @classmethod
@@ -74,6 +75,7 @@ class TabularMDP:
         mdp._matrix, mdp._matrix_t, mdp._system_rows, mdp.cache = matrix, None, None, {}
         mdp.num_states, mdp.num_actions, mdp.discount = num_states, num_actions, discount
         mdp.initial, mdp._features, mdp._feature_kind = initial, features, kind
+        mdp._features_t = _csr_transpose(features)
         return mdp
 
     def to(self, device: torch.device | str | None = None, dtype: torch.dtype | None = None) -> TabularMDP:
@@ -325,11 +327,16 @@ class TabularMDP:
         S, A = self.num_states, self.num_actions
         batch = weight.shape[:-1]
         columns = weight.reshape(-1, K).t().to(self.dtype)
+        if self._features.layout == torch.sparse_csr:  # csr.product: differentiable under torch.func too
+            products = csr.product(self._features, columns, self._features_t)
+        elif self._feature_kind == "state":
+            products = self._features @ columns
+        else:
+            products = self._features.reshape(S * A, K) @ columns  # rows (s, a), state-major
+            return products.t().reshape(*batch, S, A)
         if self._feature_kind == "state":
-            return (self._features @ columns).t().reshape(*batch, S)
-        if self._features.layout == torch.sparse_csr:  # (A·S, K) action-major
-            return (self._features @ columns).view(A, S, -1).permute(2, 1, 0).reshape(*batch, S, A)
-        return (self._features.reshape(S * A, K) @ columns).t().reshape(*batch, S, A)
+            return products.t().reshape(*batch, S)
+        return products.view(A, S, -1).permute(2, 1, 0).reshape(*batch, S, A)  # CSR rows: (a, s), action-major
 
     def feature_expectations(self, occupancy: Tensor) -> Tensor:
         r"""``Φᵀ ρ``: features weighted by an occupancy; returns ``(..., K)``.
@@ -360,3 +367,10 @@ class TabularMDP:
             return (self._features.t() @ flat.t()).t().reshape(*batch, K)
         flat = occupancy.reshape(-1, S * A)
         return (flat @ self._features.reshape(S * A, K)).reshape(*batch, K)
+
+
+def _csr_transpose(features: Tensor | None) -> Tensor | None:
+    """CSR features' transpose, made once with the MDP: the backward of every ``Φ w`` uses it."""
+    if features is None or features.layout != torch.sparse_csr:
+        return None
+    return csr.transpose(features)
