@@ -119,6 +119,15 @@ class SoftChoiceLikelihood(ChoiceLikelihood):
         Raises:
             ConvergenceWarning: (warned) the cap was reached before the tolerance.
         """
+        q, values, shift = self._centred_fixed_point(sa_reward)
+        return q + shift, values + shift
+
+    def _centred_fixed_point(self, sa_reward: Tensor) -> tuple[Tensor, Tensor, Tensor]:
+        """``(Q − c', V − c', c')`` with ``c' = c/(1 − γ)`` for the reward's mid-range ``c``.
+
+        ``log π = (Q − V)/σ`` is taken from the centred values: at γ = 0.9999 the shift is
+        10⁴ times the reward, and subtracting two shifted values would cost that many ulps.
+        """
         sa_reward = sa_reward.detach()
         centre = 0.5 * (sa_reward.amax() + sa_reward.amin())  # only shifts V by centre/(1 − γ)
         centred = sa_reward - centre
@@ -141,8 +150,7 @@ class SoftChoiceLikelihood(ChoiceLikelihood):
                 stacklevel=4,
             )
         self._start, self.last_iterations = values.detach(), iterations
-        shift = centre / (1.0 - self.mdp.discount)
-        return q + shift, values + shift
+        return q, values, centre / (1.0 - self.mdp.discount)
 
     def _apply(self, fn, recurse=True):
         self._start = None  # a warm start on the old device or dtype would not fit the moved MDP
@@ -167,7 +175,7 @@ class _SoftChoice(torch.autograd.Function):
         flat = sa_reward.detach().reshape(-1, S, A)
         log_policies = []
         for reward in flat:
-            q, values = likelihood.fixed_point(reward)
+            q, values, _ = likelihood._centred_fixed_point(reward)
             log_policies.append((q - values[:, None]) / likelihood.temperature)
         log_policy = torch.stack(log_policies)
         ctx.likelihood, ctx.factorizations = likelihood, {}
@@ -216,7 +224,10 @@ def _unrolled_log_policy(likelihood: SoftChoiceLikelihood, sa_reward: Tensor) ->
     eye = torch.eye(S, dtype=sa_reward.dtype, device=sa_reward.device)
     outputs = []
     for reward in sa_reward.reshape(-1, S, A):
-        values = likelihood.fixed_point(reward.detach())[1]
+        # centred by a detached constant: log π is exactly invariant to it, and V stays of the reward's size
+        centre = 0.5 * (reward.detach().amax() + reward.detach().amin())
+        reward = reward - centre
+        values = likelihood._centred_fixed_point(reward)[1]
         for _ in range(2):
             q = reward + gamma * torch.einsum("sat,t->sa", transitions, values)
             backed_up = sigma * torch.logsumexp(q / sigma, dim=-1)
