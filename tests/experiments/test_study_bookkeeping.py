@@ -59,3 +59,17 @@ def test_a_ray_address_nobody_answers_at_fails_within_seconds(tmp_path, address,
         run_tasks([task], backend="ray", address=address)
     assert time.monotonic() - started < 30  # the connection probe waits 5 s at most; imports take the rest
     assert not (tmp_path / "never.json").exists()
+
+
+def test_the_reachability_probe_accepts_a_listening_address_and_ipv6_literals():
+    import socket
+
+    from torch_mapirl.experiments.backends.ray_cluster import check_reachable
+
+    for family, host, spelled in ((socket.AF_INET, "127.0.0.1", "127.0.0.1"), (socket.AF_INET6, "::1", "[::1]")):
+        with socket.socket(family) as server:
+            server.bind((host, 0))
+            server.listen()
+            port = server.getsockname()[1]
+            check_reachable(f"{spelled}:{port}")  # something answers: no error
+            check_reachable(f"ray://{spelled}:{port}")

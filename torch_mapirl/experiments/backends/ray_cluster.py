@@ -43,6 +43,7 @@ def check_reachable(address: str) -> None:
             f"address {address!r} is not 'host:port', 'ray://host:port' or 'auto' "
             "(the address `ray start --head` printed)"
         )
+    host = host[1:-1] if host.startswith("[") and host.endswith("]") else host  # an IPv6 literal, [::1]:6379
     try:
         socket.create_connection((host, int(port)), timeout=_CONNECT_SECONDS).close()
     except OSError as error:
