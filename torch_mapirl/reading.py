@@ -228,7 +228,7 @@ def read_json_file(path: str | os.PathLike, kind: str):
     except json.JSONDecodeError as error:
         raise FileFormatError(
             f"{kind} file {os.fspath(path)!r} is not valid JSON ({error.msg} at line {error.lineno}, column "
-            f"{error.colno}); delete it to have it computed again"
+            f"{error.colno})"
         ) from error
 
 

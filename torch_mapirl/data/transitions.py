@@ -163,7 +163,7 @@ def _counts_estimate(states, actions, following, S, A, smoothing, unobserved) ->
 
 
 def _increments_estimate(states, actions, following, S, A, resets, max_increment) -> TransitionEstimate:
-    increment_transitions([1.0], S, A, resets=resets)  # checks the resets before they index
+    _check_resets(resets, S, A)
     base = states.clone()
     for action, target in resets.items():
         base[actions == int(action)] = int(target)
@@ -211,12 +211,7 @@ def increment_transitions(
     if abs(float(p.sum()) - 1.0) > 1e-12:
         raise ArgumentError(f"probabilities must sum to 1; they sum to {float(p.sum())!r}")
     resets = dict(resets or {})
-    for action, base in resets.items():
-        if not (0 <= int(action) < num_actions and 0 <= int(base) < num_states):
-            raise ArgumentError(
-                f"resets maps action {action} to state {base}; "
-                f"both must lie in [0, {num_actions}) and [0, {num_states})"
-            )
+    _check_resets(resets, num_states, num_actions)
     S, A = num_states, num_actions
     transitions = torch.zeros(S, A, S, dtype=torch.float64)
     rows = torch.arange(S)
@@ -226,3 +221,13 @@ def increment_transitions(
             # distinct rows per j, so the in-place add never collides
             transitions[rows, action, (starts + j).clamp(max=S - 1)] += p[j]
     return transitions
+
+
+def _check_resets(resets: dict, num_states: int, num_actions: int) -> None:
+    """Refuse a reset whose action or target state is out of range (before either indexes)."""
+    for action, base in resets.items():
+        if not (0 <= int(action) < num_actions and 0 <= int(base) < num_states):
+            raise ArgumentError(
+                f"resets maps action {action} to state {base}; "
+                f"both must lie in [0, {num_actions}) and [0, {num_states})"
+            )

@@ -93,7 +93,7 @@ def _finished(path: str) -> bool:
             return True
         problem = f"study result file {path!r} holds a {type(result).__name__}, not a JSON object"
     except FileFormatError as error:
-        problem = str(error).split("; delete it")[0]
+        problem = str(error)
     aside, number = f"{path}.damaged", 1
     while os.path.exists(aside):
         number += 1
@@ -243,5 +243,10 @@ def read_results(paths: list[str]) -> dict[str, dict]:
     found = {}
     for path in paths:
         if os.path.exists(path):
-            found[path] = read_json_file(path, "study result")
+            try:
+                found[path] = read_json_file(path, "study result")
+            except FileFormatError as error:
+                raise FileFormatError(
+                    f"{error}; delete it to have it computed again (run_tasks moves a damaged result aside itself)"
+                ) from error
     return found

@@ -198,14 +198,11 @@ def estimate(
 
 
 def _names(names, space) -> tuple[str, ...]:
-    if names is None:
+    if names is None:  # one parameter tensor: its name with indices (e.g. weight[0]); several: theta[i]
         if space.dimension == 1:
             return (space.names[0],)
-        return (
-            tuple(f"{space.names[0]}[{i}]" for i in range(space.dimension))
-            if len(space.names) == 1
-            else tuple(f"theta[{i}]" for i in range(space.dimension))
-        )
+        stem = space.names[0] if len(space.names) == 1 else "theta"
+        return tuple(f"{stem}[{i}]" for i in range(space.dimension))
     names = tuple(str(n) for n in names)
     if len(names) != space.dimension:
         raise ArgumentError(f"names must hold {space.dimension} names, one per parameter; got {len(names)}")

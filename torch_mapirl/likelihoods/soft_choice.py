@@ -30,6 +30,7 @@ from torch_mapirl.arguments import check_int, check_tolerance
 from torch_mapirl.errors import ConvergenceWarning, MapIRLError
 from torch_mapirl.likelihoods.base import check_positive
 from torch_mapirl.likelihoods.choice import ChoiceLikelihood
+from torch_mapirl.mdp.centering import split_offset, without_offset
 from torch_mapirl.mdp.checks import check_reward
 from torch_mapirl.mdp.soft import soft_newton_fixed_point
 from torch_mapirl.mdp.systems import factorize_policy
@@ -129,8 +130,7 @@ class SoftChoiceLikelihood(ChoiceLikelihood):
         10⁴ times the reward, and subtracting two shifted values would cost that many ulps.
         """
         sa_reward = sa_reward.detach()
-        centre = 0.5 * (sa_reward.amax() + sa_reward.amin())  # only shifts V by centre/(1 − γ)
-        centred = sa_reward - centre
+        centred, centre = split_offset(self.mdp, sa_reward)  # the mid-range only shifts V by centre/(1 − γ)
         start = self._start if self._start is not None and self._start.shape[0] == self.mdp.num_states else None
         q, values, iterations, converged = soft_newton_fixed_point(
             self.mdp,
@@ -225,8 +225,7 @@ def _unrolled_log_policy(likelihood: SoftChoiceLikelihood, sa_reward: Tensor) ->
     outputs = []
     for reward in sa_reward.reshape(-1, S, A):
         # centred by a detached constant: log π is exactly invariant to it, and V stays of the reward's size
-        centre = 0.5 * (reward.detach().amax() + reward.detach().amin())
-        reward = reward - centre
+        reward = without_offset(mdp, reward)
         values = likelihood._centred_fixed_point(reward)[1]
         for _ in range(2):
             q = reward + gamma * torch.einsum("sat,t->sa", transitions, values)

@@ -43,9 +43,9 @@ class _SoftProblem:
     def backup(self, values: Tensor) -> tuple[Tensor, Tensor]:
         """``(Q, V)`` of one soft backup of ``values``."""
         reward = self.reward.tensor
-        q = self.mdp.expected_next(values).mul_(self.gamma)
-        q = q.add_(reward[..., None] if self.reward.state_only else reward)
-        return q, self.temperature * torch.logsumexp(q / self.temperature, dim=-1)
+        return _backup(
+            self.mdp, reward[..., None] if self.reward.state_only else reward, values, self.gamma, self.temperature
+        )
 
     @functools.cached_property
     def reward_scale(self) -> Tensor:
@@ -268,13 +268,17 @@ def soft_newton_fixed_point(
     floor = float(sa_reward.abs().max())
     q = backed_up = None
     for iteration in range(1, max_iterations + 1):
-        q = mdp.expected_next(values).mul_(gamma).add_(sa_reward)
-        backed_up = temperature * torch.logsumexp(q / temperature, dim=-1)
+        q, backed_up = _backup(mdp, sa_reward, values, gamma, temperature)
         if float((backed_up - values).abs().max()) <= rtol * max(float(backed_up.abs().max()), floor):
             return q, backed_up, iteration, True
         policy = torch.softmax(q / temperature, dim=-1)
         # B(V) − γT^πV = Σ_a π(a|s)(R(s,a) − τ log π(a|s)): reward plus entropy bonus of π.
         rhs = backed_up - (policy * (q - sa_reward)).sum(-1)
         values = factorize_policy(system_mdp, policy, backend, validate=False).solve(rhs)
-    q = mdp.expected_next(values).mul_(gamma).add_(sa_reward)
-    return q, temperature * torch.logsumexp(q / temperature, dim=-1), max_iterations, False
+    return (*_backup(mdp, sa_reward, values, gamma, temperature), max_iterations, False)
+
+
+def _backup(mdp: TabularMDP, reward: Tensor, values: Tensor, gamma: float, temperature: float) -> tuple[Tensor, Tensor]:
+    """One soft backup: ``Q = R + γTV`` (``reward`` broadcasts over actions) and ``V = τ·logsumexp(Q/τ)``."""
+    q = mdp.expected_next(values).mul_(gamma).add_(reward)
+    return q, temperature * torch.logsumexp(q / temperature, dim=-1)
