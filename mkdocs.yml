@@ -28,16 +28,19 @@ nav:
   - Benchmarks: benchmarks.md
   - API reference:
       - torch_mapirl: api/index.md
+      - torch_mapirl.qstar (the Q* core): api/qstar.md
       - torch_mapirl.mdp: api/mdp.md
       - Likelihoods: api/likelihoods.md
       - Priors: api/priors.md
       - Rewards, posterior, fit_map: api/fitting.md
       - Inference: api/inference.md
+      - Demonstrations: api/data.md
       - Baselines: api/baselines.md
       - Environments: api/envs.md
+      - Studies: api/studies.md
       - Metrics: api/metrics.md
-      - Experiments: api/experiments.md
       - Errors: api/errors.md
+      - Reproductions: api/experiments.md
 
 markdown_extensions:
   - admonition

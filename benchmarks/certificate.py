@@ -1,7 +1,7 @@
 """Benchmark the stationarity certificate: the default MAP fit with and without it, in one run.
 
 ``fit_map`` reports a converged status only at a point its certificate accepts
-(:mod:`torch_mapirl.fitting.kinks`), and takes kink steps where the plain rules would stop on a
+(:mod:`torch_mapirl.fitting._kinks`), and takes kink steps where the plain rules would stop on a
 tie or a kink. This script fits MAP-B-G (β = 100, truncated N(0, 0.1²) prior, default L-BFGS,
 region cache) on the five cells of ``map_cache.py``, each training set once with
 ``certify=False`` (the plain rules) and once with the default, alternating so that both see the
@@ -21,10 +21,11 @@ import json
 import os
 import time
 
+import _harness  # noqa: F401  (puts the paper's harness, mapirl_paper, on the path)
 import torch
 
 import torch_mapirl as mi
-from torch_mapirl.experiments.problems import build_posterior, make_problem
+from mapirl_paper.problems import build_posterior, make_problem
 from torch_mapirl.metrics import reward_error
 
 CELLS = [(24, 4), (24, 2), (32, 4), (32, 2), (32, 1)]

@@ -1,7 +1,7 @@
 """Benchmark ``Φ w`` and its gradient with CSR features: torch's product against ``csr.product``.
 
 torch's CSR product re-transposes the features (a sort and a CSR→COO) in every backward pass;
-``torch_mapirl.mdp.csr.product``, which ``mdp.linear_reward`` and ``LinearReward`` use, takes
+``torch_mapirl.mdp._csr.product``, which ``mdp.linear_reward`` and ``LinearReward`` use, takes
 the transpose made once with the MDP. Both are timed in one run, alternating, on the 316×316
 gridworld (≈10⁵ states, 6241 block features), one thread::
 

@@ -29,12 +29,13 @@ import os
 import statistics
 import time
 
+import _harness  # noqa: F401  (puts the paper's harness, mapirl_paper, on the path)
 import numpy as np
 import torch
 
 import torch_mapirl as mi
+from mapirl_paper.rust1987 import NUM_BINS, bus_mdp, load_panel
 from torch_mapirl.data import estimate_transitions, increment_transitions
-from torch_mapirl.experiments.rust1987 import NUM_BINS, bus_mdp, load_panel
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 PANEL = os.path.join(ROOT, "data", "rust1987", "rust_bus_original.csv")

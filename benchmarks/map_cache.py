@@ -4,7 +4,7 @@
 * warm   — policy iteration warm-started from the previous evaluation's policy, no region cache;
 * cached — Algorithm 1's region cache (OptimalQ's default).
 
-All three give identical objective values and gradients (tested in tests/test_solve.py), so
+All three give identical objective values and gradients (tested in tests/qstar/test_solve.py), so
 each configuration takes the same optimizer path; only the time differs. Reports steps,
 evaluations, MDP solves, factorizations, cache hits, seconds to convergence and the final
 metrics, on the paper's 24×24 (d = 36, 144) and 32×32 (d = 64, 256, 1024) gridworlds, averaged
@@ -24,10 +24,11 @@ import os
 import platform
 import time
 
+import _harness  # noqa: F401  (puts the paper's harness, mapirl_paper, on the path)
 import torch
 
-from torch_mapirl.experiments.timing import CACHE_MODES_TIMED as MODES
-from torch_mapirl.experiments.timing import cache_timing, warm_up
+from mapirl_paper.timing import CACHE_MODES_TIMED as MODES
+from mapirl_paper.timing import cache_timing, warm_up
 
 CELLS = [(24, 4), (24, 2), (32, 4), (32, 2), (32, 1)]
 

@@ -20,12 +20,13 @@ import os
 import subprocess
 import tempfile
 
+import _harness  # noqa: F401  (puts the paper's harness, mapirl_paper, on the path)
 import numpy as np
 import torch
 from _timing import best_time
 
 import torch_mapirl as mi
-from torch_mapirl.experiments import make_problem
+from mapirl_paper import make_problem
 
 PEER = r"""
 import json, sys, time

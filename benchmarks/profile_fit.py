@@ -34,6 +34,8 @@ import json
 import pstats
 import time
 
+import _harness  # noqa: F401  (puts the paper's harness, mapirl_paper, on the path)
+
 BETA = 100.0
 # Phase -> (file suffix, function name) of the function whose inclusive time it is.
 PHASES = {
@@ -79,9 +81,9 @@ def profile(size: int, block: int, mode: str, max_steps: int) -> dict:
     """Fit once unprofiled, then once under cProfile; returns both times and the grouped profile."""
     import torch
 
+    from mapirl_paper import build_posterior, make_problem
+    from mapirl_paper.timing import warm_up
     from torch_mapirl import fit_map
-    from torch_mapirl.experiments import build_posterior, make_problem
-    from torch_mapirl.experiments.timing import warm_up
 
     torch.set_num_threads(1)
     warm_up()

@@ -33,6 +33,8 @@ import subprocess
 import sys
 import time
 
+import _harness  # noqa: F401  (puts the paper's harness, mapirl_paper, on the path)
+
 HERE = os.path.dirname(os.path.abspath(__file__))
 BETA = 100.0
 BLOCK = int(os.environ.get("SCALE_BLOCK", "4"))  # set by --block for the measuring subprocesses
@@ -55,7 +57,7 @@ def _peak_gb() -> float:
 def _problem(size: int):
     import torch
 
-    from torch_mapirl.experiments import build_posterior, make_problem
+    from mapirl_paper import build_posterior, make_problem
 
     torch.set_num_threads(1)
     problem = make_problem("gridworld", size=size, block=BLOCK, seed=0)
@@ -64,8 +66,8 @@ def _problem(size: int):
 
 def measure_ours(size: int, presweeps: int | str = PRESWEEPS) -> dict:
     """``fit_map`` to convergence (at most 500 steps, and ``FIT_LIMIT`` seconds)."""
+    from mapirl_paper.timing import warm_up
     from torch_mapirl import fit_map
-    from torch_mapirl.experiments.timing import warm_up
 
     warm_up()  # the first solve pays for lazy imports and allocator growth (not counted)
     start = time.perf_counter()
@@ -214,7 +216,7 @@ def measure_solve_only(size: int) -> dict:
     build = time.perf_counter() - start
     weight = envs.sample_gridworld_weights(mdp.num_features, torch.Generator().manual_seed(0), std=1.0)
     start = time.perf_counter()
-    result = mi.policy_iteration(mdp, mdp.linear_reward(weight))
+    result = mi.mdp.policy_iteration(mdp, mdp.linear_reward(weight))
     return {
         "build_seconds": build,
         "seconds": time.perf_counter() - start,
@@ -252,7 +254,7 @@ def _imitation(size: int, block: int, python: str) -> dict:
     sys.path.insert(0, HERE)
     from maxent_vs_imitation import peer_ms
 
-    from torch_mapirl.experiments import make_problem
+    from mapirl_paper import make_problem
 
     return {"ms_per_iteration": peer_ms(make_problem("gridworld", size=size, block=block, seed=0), python, 3)}
 

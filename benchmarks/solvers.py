@@ -65,10 +65,10 @@ def plain_sweep(T: sp.csr_matrix, sa_reward: np.ndarray, gamma: float, values: n
 
 
 def sweep_time(mdp, reward, sweeps: int) -> float:
-    """Seconds per value-iteration sweep through ``mi.value_iteration`` (capped, no convergence)."""
+    """Seconds per value-iteration sweep through ``mi.mdp.value_iteration`` (capped, no convergence)."""
     with warnings.catch_warnings():
-        warnings.simplefilter("ignore", mi.ConvergenceWarning)
-        return best_time(lambda: mi.value_iteration(mdp, reward, max_iterations=sweeps), 3) / sweeps
+        warnings.simplefilter("ignore", mi.errors.ConvergenceWarning)
+        return best_time(lambda: mi.mdp.value_iteration(mdp, reward, max_iterations=sweeps), 3) / sweeps
 
 
 def bench_size(size: int, seed: int) -> dict:
@@ -89,11 +89,11 @@ def bench_size(size: int, seed: int) -> dict:
     r = reward.numpy()
 
     start = time.perf_counter()
-    cold = mi.policy_iteration(mdp, reward)  # includes the one-time ordering of this MDP
+    cold = mi.mdp.policy_iteration(mdp, reward)  # includes the one-time ordering of this MDP
     row["pi_first_call_s"] = time.perf_counter() - start
     row["pi_iterations"] = cold.iterations
-    row["pi_sparse_s"] = best_time(lambda: mi.policy_iteration(mdp, reward), repeats)
-    row["pi_warm_s"] = best_time(lambda: mi.policy_iteration(mdp, nudged, initial_policy=cold.policy), repeats)
+    row["pi_sparse_s"] = best_time(lambda: mi.mdp.policy_iteration(mdp, reward), repeats)
+    row["pi_warm_s"] = best_time(lambda: mi.mdp.policy_iteration(mdp, nudged, initial_policy=cold.policy), repeats)
     row["plain_pi_sparse_s"] = best_time(lambda: plain_policy_iteration(T, r, mdp.discount), repeats)
     values, policy, _ = plain_policy_iteration(T, r, mdp.discount)
     assert np.abs(values - cold.values.numpy()).max() < 1e-8, "plain scipy and library disagree"
@@ -107,13 +107,13 @@ def bench_size(size: int, seed: int) -> dict:
         1e6 * best_time(lambda: [plain_sweep(T, sa_reward, mdp.discount, v0) for _ in range(sweeps)], 3) / sweeps
     )
     if not big:
-        vi = mi.value_iteration(mdp, reward)
+        vi = mi.mdp.value_iteration(mdp, reward)
         row["vi_iterations"] = vi.iterations
-        row["vi_converge_s"] = best_time(lambda: mi.value_iteration(mdp, reward), 1)
+        row["vi_converge_s"] = best_time(lambda: mi.mdp.value_iteration(mdp, reward), 1)
         assert (vi.values - cold.values).abs().max() < 1e-8
     if size <= DENSE_LIMIT:
         dense = envs.gridworld_mdp(size, 4, sparse=False)
-        row["pi_dense_s"] = best_time(lambda: mi.policy_iteration(dense, reward), repeats)
+        row["pi_dense_s"] = best_time(lambda: mi.mdp.policy_iteration(dense, reward), repeats)
         row["vi_sweep_dense_us"] = 1e6 * sweep_time(dense, reward, sweeps)
     return row
 

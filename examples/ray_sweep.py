@@ -24,25 +24,39 @@ HERE = os.path.dirname(os.path.abspath(__file__))
 
 def fit_one(beta: float, prior: str, seed: int, size: int = 8, block: int = 2) -> dict:
     """One MAP-B fit of training set ``seed``: its reward error and value loss (the task's worker)."""
-    import torch_mapirl as mi
-    from torch_mapirl import metrics
-    from torch_mapirl.experiments import build_posterior, make_problem
+    import torch
 
-    problem = make_problem("gridworld", size=size, block=block, seed=seed)
-    result = mi.fit_map(build_posterior(problem, "boltzmann", prior, beta=beta), max_steps=100)
-    learned = problem.mdp.linear_reward(result.weight)
+    import torch_mapirl as mi
+    from torch_mapirl import envs, metrics
+
+    generator = torch.Generator().manual_seed(seed)
+    mdp = envs.gridworld_mdp(size, block)
+    true_weight = envs.sample_gridworld_weights(mdp.num_features, generator)
+    true_reward = mdp.linear_reward(true_weight)
+    expert = mi.mdp.policy_iteration(mdp, true_reward).policy
+    demos = mi.Demonstrations.sample(mdp, expert, 10, 50, generator)
+    priors = {
+        "gaussian": mi.GaussianPrior(0.0, 0.1, -1.0, 1.0),
+        "laplace": mi.LaplacePrior(0.0, 0.1, -1.0, 1.0),
+        "uniform": mi.UniformPrior(-1.0, 1.0),
+    }
+    start = priors[prior].sample((mdp.num_features,), generator)  # Algorithm 1: start at a prior draw
+    posterior = mi.LogPosterior(
+        mi.LinearReward(mdp, start), priors[prior], mi.BoltzmannLikelihood(mdp, demos, beta=beta)
+    )
+    result = mi.fit_map(posterior, max_steps=100)
+    learned = mdp.linear_reward(result.weight)
     return {
-        "reward_error": metrics.reward_error(problem.true_weight, result.weight),
-        "value_loss": metrics.value_loss(problem.mdp, problem.true_reward, learned),
+        "reward_error": metrics.reward_error(true_weight, result.weight),
+        "value_loss": metrics.value_loss(mdp, true_reward, learned),
         "steps": result.steps,
     }
 
 
 def main(argv=None) -> list[dict]:
     """Run the sweep; returns its rows (one per combination)."""
-    from torch_mapirl.atomic import atomic_write_csv
-    from torch_mapirl.experiments.study_cli import add_study_arguments, describe_backend, run_study
-    from torch_mapirl.experiments.sweep import grid_tasks, sweep_rows
+    from torch_mapirl._atomic import atomic_write_csv
+    from torch_mapirl.studies import add_study_arguments, describe_backend, grid_tasks, run_study, sweep_rows
 
     parser = argparse.ArgumentParser(
         description=__doc__.splitlines()[0], formatter_class=argparse.ArgumentDefaultsHelpFormatter

@@ -15,8 +15,10 @@ import argparse
 import json
 import os
 
-from torch_mapirl.experiments.chain import DEFAULT_BETA, chain_figure, plot_chain_figures, region_boundary_slope
-from torch_mapirl.experiments.study_cli import int_at_least
+import _harness  # noqa: F401  (puts the paper's harness, mapirl_paper, on the path)
+
+from mapirl_paper.chain import DEFAULT_BETA, chain_figure, plot_chain_figures, region_boundary_slope
+from torch_mapirl.studies import int_at_least
 
 SPEC_BOUNDARY = 3.8815
 

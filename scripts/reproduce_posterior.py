@@ -16,19 +16,14 @@ import argparse
 import json
 import os
 
+import _harness  # noqa: F401  (puts the paper's harness, mapirl_paper, on the path)
 import torch
 
-from torch_mapirl.atomic import atomic_write_text
-from torch_mapirl.experiments.posterior import chain_study, valuewalk_study
-from torch_mapirl.experiments.posterior_table import figure_gridworld, posterior_tasks, write_posterior_table
-from torch_mapirl.experiments.study_cli import (
-    add_study_arguments,
-    describe_backend,
-    int_at_least,
-    positive_int,
-    run_study,
-    table2_column,
-)
+from mapirl_paper.cli import table2_column
+from mapirl_paper.posterior import chain_study, valuewalk_study
+from mapirl_paper.posterior_table import figure_gridworld, posterior_tasks, write_posterior_table
+from torch_mapirl._atomic import atomic_write_text
+from torch_mapirl.studies import add_study_arguments, describe_backend, int_at_least, positive_int, run_study
 
 
 def _write_json(path: str, payload: dict) -> None:

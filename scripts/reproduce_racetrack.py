@@ -17,14 +17,14 @@ import argparse
 import os
 import time
 
+import _harness  # noqa: F401  (puts the paper's harness, mapirl_paper, on the path)
 import torch
 
-from torch_mapirl.envs.racetrack import load_track, render_track, sample_episodes
-from torch_mapirl.experiments.problems import make_problem
-from torch_mapirl.experiments.racetrack import RACETRACK_HYPERPARAMETERS, racetrack_tasks, write_racetrack
-from torch_mapirl.experiments.study import read_results
-from torch_mapirl.experiments.study_cli import add_study_arguments, describe_backend, positive_int, run_study
+from mapirl_paper.problems import make_problem
+from mapirl_paper.racetrack import RACETRACK_HYPERPARAMETERS, racetrack_tasks, write_racetrack
+from torch_mapirl.envs import load_track, render_track, sample_episodes
 from torch_mapirl.metrics import optimal_policy
+from torch_mapirl.studies import add_study_arguments, describe_backend, positive_int, read_results, run_study
 
 QUICK = {"seeds": 2, "overrides": {"birl_samples": 100, "map_steps": 60}}
 

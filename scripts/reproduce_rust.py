@@ -17,9 +17,10 @@ from __future__ import annotations
 import argparse
 import os
 
+import _harness  # noqa: F401  (puts the paper's harness, mapirl_paper, on the path)
 import numpy as np
 
-from torch_mapirl.experiments.rust1987 import (
+from mapirl_paper.rust1987 import (
     PAPER_TABLE_IX,
     SAMPLES,
     estimate_rust,

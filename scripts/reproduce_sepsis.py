@@ -16,18 +16,19 @@ from __future__ import annotations
 import argparse
 import os
 
+import _harness  # noqa: F401  (puts the paper's harness, mapirl_paper, on the path)
 import torch
 
 import torch_mapirl as mi
-from torch_mapirl.atomic import atomic_write_csv, atomic_write_text
-from torch_mapirl.experiments.sepsis import (
+from mapirl_paper.sepsis import (
     SoftOutcomeReward,
     feature_names,
     load_sepsis,
     optimal_action_probabilities,
     timed,
 )
-from torch_mapirl.experiments.study_cli import positive_int
+from torch_mapirl._atomic import atomic_write_csv, atomic_write_text
+from torch_mapirl.studies import positive_int
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 MDP_FILE = os.path.join(ROOT, "data", "icu_sepsis", "icu_sepsis_mdp.npz")

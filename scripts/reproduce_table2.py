@@ -17,10 +17,12 @@ import argparse
 import os
 import time
 
-from torch_mapirl.experiments.paper import TABLE2_COLUMNS
-from torch_mapirl.experiments.study_cli import add_study_arguments, describe_backend, positive_int, run_study
-from torch_mapirl.experiments.table2 import HYPERPARAMETERS, METHODS
-from torch_mapirl.experiments.table2_study import table2_tasks, write_table2
+import _harness  # noqa: F401  (puts the paper's harness, mapirl_paper, on the path)
+
+from mapirl_paper.paper import TABLE2_COLUMNS
+from mapirl_paper.table2 import HYPERPARAMETERS, METHODS
+from mapirl_paper.table2_study import table2_tasks, write_table2
+from torch_mapirl.studies import add_study_arguments, describe_backend, positive_int, run_study
 
 COLUMN_NAMES = {f"{n}x{n}-d{d}": (n, m, d) for n, m, d in TABLE2_COLUMNS}
 #: --quick: one column, two sets, and a PolicyWalk chain short enough for a test.

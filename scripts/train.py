@@ -18,13 +18,14 @@ from __future__ import annotations
 import argparse
 import json
 
+import _harness  # noqa: F401  (puts the paper's harness, mapirl_paper, on the path)
 import torch
 
-from torch_mapirl.experiments.paper import TABLE2, TABLE2_COLUMNS
-from torch_mapirl.experiments.problems import ALGORITHM_LETTERS
-from torch_mapirl.experiments.study_cli import positive_int
-from torch_mapirl.experiments.train import DEFAULTS, OPTIMIZERS, train
-from torch_mapirl.solve import CACHE_MODES
+from mapirl_paper.paper import TABLE2, TABLE2_COLUMNS
+from mapirl_paper.problems import ALGORITHM_LETTERS
+from mapirl_paper.train import DEFAULTS, OPTIMIZERS, train
+from torch_mapirl.qstar import CACHE_MODES
+from torch_mapirl.studies import positive_int
 
 #: The paper's MAP-B-G cell of each Table 2 column: (‖w*−w^L‖₂, V*−V^L).
 PAPER_MAP_B_G = {

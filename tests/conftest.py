@@ -2,12 +2,20 @@
 
 from __future__ import annotations
 
+import pathlib
+import sys
+
 import pytest
 import torch
 
 from tests.helpers import random_mdp
 
 torch.set_default_dtype(torch.float64)
+
+# tests load scripts in-process; their first import, `_harness`, lives in scripts/
+SCRIPTS = str(pathlib.Path(__file__).resolve().parents[1] / "scripts")
+if SCRIPTS not in sys.path:
+    sys.path.append(SCRIPTS)
 
 
 @pytest.fixture

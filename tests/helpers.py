@@ -46,6 +46,6 @@ def gridworld_problem(size=8, block=2, *, seed=0, trajectories=10, horizon=50, e
     truth = mdp.linear_reward(weight)
     if exact_grid is not None:
         truth = torch.round(truth / exact_grid) * exact_grid
-    policy = mi.policy_iteration(mdp, truth).policy
+    policy = mi.mdp.policy_iteration(mdp, truth).policy
     demos = mi.Demonstrations.sample(mdp, policy, trajectories, horizon, generator)
     return mdp, weight, truth, policy, demos

@@ -7,61 +7,54 @@ import pathlib
 import subprocess
 import sys
 
-import pytest
-
 import torch_mapirl as mi
 
 PACKAGE = pathlib.Path(mi.__file__).parent
 
-PUBLIC = [
-    "TabularMDP",
-    "value_iteration",
-    "policy_iteration",
-    "policy_evaluation",
-    "soft_value_iteration",
-    "greedy_policy",
-    "q_from_values",
-    "state_occupancy",
-    "state_action_occupancy",
-    "Demonstrations",
-    "SolveResult",
-    "factorize",
-    "factorize_policy",
-    "MapIRLError",
-    "MDPValidationError",
-    "DemonstrationError",
-    "SolverError",
-    "NonFiniteError",
-    "OptimalQ",
-    "optimal_q",
-    "LinearReward",
-    "TabularReward",
-    "UniformPrior",
-    "GaussianPrior",
-    "LaplacePrior",
-    "BoltzmannLikelihood",
-    "MaxEntLikelihood",
-    "PolicyMatchingLikelihood",
-    "ValueLikelihood",
-    "GameLikelihood",
-    "LogPosterior",
-    "fit_map",
-    "MAPResult",
-    "TensorBoardLogger",
-    "laplace",
-    "LaplacePosterior",
-    "sample_posterior",
-    "PosteriorSamples",
-    "NotPositiveDefiniteError",
-    "FileFormatError",
-    "NoMaximumWarning",
-]
+SUBPACKAGES = ("mdp", "qstar", "priors", "likelihoods", "fitting", "inference", "data", "baselines", "envs", "studies")
+PUBLIC_MODULES = ("errors", "metrics")
 
 
-@pytest.mark.parametrize("name", PUBLIC)
-def test_public_name_exists_and_is_documented(name):
-    assert name in mi.__all__
-    assert getattr(mi, name).__doc__
+def _public_surface():
+    """``{path: object}`` for every name in the ``__all__`` of the package and its public rooms."""
+    import importlib
+
+    surface = {f"torch_mapirl.{name}": getattr(mi, name) for name in mi.__all__}
+    for room in SUBPACKAGES + PUBLIC_MODULES:
+        module = importlib.import_module(f"torch_mapirl.{room}")
+        surface.update({f"torch_mapirl.{room}.{name}": getattr(module, name) for name in module.__all__})
+    return surface
+
+
+def test_the_top_level_is_small_and_every_public_name_is_documented():
+    assert len(mi.__all__) <= 35, mi.__all__
+    undocumented = [path for path, value in _public_surface().items() if callable(value) and not value.__doc__]
+    assert not undocumented, undocumented
+
+
+def test_one_name_per_concept():
+    """An object public under two paths has one name (``mi.fit_map`` is ``mi.fitting.fit_map``)."""
+    names = {}
+    for path, value in _public_surface().items():
+        if callable(value):
+            names.setdefault(id(value), set()).add(path.rsplit(".", 1)[1])
+    assert all(len(n) == 1 for n in names.values()), [n for n in names.values() if len(n) > 1]
+
+
+def test_modules_below_a_subpackage_are_private():
+    public = [
+        path.relative_to(PACKAGE).as_posix()
+        for path in PACKAGE.rglob("*.py")
+        if len(path.relative_to(PACKAGE).parts) > 1
+        and path.name != "__init__.py"
+        and not any(part.startswith("_") for part in path.relative_to(PACKAGE).parts)
+    ]
+    assert not public, public
+
+
+def test_errors_live_under_errors_only():
+    assert not [name for name in mi.__all__ if name.endswith(("Error", "Warning"))]
+    assert issubclass(mi.errors.ArgumentError, mi.errors.MapIRLError)
 
 
 def test_metrics_and_envs_names():
@@ -74,58 +67,54 @@ def test_metrics_and_envs_names():
 
 
 def test_error_hierarchy():
-    assert issubclass(mi.MDPValidationError, ValueError) and issubclass(mi.MDPValidationError, mi.MapIRLError)
-    assert issubclass(mi.DemonstrationError, ValueError) and issubclass(mi.SolverError, RuntimeError)
-    assert issubclass(mi.MDPTypeError, TypeError)
-
-
-def test_importing_the_core_does_not_import_gymnasium_tensorboard_or_pyro():
-    code = (
-        "import sys, torch_mapirl; "
-        "print(any(m.split('.')[0] in ('gymnasium', 'tensorboard', 'pyro') for m in sys.modules))"
+    assert issubclass(mi.errors.MDPValidationError, ValueError) and issubclass(
+        mi.errors.MDPValidationError, mi.errors.MapIRLError
     )
+    assert issubclass(mi.errors.DemonstrationError, ValueError) and issubclass(mi.errors.SolverError, RuntimeError)
+    assert issubclass(mi.errors.MDPTypeError, TypeError)
+
+
+def test_importing_the_core_loads_no_optional_or_heavy_dependency():
+    """Gymnasium (envs), TensorBoard (the logger) and every extra load only when used."""
+    optional = ("gymnasium", "tensorboard", "pyro", "pebble", "ray", "arviz_base", "matplotlib")
+    code = f"import sys, torch_mapirl; print(sorted({{m.split('.')[0] for m in sys.modules}} & set({optional!r})))"
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
-    assert out.stdout.strip() == "False"
+    assert out.stdout.strip() == "[]"
 
 
 # layer of each module; a module may import only its own layer or lower ones
 LAYERS = {
     "errors": 0,
-    "arguments": 0,
+    "_optional": 0,
+    "_caller": 0,
+    "_arguments": 0,
     "mdp": 0,
-    "truncated": 0,
-    "atomic": 0,
-    "reading": 0,
-    "parent_watch": 0,
-    "pictures": 0,
-    "demonstrations": 1,
+    "_atomic": 0,
+    "_reading": 0,
+    "_parent_watch": 0,
+    "_pictures": 0,
     "data": 1,
-    "rewards": 1,
-    "solve": 1,
-    "region_cache": 1,
-    "adjoint": 1,
+    "_rewards": 1,
+    "qstar": 1,
     "priors": 2,
     "likelihoods": 2,
-    "posterior": 3,
-    "map": 4,
+    "_posterior": 3,
     "fitting": 4,
     "metrics": 4,
-    "logger": 4,
-    "projected": 4,
     "baselines": 5,
     "envs": 5,
     "inference": 5,
-    "experiments": 6,
+    "studies": 6,
 }
 CONFINED = {
     "gymnasium": ("envs",),
-    "tensorboard": ("logger",),
+    "tensorboard": ("fitting/_logger.py",),
     "pyro": ("inference",),
     # scipy's well-kept routines: sparse LU, HiGHS, and SLSQP for the certificate's min-norm QP
-    "scipy": ("mdp/linalg.py", "baselines/lp_irl.py", "fitting/hull.py"),
-    "pebble": ("experiments/backends/processes.py",),
-    "ray": ("experiments/backends/ray_cluster.py",),
-    "arviz_base": ("inference/samples.py",),
+    "scipy": ("mdp/_linalg.py", "baselines/_lp_irl.py", "fitting/_hull.py"),
+    "pebble": ("studies/_backends/processes.py",),
+    "ray": ("studies/_backends/ray_cluster.py",),
+    "arviz_base": ("inference/_samples.py",),
 }
 
 
@@ -152,7 +141,7 @@ def test_import_direction_and_third_party_confinement():
                 target = LAYERS[parts[1]]
                 if target > layer:
                     problems.append(f"{relative} (layer {layer}) imports {module} (layer {target})")
-            if relative == "map.py" and module.startswith("torch_mapirl.logger"):
+            if relative == "map.py" and module.startswith("torch_mapirl.fitting._logger"):
                 problems.append("map.py imports logger: logging must stay a callback")
             for package, allowed in CONFINED.items():
                 if parts[0] == package and not any(relative.startswith(a) for a in allowed):
@@ -160,26 +149,36 @@ def test_import_direction_and_third_party_confinement():
     assert not problems, "\n".join(problems)
 
 
-def test_no_module_imports_a_private_name_from_another():
-    """Rooms meet at public seams: no ``from x import _y`` and no ``import x._y`` inside the package."""
+def _room(relative: str) -> str:
+    """The subpackage (or top-level module) a file belongs to."""
+    return relative.split("/")[0].removesuffix(".py")
+
+
+def _private_reach(node, own_room: str) -> list[str]:
+    """Private parts of another room that an import reaches into (none for shared ``torch_mapirl._x``)."""
+    if isinstance(node, ast.ImportFrom) and node.module and node.module.startswith("torch_mapirl"):
+        modules, names = [node.module], [a.name for a in node.names]
+    elif isinstance(node, ast.Import):
+        modules, names = [a.name for a in node.names if a.name.startswith("torch_mapirl")], []
+    else:
+        return []
+    reached = []
+    for module in modules:
+        parts = module.split(".")[1:]
+        if not parts or parts[0].startswith("_") or parts[0] == own_room:
+            continue  # the package's shared private modules, or the importer's own room
+        reached += [p for p in parts[1:] if p.startswith("_")]
+        reached += [n for n in names if n.startswith("_")]
+    return reached
+
+
+def test_no_room_reaches_into_another_rooms_private_parts():
+    """Private modules are free inside their subpackage; other rooms meet at its ``__init__``."""
     problems = []
     for path in PACKAGE.rglob("*.py"):
         relative = path.relative_to(PACKAGE).as_posix()
         for node in ast.walk(ast.parse(path.read_text())):
-            if isinstance(node, ast.ImportFrom) and node.module and node.module.startswith("torch_mapirl"):
-                private = [p for p in node.module.split(".") if p.startswith("_")]
-                private += [a.name for a in node.names if a.name.startswith("_")]
-            elif isinstance(node, ast.Import):
-                private = [
-                    p
-                    for a in node.names
-                    if a.name.startswith("torch_mapirl")
-                    for p in a.name.split(".")
-                    if p.startswith("_")
-                ]
-            else:
-                continue
-            if private:
+            if private := _private_reach(node, _room(relative)):
                 problems.append(f"{relative}:{node.lineno} imports private {private}")
     assert not problems, "\n".join(problems)
 

@@ -75,7 +75,7 @@ SWEEP = {
     "mdp.transitions.int": (lambda: mi.TabularMDP(torch.ones(2, 1, 2, dtype=torch.int64), 0.9), "transitions"),
     "mdp.discount.above_one": (lambda: mi.TabularMDP(_T(3, 2, 3), 1.01), "discount must lie in \\[0, 1\\]"),
     "mdp.discount.one.infinite": (
-        lambda: mi.policy_iteration(mi.TabularMDP(_T(3, 2, 3), 1.0), torch.zeros(3, dtype=torch.float64)),
+        lambda: mi.mdp.policy_iteration(mi.TabularMDP(_T(3, 2, 3), 1.0), torch.zeros(3, dtype=torch.float64)),
         "policy_iteration solves the discounted infinite horizon, which needs discount < 1",
     ),
     "mdp.discount.one.optimal_q": (lambda: mi.OptimalQ(mi.TabularMDP(_T(3, 2, 3), 1.0)), "OptimalQ solves"),
@@ -91,14 +91,14 @@ SWEEP = {
     ),
     "mdp.features.shape": (lambda: mi.TabularMDP(_T(3, 2, 3), 0.9, None, torch.ones(4, 2)), "features"),
     # --- rewards and solvers
-    "reward.nan": (lambda: mi.policy_iteration(_mdp(), _reward_with(NAN)), r"reward\[3\] = nan"),
-    "reward.inf": (lambda: mi.value_iteration(_mdp(), _reward_with(INF)), r"reward\[3\] = inf"),
+    "reward.nan": (lambda: mi.mdp.policy_iteration(_mdp(), _reward_with(NAN)), r"reward\[3\] = nan"),
+    "reward.inf": (lambda: mi.mdp.value_iteration(_mdp(), _reward_with(INF)), r"reward\[3\] = inf"),
     "reward.shape": (
-        lambda: mi.policy_iteration(_mdp(), torch.zeros(5, dtype=torch.float64)),
+        lambda: mi.mdp.policy_iteration(_mdp(), torch.zeros(5, dtype=torch.float64)),
         "reward must have shape",
     ),
     "reward.int": (
-        lambda: mi.policy_iteration(_mdp(), torch.zeros(16, dtype=torch.int64)),
+        lambda: mi.mdp.policy_iteration(_mdp(), torch.zeros(16, dtype=torch.int64)),
         "reward must be a floating",
     ),
     "reward.optimal_q.nan": (lambda: mi.OptimalQ(_mdp())(_reward_with(NAN)), r"reward\[3\] = nan"),
@@ -109,28 +109,31 @@ SWEEP = {
     "reward.maxent.nan": (lambda: mi.MaxEntLikelihood(_mdp(), _problem()[3])(_reward_with(NAN)), r"reward\[3\] = nan"),
     "reward.value.inf": (lambda: mi.ValueLikelihood(_mdp(), _problem()[3])(_reward_with(-INF)), r"reward\[3\] = -inf"),
     "policy.range": (
-        lambda: mi.policy_evaluation(_mdp(), _problem()[1], torch.full((16,), 7)),
+        lambda: mi.mdp.policy_evaluation(_mdp(), _problem()[1], torch.full((16,), 7)),
         r"policy\[0\] = 7 is not an action",
     ),
     "policy.rows": (
-        lambda: mi.policy_evaluation(_mdp(), _problem()[1], torch.full((16, 4), 0.3, dtype=torch.float64)),
+        lambda: mi.mdp.policy_evaluation(_mdp(), _problem()[1], torch.full((16, 4), 0.3, dtype=torch.float64)),
         "sums to",
     ),
     "policy.initial.stochastic": (
-        lambda: mi.policy_iteration(
+        lambda: mi.mdp.policy_iteration(
             _mdp(), _problem()[1], initial_policy=torch.full((16, 4), 0.25, dtype=torch.float64)
         ),
         "initial_policy must be deterministic",
     ),
-    "values.shape": (lambda: mi.q_from_values(_mdp(), _problem()[1], torch.zeros(3)), "values must have shape"),
+    "values.shape": (lambda: mi.mdp.q_from_values(_mdp(), _problem()[1], torch.zeros(3)), "values must have shape"),
     "soft.temperature": (
-        lambda: mi.soft_value_iteration(_mdp(), _problem()[1], temperature=0.0),
+        lambda: mi.mdp.soft_value_iteration(_mdp(), _problem()[1], temperature=0.0),
         "temperature must be > 0",
     ),
-    "soft.method": (lambda: mi.soft_value_iteration(_mdp(), _problem()[1], method="magic"), "method must be"),
-    "soft.horizon": (lambda: mi.soft_value_iteration(_mdp(), _problem()[1], horizon=0), "horizon must be an int >= 1"),
+    "soft.method": (lambda: mi.mdp.soft_value_iteration(_mdp(), _problem()[1], method="magic"), "method must be"),
+    "soft.horizon": (
+        lambda: mi.mdp.soft_value_iteration(_mdp(), _problem()[1], horizon=0),
+        "horizon must be an int >= 1",
+    ),
     "soft.max_iterations": (
-        lambda: mi.soft_value_iteration(_mdp(), _problem()[1], max_iterations=-3),
+        lambda: mi.mdp.soft_value_iteration(_mdp(), _problem()[1], max_iterations=-3),
         "max_iterations must be an int >= 1",
     ),
     "optimal_q.mode": (lambda: mi.OptimalQ(_mdp(), mode="fast"), "mode"),
@@ -206,10 +209,10 @@ SWEEP = {
     "gridworld.block": (lambda: envs.gridworld_mdp(4, 5), "block must be <= size"),
     "gridworld.slip": (lambda: envs.gridworld_mdp(4, 2, slip=1.5), "slip must lie in"),
     "gridworld.discount": (lambda: envs.gridworld_mdp(4, 2, discount=1.5), "discount"),
-    "racetrack.map.rows": (lambda: envs.racetrack.load_track("S..\n.G\n"), "row 1 has 2 cells"),
-    "racetrack.map.cell": (lambda: envs.racetrack.load_track("S.?\n..G\n"), "unknown cell '\\?'"),
+    "racetrack.map.rows": (lambda: envs.load_track("S..\n.G\n"), "row 1 has 2 cells"),
+    "racetrack.map.cell": (lambda: envs.load_track("S.?\n..G\n"), "unknown cell '\\?'"),
     "racetrack.map.missing": (
-        lambda: envs.racetrack.load_track("/no/such/track.txt"),
+        lambda: envs.load_track("/no/such/track.txt"),
         "racetrack map file '/no/such/track.txt' does not exist",
     ),
     # --- the second sweep's unclear errors (issue 24)
@@ -235,8 +238,8 @@ SWEEP = {
         "reward is on the meta device",
     ),
     "study.worker.no_colon": (
-        lambda: __import__("torch_mapirl.experiments.study", fromlist=["run_tasks"]).run_tasks(
-            [__import__("torch_mapirl.experiments.study", fromlist=["Task"]).Task("/nonexistent/x.json", "pkg.mod.fn")]
+        lambda: __import__("torch_mapirl.studies", fromlist=["run_tasks"]).run_tasks(
+            [__import__("torch_mapirl.studies", fromlist=["Task"]).Task("/nonexistent/x.json", "pkg.mod.fn")]
         ),
         "worker 'pkg.mod.fn' must be 'module:function'",
     ),
@@ -254,7 +257,7 @@ SWEEP = {
 @pytest.mark.parametrize("case", list(SWEEP))
 def test_bad_input_gets_a_named_error(case):
     call, message = SWEEP[case]
-    with pytest.raises((mi.MapIRLError, FileNotFoundError)) as caught:
+    with pytest.raises((mi.errors.MapIRLError, FileNotFoundError)) as caught:
         call()
     assert re.search(message, str(caught.value)), f"{case}: {type(caught.value).__name__}: {caught.value}"
 

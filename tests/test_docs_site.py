@@ -137,6 +137,18 @@ def test_mkdocs_build_is_strict_clean(tmp_path):
         for match in raw.finditer(page.read_text(encoding="utf-8"))
     ]
     assert not shown, shown[:10]
+    # the API pages document the public surface only: no object of a private module or private name
+    private = re.compile(r'id="(torch_mapirl(?:\.\w+)*\._\w+[\w.]*)"')
+    internals = sorted(
+        {
+            match.group(1)
+            for page in (tmp_path / "site" / "api").rglob("*.html")
+            for match in private.finditer(page.read_text(encoding="utf-8"))
+        }
+    )
+    assert not internals, internals[:10]
+    api = (tmp_path / "site" / "api" / "mdp" / "index.html").read_text(encoding="utf-8")
+    assert 'id="torch_mapirl.mdp.policy_iteration"' in api and 'id="torch_mapirl.mdp.check_reward"' not in api
 
 
 def test_docstrings_use_cross_references_not_rest_roles():

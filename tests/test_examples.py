@@ -43,7 +43,7 @@ def test_choose_beta_prefers_a_beta_near_the_experts():
 
 def test_posterior_sampling_runs_and_reports_diagnostics():
     # 2 chains × 20 draws cannot be trusted, and the sampler says so before the numbers are read
-    with pytest.warns(mi.SamplerWarning, match="not reliable yet .*(R-hat|ESS)"):
+    with pytest.warns(mi.errors.SamplerWarning, match="not reliable yet .*(R-hat|ESS)"):
         summary = _main("posterior_sampling")(["--size", "4", "--chains", "2", "--warmup", "20", "--draws", "20"])
     assert summary["chains"] == 2 and summary["draws"] == 20 and summary["ess_min"] > 0
 

@@ -7,7 +7,7 @@ import stat
 
 import pytest
 
-from torch_mapirl.atomic import atomic_write, atomic_write_text
+from torch_mapirl._atomic import atomic_write, atomic_write_text
 
 
 def test_written_file_has_umask_permissions(tmp_path):

@@ -11,7 +11,7 @@ from torch_mapirl import envs
 
 def test_reward_error_is_the_euclidean_norm():
     assert mi.metrics.reward_error(torch.tensor([1.0, 2.0]), torch.tensor([4.0, 6.0])) == 5.0
-    with pytest.raises(mi.ArgumentError, match=r"same shape; got \(2,\) and \(3,\)"):
+    with pytest.raises(mi.errors.ArgumentError, match=r"same shape; got \(2,\) and \(3,\)"):
         mi.metrics.reward_error(torch.zeros(2), torch.zeros(3))
 
 
@@ -23,9 +23,9 @@ def test_value_loss_on_the_gridworld(generator):
     # positive rescaling and constant shifts keep the optimal policy, so nothing is lost
     assert abs(mi.metrics.value_loss(mdp, truth, 3.0 * truth + 0.5)) < 1e-10
     worst = mi.metrics.value_loss(mdp, truth, -truth)
-    optimal = float(mdp.initial @ mi.policy_iteration(mdp, truth).values)
-    anti = mi.policy_iteration(mdp, -truth).policy
-    expected = optimal - float(mdp.initial @ mi.policy_evaluation(mdp, truth, anti))
+    optimal = float(mdp.initial @ mi.mdp.policy_iteration(mdp, truth).values)
+    anti = mi.mdp.policy_iteration(mdp, -truth).policy
+    expected = optimal - float(mdp.initial @ mi.mdp.policy_evaluation(mdp, truth, anti))
     assert worst > 0.1 and abs(worst - expected) < 1e-10
     assert abs(mi.metrics.value_loss(mdp, truth, -truth, true_value=optimal) - worst) < 1e-12
 

@@ -1,34 +1,37 @@
 """torch_mapirl: MAP inference for Bayesian inverse reinforcement learning (Choi & Kim, NIPS 2011).
 
-The public API: the names users need to build an MDP, a posterior and a fit. Building blocks
-behind them (the linear-solve backends, the policy-evaluation seam, the checked-reward value)
-are reachable from their subpackages, e.g. ``torch_mapirl.mdp.SparseLU``.
-``torch_mapirl.envs`` (gymnasium domains) is a separate import so that the core library does
-not load gymnasium::
+The names here are the ones a fit needs: an MDP and demonstrations, a reward model, a prior and a
+likelihood, their [`LogPosterior`][torch_mapirl.LogPosterior], and what to do with it
+([`fit_map`][torch_mapirl.fit_map], [`laplace`][torch_mapirl.laplace],
+[`estimate`][torch_mapirl.estimate], [`sample_posterior`][torch_mapirl.sample_posterior]). The rest
+lives in subpackages, one room each:
+
+* [`torch_mapirl.qstar`][]: the Q* core (Algorithm 1's region cache and the adjoint gradient);
+  read its docstring first.
+* [`torch_mapirl.mdp`][]: tabular MDPs and their exact solvers (the three of the contract,
+  ``value_iteration``, ``policy_iteration``, ``policy_evaluation``, are also here).
+* [`torch_mapirl.likelihoods`][], [`torch_mapirl.priors`][]: the framework's pieces.
+* [`torch_mapirl.fitting`][]: the MAP loop's parts (stopping criteria, records, the logger).
+* [`torch_mapirl.inference`][]: Laplace, NUTS, estimates with standard errors, their diagnostics.
+* [`torch_mapirl.data`][]: demonstrations from rollouts, pairs or panel tables; estimated transitions.
+* [`torch_mapirl.baselines`][]: PolicyWalk, MMP, MaxEnt, PlainPM, NatPM, LP-IRL, MWAL.
+* [`torch_mapirl.studies`][]: resumable sweeps on worker processes or Ray.
+* [`torch_mapirl.metrics`][], [`torch_mapirl.errors`][]: the paper's metrics; every exception and warning.
+* ``torch_mapirl.envs``: the paper's domains and gymnasium's toy-text envs as tabular MDPs (a
+  separate import, so that the core does not load gymnasium)::
 
     import torch_mapirl as mi
     from torch_mapirl import envs
 
     mdp = envs.gridworld_mdp(size=24, block=4)
-    result = mi.policy_iteration(mdp, mdp.linear_reward(weight))
+    result = mi.mdp.policy_iteration(mdp, mdp.linear_reward(weight))
 """
 
-from torch_mapirl import mdp, metrics
-from torch_mapirl.demonstrations import Demonstrations
-from torch_mapirl.errors import (
-    ArgumentError,
-    ConvergenceWarning,
-    DemonstrationError,
-    FileFormatError,
-    MapIRLError,
-    MDPTypeError,
-    MDPValidationError,
-    NoMaximumWarning,
-    NonFiniteError,
-    NotPositiveDefiniteError,
-    SamplerWarning,
-    SolverError,
-)
+from torch_mapirl import data, errors, fitting, inference, likelihoods, mdp, metrics, priors, qstar  # noqa: F401
+from torch_mapirl._posterior import LogPosterior
+from torch_mapirl._rewards import LinearReward, TabularReward
+from torch_mapirl.data import Demonstrations
+from torch_mapirl.fitting import MAPResult, MAPStatus, StepInfo, fit_map
 from torch_mapirl.inference import LaplacePosterior, PosteriorSamples, estimate, laplace, sample_posterior
 from torch_mapirl.likelihoods import (
     BoltzmannLikelihood,
@@ -39,27 +42,9 @@ from torch_mapirl.likelihoods import (
     SoftChoiceLikelihood,
     ValueLikelihood,
 )
-from torch_mapirl.map import MAPResult, MAPStatus, StepInfo, default_optimizer, fit_map
-from torch_mapirl.mdp import (
-    Factorization,
-    SoftSolveResult,
-    SolveResult,
-    TabularMDP,
-    factorize,
-    factorize_policy,
-    greedy_policy,
-    policy_evaluation,
-    policy_iteration,
-    q_from_values,
-    soft_value_iteration,
-    state_action_occupancy,
-    state_occupancy,
-    value_iteration,
-)
-from torch_mapirl.posterior import LogPosterior
+from torch_mapirl.mdp import SolveResult, TabularMDP, policy_evaluation, policy_iteration, value_iteration
 from torch_mapirl.priors import GaussianPrior, LaplacePrior, Prior, UniformPrior
-from torch_mapirl.rewards import LinearReward, TabularReward
-from torch_mapirl.solve import CacheInfo, OptimalQ, optimal_q
+from torch_mapirl.qstar import OptimalQ, optimal_q
 
 __version__ = "0.1.0"
 
@@ -67,32 +52,19 @@ __version__ = "0.1.0"
 def __getattr__(name: str):
     # TensorBoardLogger is imported lazily so that `import torch_mapirl` does not load tensorboard.
     if name == "TensorBoardLogger":
-        from torch_mapirl.logger import TensorBoardLogger
-
-        return TensorBoardLogger
+        return fitting.TensorBoardLogger
     raise AttributeError(f"module 'torch_mapirl' has no attribute {name!r}")
 
 
 __all__ = [
-    "__version__",
     "TabularMDP",
     "SolveResult",
-    "SoftSolveResult",
     "value_iteration",
     "policy_iteration",
     "policy_evaluation",
-    "soft_value_iteration",
-    "greedy_policy",
-    "q_from_values",
-    "factorize_policy",
-    "state_occupancy",
-    "state_action_occupancy",
-    "Factorization",
-    "factorize",
     "Demonstrations",
     "OptimalQ",
     "optimal_q",
-    "CacheInfo",
     "LinearReward",
     "TabularReward",
     "Prior",
@@ -111,25 +83,10 @@ __all__ = [
     "MAPResult",
     "MAPStatus",
     "StepInfo",
-    "default_optimizer",
+    "TensorBoardLogger",
     "laplace",
-    "estimate",
     "LaplacePosterior",
+    "estimate",
     "sample_posterior",
     "PosteriorSamples",
-    "TensorBoardLogger",
-    "mdp",
-    "metrics",
-    "MapIRLError",
-    "MDPValidationError",
-    "MDPTypeError",
-    "ArgumentError",
-    "DemonstrationError",
-    "SolverError",
-    "NonFiniteError",
-    "NotPositiveDefiniteError",
-    "FileFormatError",
-    "NoMaximumWarning",
-    "ConvergenceWarning",
-    "SamplerWarning",
 ]

@@ -8,8 +8,8 @@ import pytest
 import torch
 
 import torch_mapirl as mi
+from mapirl_paper import make_problem
 from torch_mapirl.baselines import lp_irl, mmp, mwal, natpm
-from torch_mapirl.experiments import make_problem
 
 SEEDS = range(4)
 
@@ -57,7 +57,7 @@ def test_natpm_is_usually_near_the_expert(problems):
 
 def test_mwal_mixture_is_near_the_expert(problems):
     for p in problems:
-        optimal = float(p.mdp.initial @ mi.policy_iteration(p.mdp, p.true_reward).values)
+        optimal = float(p.mdp.initial @ mi.mdp.policy_iteration(p.mdp, p.true_reward).values)
         assert optimal - mwal(p.mdp, p.demonstrations, iterations=100).value(p.mdp, p.true_reward) < 0.6
 
 

@@ -7,9 +7,9 @@ import pytest
 import torch
 
 import torch_mapirl as mi
+from mapirl_paper import make_problem
 from torch_mapirl.baselines import lp_irl
-from torch_mapirl.baselines.lp_irl import _solve_lp
-from torch_mapirl.experiments import make_problem
+from torch_mapirl.baselines._lp_irl import _solve_lp
 
 
 @pytest.fixture(scope="module")
@@ -54,13 +54,13 @@ def test_lp_irl_is_seeded(problem):
 
 
 def test_lp_irl_argument_errors(problem):
-    with pytest.raises(mi.ArgumentError, match="iterations must be an int >= 1; got 0"):
+    with pytest.raises(mi.errors.ArgumentError, match="iterations must be an int >= 1; got 0"):
         lp_irl(problem.mdp, problem.demonstrations, iterations=0)
-    with pytest.raises(mi.ArgumentError, match="bound must be a finite number > 0; got -1"):
+    with pytest.raises(mi.errors.ArgumentError, match="bound must be a finite number > 0; got -1"):
         lp_irl(problem.mdp, problem.demonstrations, bound=-1)
-    with pytest.raises(mi.ArgumentError, match="generator must be a torch.Generator or an int seed"):
+    with pytest.raises(mi.errors.ArgumentError, match="generator must be a torch.Generator or an int seed"):
         lp_irl(problem.mdp, problem.demonstrations, generator="x")
-    with pytest.raises(mi.ArgumentError, match="horizon must be 'match_data', 'infinite' or a positive int"):
+    with pytest.raises(mi.errors.ArgumentError, match="horizon must be 'match_data', 'infinite' or a positive int"):
         lp_irl(problem.mdp, problem.demonstrations, horizon=0)
-    with pytest.raises(mi.ArgumentError, match="lp_irl needs an MDP with features"):
+    with pytest.raises(mi.errors.ArgumentError, match="lp_irl needs an MDP with features"):
         lp_irl(mi.TabularMDP(problem.mdp.transitions, 0.9, problem.mdp.initial), problem.demonstrations)

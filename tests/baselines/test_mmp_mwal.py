@@ -6,8 +6,8 @@ import pytest
 import torch
 
 import torch_mapirl as mi
+from mapirl_paper import make_problem
 from torch_mapirl.baselines import mmp, mwal
-from torch_mapirl.experiments import make_problem
 
 
 @pytest.fixture(scope="module")
@@ -51,20 +51,20 @@ def test_mwal_mixture_nearly_matches_the_expert(problem):
     result = mwal(problem.mdp, problem.demonstrations, iterations=100)
     assert result.policies.shape == (100, 64) and result.weights.shape == (100, 8)
     torch.testing.assert_close(result.weights.sum(1), torch.ones(100))
-    optimal = float(problem.mdp.initial @ mi.policy_iteration(problem.mdp, problem.true_reward).values)
+    optimal = float(problem.mdp.initial @ mi.mdp.policy_iteration(problem.mdp, problem.true_reward).values)
     assert optimal - result.value(problem.mdp, problem.true_reward) < 0.5
     assert result.game_value <= 0  # min over (φ, −φ) of a gap and its negative
     assert result.game_value > min(result.history)
 
 
 def test_baseline_argument_errors(problem):
-    with pytest.raises(mi.ArgumentError, match="power must be 1 or 2"):
+    with pytest.raises(mi.errors.ArgumentError, match="power must be 1 or 2"):
         mmp(problem.mdp, problem.demonstrations, power=3)
-    with pytest.raises(mi.ArgumentError, match="loss must be None or 'hamming'"):
+    with pytest.raises(mi.errors.ArgumentError, match="loss must be None or 'hamming'"):
         mmp(problem.mdp, problem.demonstrations, loss="l2")
-    with pytest.raises(mi.ArgumentError, match="steps must be an int >= 1"):
+    with pytest.raises(mi.errors.ArgumentError, match="steps must be an int >= 1"):
         mmp(problem.mdp, problem.demonstrations, steps=0)
-    with pytest.raises(mi.ArgumentError, match="iterations must be an int >= 1"):
+    with pytest.raises(mi.errors.ArgumentError, match="iterations must be an int >= 1"):
         mwal(problem.mdp, problem.demonstrations, iterations=0)
-    with pytest.raises(mi.ArgumentError, match="horizon must be"):
+    with pytest.raises(mi.errors.ArgumentError, match="horizon must be"):
         mwal(problem.mdp, problem.demonstrations, horizon="forever")

@@ -6,8 +6,8 @@ import pytest
 import torch
 
 import torch_mapirl as mi
+from mapirl_paper import make_problem
 from torch_mapirl.baselines import natpm, policy_matching_step
-from torch_mapirl.experiments import make_problem
 
 
 @pytest.fixture(scope="module")
@@ -45,9 +45,9 @@ def test_runs_ascend_f_j_and_respect_the_box(problem, natural):
 
 
 def test_argument_errors(problem):
-    with pytest.raises(mi.ArgumentError, match="steps must be an int >= 1"):
+    with pytest.raises(mi.errors.ArgumentError, match="steps must be an int >= 1"):
         natpm(problem.mdp, problem.demonstrations, steps=0)
-    with pytest.raises(mi.ArgumentError, match="policy_beta must be a finite number > 0"):
+    with pytest.raises(mi.errors.ArgumentError, match="policy_beta must be a finite number > 0"):
         natpm(problem.mdp, problem.demonstrations, policy_beta=0.0)
-    with pytest.raises(mi.ArgumentError, match="state features"):
+    with pytest.raises(mi.errors.ArgumentError, match="state features"):
         natpm(mi.TabularMDP(problem.mdp.transitions, 0.9), problem.demonstrations)

@@ -8,8 +8,8 @@ import pytest
 import torch
 
 import torch_mapirl as mi
+from mapirl_paper import build_posterior, make_problem
 from torch_mapirl.baselines import PolicyWalk
-from torch_mapirl.experiments import build_posterior, make_problem
 
 
 def _chain_posterior(prior="gaussian", beta=1.1):
@@ -66,14 +66,14 @@ def test_gridworld_birl_mean_is_expert_consistent():
 
 def test_bad_arguments():
     posterior = _chain_posterior()
-    with pytest.raises(mi.ArgumentError, match="needs a prior with a box"):
+    with pytest.raises(mi.errors.ArgumentError, match="needs a prior with a box"):
         PolicyWalk(mi.LogPosterior(posterior.reward_model, None, posterior.likelihood))
-    with pytest.raises(mi.ArgumentError, match="step_size must be a finite number > 0"):
+    with pytest.raises(mi.errors.ArgumentError, match="step_size must be a finite number > 0"):
         PolicyWalk(posterior, step_size=-0.1)
-    with pytest.raises(mi.ArgumentError, match="burn_in as a fraction must lie in"):
+    with pytest.raises(mi.errors.ArgumentError, match="burn_in as a fraction must lie in"):
         PolicyWalk(posterior, burn_in=1.5)
-    with pytest.raises(mi.ArgumentError, match="num_samples must be an int >= 1"):
+    with pytest.raises(mi.errors.ArgumentError, match="num_samples must be an int >= 1"):
         PolicyWalk(posterior, num_samples=0)
-    with pytest.raises(mi.ArgumentError, match="initial must have 2 entries"):
+    with pytest.raises(mi.errors.ArgumentError, match="initial must have 2 entries"):
         PolicyWalk(posterior, initial=torch.zeros(3)).run()
     assert PolicyWalk(posterior).log_posterior(torch.tensor([2.0, 0.5])) == -math.inf

@@ -14,7 +14,7 @@ from torch_mapirl import envs
 
 def test_chain_optimal_q_matches_the_spec():
     mdp = envs.chain_mdp()
-    result = mi.policy_iteration(mdp, torch.tensor(envs.CHAIN_TRUE_REWARD))
+    result = mi.mdp.policy_iteration(mdp, torch.tensor(envs.CHAIN_TRUE_REWARD))
     torch.testing.assert_close(result.q[0], torch.tensor([2.144, 2.030]), atol=5e-4, rtol=0)
     assert result.policy.tolist() == [0] * 5
     # the linear reward over the endpoint features reproduces the state reward
@@ -62,7 +62,7 @@ def test_gridworld_dense_and_sparse_agree(generator):
     sparse, dense = envs.gridworld_mdp(8, 2), envs.gridworld_mdp(8, 2, sparse=False)
     torch.testing.assert_close(sparse.transition_matrix.to_dense(), dense.transition_matrix)
     reward = sparse.linear_reward(envs.sample_gridworld_weights(16, generator))
-    a, b = mi.policy_iteration(sparse, reward), mi.policy_iteration(dense, reward)
+    a, b = mi.mdp.policy_iteration(sparse, reward), mi.mdp.policy_iteration(dense, reward)
     torch.testing.assert_close(a.values, b.values)
     assert torch.equal(a.policy, b.policy)
 

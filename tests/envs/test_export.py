@@ -51,7 +51,7 @@ def test_cliff_walking_goal_becomes_absorbing():
     goal = 47
     assert model.terminal.nonzero().flatten().tolist() == [goal]
     assert bool((model.mdp.transitions[goal, :, goal] == 1).all())
-    value = float(model.mdp.initial @ mi.policy_iteration(model.mdp, model.reward).values)
+    value = float(model.mdp.initial @ mi.mdp.policy_iteration(model.mdp, model.reward).values)
     # the optimal path walks 13 steps along the cliff edge at −1 each
     assert value == pytest.approx(-sum(0.99**t for t in range(13)))
 
@@ -60,16 +60,16 @@ def test_taxi_converts_sparse_and_solves():
     model = envs.to_tabular_mdp(gym.make("Taxi-v4"))
     assert model.mdp.num_states == 500 and model.mdp.num_actions == 6
     assert model.mdp.is_sparse and int(model.terminal.sum()) == 4
-    result = mi.policy_iteration(model.mdp, model.reward)
+    result = mi.mdp.policy_iteration(model.mdp, model.reward)
     assert float(model.mdp.initial @ result.values) > 0  # every start can deliver with profit
     # value iteration stops at a sweep change of 1e-12 of the centred values (|V − 5/(1−γ)| ≈ 500
     # here), so it is within γ/(1−γ)·5e-10 ≈ 5e-8 of the fixed point
-    swept = mi.value_iteration(model.mdp, model.reward).values
+    swept = mi.mdp.value_iteration(model.mdp, model.reward).values
     torch.testing.assert_close(result.values, swept, atol=1e-7, rtol=0)
 
 
 def test_envs_without_a_model_are_rejected():
-    with pytest.raises(mi.ArgumentError, match="no FrozenLake-style transition model P"):
+    with pytest.raises(mi.errors.ArgumentError, match="no FrozenLake-style transition model P"):
         envs.to_tabular_mdp(gym.make("CartPole-v1"))
 
 
@@ -82,14 +82,14 @@ def test_toy_text_envs_get_one_hot_features_by_default_and_a_linear_reward_fits(
     assert own.num_features == 4  # our envs keep their block features under "auto"
     reward = mi.LinearReward(model.mdp, torch.zeros(16, dtype=torch.float64))
     assert tuple(reward().shape) == (16,)
-    with pytest.raises(mi.ArgumentError, match="features must be 'auto', 'one_hot', a tensor or None"):
+    with pytest.raises(mi.errors.ArgumentError, match="features must be 'auto', 'one_hot', a tensor or None"):
         envs.to_tabular_mdp(gym.make("FrozenLake-v1"), features="onehot")
 
 
 @pytest.mark.parametrize("name", ["FrozenLake-v1", "Taxi-v4"])
 def test_sampling_with_the_terminal_mask_ends_at_the_terminal_state(name):
     model = envs.to_tabular_mdp(gym.make(name))
-    policy = mi.policy_iteration(model.mdp, model.reward).policy
+    policy = mi.mdp.policy_iteration(model.mdp, model.reward).policy
     free = mi.Demonstrations.sample(model.mdp, policy, 100, 50, 0)
     ended = mi.Demonstrations.sample(model.mdp, policy, 100, 50, 0, terminal=model.terminal)
     idle_before = int(sum(int(model.terminal[free.states[m]].sum()) for m in range(100)))
@@ -101,7 +101,7 @@ def test_sampling_with_the_terminal_mask_ends_at_the_terminal_state(name):
         assert torch.equal(steps, free.states[m, :length])  # the same draws, cut
         if length < 50:  # it ended because the next state is terminal
             assert bool(model.terminal[free.states[m, length]])
-    with pytest.raises(mi.ArgumentError, match=r"terminal must be a \(\d+,\) bool mask"):
+    with pytest.raises(mi.errors.ArgumentError, match=r"terminal must be a \(\d+,\) bool mask"):
         mi.Demonstrations.sample(model.mdp, policy, 2, 5, 0, terminal=model.terminal.float())
 
 
@@ -130,5 +130,5 @@ def test_a_model_with_a_non_finite_entry_is_refused_naming_it(field, value):
     prob, next_state, reward, done = model[5][2][0]
     model[5][2][0] = (value, next_state, reward, done) if field == "prob" else (prob, next_state, value, done)
     env.P = model
-    with pytest.raises(mi.ArgumentError, match=r"env.P\[5\]\[2\]\[0\] = .*must be finite"):
+    with pytest.raises(mi.errors.ArgumentError, match=r"env.P\[5\]\[2\]\[0\] = .*must be finite"):
         envs.to_tabular_mdp(env)

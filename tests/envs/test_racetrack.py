@@ -21,7 +21,7 @@ from torch_mapirl.envs import (
     racetrack_mdp,
     sample_episodes,
 )
-from torch_mapirl.envs.racetrack import STATISTICS
+from torch_mapirl.envs._racetrack import STATISTICS
 
 V = 3
 
@@ -111,7 +111,7 @@ def test_env_checks_renders_and_terminates_at_the_goal():
     raw.reset(seed=0)
     image = raw.render()
     assert image.dtype == np.uint8 and image.shape == (raw.track.rows * 16, raw.track.cols * 16, 3)
-    policy = mi.policy_iteration(raw.mdp, raw.mdp.linear_reward(torch.tensor(FAST_EXPERT))).policy
+    policy = mi.mdp.policy_iteration(raw.mdp, raw.mdp.linear_reward(torch.tensor(FAST_EXPERT))).policy
     raw.reset(seed=1)
     for _ in range(100):
         _, _, terminated, _, _ = raw.step(int(policy[raw.s]))
@@ -121,7 +121,7 @@ def test_env_checks_renders_and_terminates_at_the_goal():
 
 
 def test_rollout_counts_add_up_and_match_the_exact_statistics(mdp):
-    policy = mi.policy_iteration(mdp, mdp.linear_reward(torch.tensor(FAST_EXPERT))).policy
+    policy = mi.mdp.policy_iteration(mdp, mdp.linear_reward(torch.tensor(FAST_EXPERT))).policy
     states, actions = sample_episodes(mdp, policy, 400, torch.Generator().manual_seed(0))
     features = mdp.features.to_dense()
     totals = torch.zeros(5, dtype=torch.float64)
@@ -141,11 +141,11 @@ def test_rollout_counts_add_up_and_match_the_exact_statistics(mdp):
 
 def test_calibration_of_the_fast_expert_against_table_4(mdp):
     # the map was chosen so that the fast expert matches Table 4 (20.41 steps, 12.44 high)
-    fast = episode_statistics(mdp, mi.policy_iteration(mdp, mdp.linear_reward(torch.tensor(FAST_EXPERT))).policy)
+    fast = episode_statistics(mdp, mi.mdp.policy_iteration(mdp, mdp.linear_reward(torch.tensor(FAST_EXPERT))).policy)
     assert fast["steps_to_goal"] == pytest.approx(20.41, abs=0.5)
     assert fast["steps_high"] == pytest.approx(12.44, abs=0.7)
     assert fast["steps_ontrack"] == pytest.approx(17.85, abs=0.3)
-    slow = episode_statistics(mdp, mi.policy_iteration(mdp, mdp.linear_reward(torch.tensor(SLOW_EXPERT))).policy)
+    slow = episode_statistics(mdp, mi.mdp.policy_iteration(mdp, mdp.linear_reward(torch.tensor(SLOW_EXPERT))).policy)
     assert slow["steps_to_goal"] > fast["steps_to_goal"] + 5 and slow["steps_high"] < 1  # it drives slowly
     assert set(fast) == {*STATISTICS, "reach_probability"} and fast["reach_probability"] == pytest.approx(1.0)
 
@@ -169,15 +169,15 @@ def test_no_reachable_state_is_cut_off_from_the_goal(mdp):
 
 
 def test_map_errors():
-    with pytest.raises(mi.ArgumentError, match="row 1 has 2 cells, expected 3"):
+    with pytest.raises(mi.errors.ArgumentError, match="row 1 has 2 cells, expected 3"):
         load_track("S.G\n..\n")
-    with pytest.raises(mi.ArgumentError, match="row 0 has unknown cell '\\?'"):
+    with pytest.raises(mi.errors.ArgumentError, match="row 0 has unknown cell '\\?'"):
         load_track("S?G\n...\n")
-    with pytest.raises(mi.ArgumentError, match="no goal cell 'G'"):
+    with pytest.raises(mi.errors.ArgumentError, match="no goal cell 'G'"):
         load_track("S..\n...\n")
-    with pytest.raises(mi.ArgumentError, match="goal must be 'absorbing' or 'reset'; got 'stop'"):
+    with pytest.raises(mi.errors.ArgumentError, match="goal must be 'absorbing' or 'reset'; got 'stop'"):
         racetrack_mdp(goal="stop")
-    with pytest.raises(mi.ArgumentError, match="high_success must lie in \\[0, 1\\]; got 1.5"):
+    with pytest.raises(mi.errors.ArgumentError, match="high_success must lie in \\[0, 1\\]; got 1.5"):
         racetrack_mdp(high_success=1.5)
 
 

@@ -4,8 +4,8 @@ from __future__ import annotations
 
 from dataclasses import fields
 
-from torch_mapirl.inference.chains import sum_caches
-from torch_mapirl.region_cache import CACHE_COUNTERS, CacheInfo
+from torch_mapirl.inference._chains import sum_caches
+from torch_mapirl.qstar._region_cache import CACHE_COUNTERS, CacheInfo
 
 
 def _info(base: int) -> CacheInfo:

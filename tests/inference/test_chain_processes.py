@@ -10,7 +10,7 @@ import textwrap
 
 import pytest
 
-from tests.experiments.test_study_faults import _alive, _descendants, _wait_for
+from tests.studies.test_study_faults import _alive, _descendants, _wait_for
 
 _SAMPLER = textwrap.dedent(
     """

@@ -27,12 +27,12 @@ LIKELIHOODS = {
 def test_laplace_and_nuts_run_on_every_combination(prior, likelihood):
     generator = torch.Generator().manual_seed(3)
     mdp = random_mdp(6, 3, discount=0.9, generator=generator, num_features=3)
-    policy = mi.policy_iteration(mdp, mdp.linear_reward(torch.randn(3, generator=generator))).policy
+    policy = mi.mdp.policy_iteration(mdp, mdp.linear_reward(torch.randn(3, generator=generator))).policy
     demos = mi.Demonstrations.sample(mdp, policy, num_trajectories=4, horizon=6, generator=generator)
     posterior = mi.LogPosterior(mi.LinearReward(mdp.features), PRIORS[prior](), LIKELIHOODS[likelihood](mdp, demos))
     try:
         approximation = mi.laplace(posterior)
-    except mi.NotPositiveDefiniteError as error:
+    except mi.errors.NotPositiveDefiniteError as error:
         # only a flat prior can leave the precision singular (the likelihood's Hessian may be 0)
         assert prior == "uniform", error
     else:

@@ -8,14 +8,14 @@ import torch
 import torch_mapirl as mi
 from tests.helpers import random_mdp
 from torch_mapirl import envs
-from torch_mapirl.inference.diagnostics import bulk_ess, coordinate_summary, sampler_problems, tail_ess
-from torch_mapirl.inference.samples import effective_sample_size
+from torch_mapirl.inference._diagnostics import bulk_ess, coordinate_summary, sampler_problems, tail_ess
+from torch_mapirl.inference._samples import effective_sample_size
 
 
 def _posterior(beta=1.0):
     generator = torch.Generator().manual_seed(0)
     mdp = random_mdp(5, 2, discount=0.9, generator=generator, num_features=2)
-    policy = mi.policy_iteration(mdp, mdp.linear_reward(torch.randn(2, generator=generator))).policy
+    policy = mi.mdp.policy_iteration(mdp, mdp.linear_reward(torch.randn(2, generator=generator))).policy
     demos = mi.Demonstrations.sample(mdp, policy, num_trajectories=3, horizon=5, generator=generator)
     likelihood = mi.BoltzmannLikelihood(mdp, demos, beta=beta)
     return mi.LogPosterior(mi.LinearReward(mdp.features), mi.GaussianPrior(0.0, 1.0), likelihood)
@@ -53,7 +53,7 @@ def test_divergences_step_size_depth_and_frozen_coordinates_are_named():
 def test_a_short_nuts_run_warns_and_a_long_one_does_not():
     posterior = _posterior()
     options = {"warmup_steps": 10, "num_chains": 2, "progress": False}
-    with pytest.warns(mi.SamplerWarning, match="sample_posterior: these draws are not reliable yet"):
+    with pytest.warns(mi.errors.SamplerWarning, match="sample_posterior: these draws are not reliable yet"):
         short = mi.sample_posterior(posterior, 8, generator=0, **options)
     assert short.problems()
     long = mi.sample_posterior(posterior, 400, generator=0, **(options | {"warmup_steps": 200}))  # warnings are errors
@@ -65,7 +65,7 @@ def test_policy_walk_warns_about_a_short_walk():
 
     posterior = _posterior()
     posterior.prior = mi.GaussianPrior(0.0, 1.0, low=-1.0, high=1.0)
-    with pytest.warns(mi.SamplerWarning, match="PolicyWalk: .*bulk ESS"):
+    with pytest.warns(mi.errors.SamplerWarning, match="PolicyWalk: .*bulk ESS"):
         PolicyWalk(posterior, num_samples=60, generator=0).run()
 
 
@@ -103,7 +103,7 @@ def test_to_arviz_carries_the_draws_the_names_and_the_sampler_statistics():
     torch.testing.assert_close(torch.as_tensor(theta.values), draws)
     torch.testing.assert_close(torch.as_tensor(data["sample_stats"]["step_size"].values[:, 0]), samples.step_size)
     assert data["posterior"].attrs["divergences"] == 2 and data["posterior"].attrs["kernel"] == "nuts"
-    with pytest.raises(mi.ArgumentError, match="names must give 2 coordinate names; got 1"):
+    with pytest.raises(mi.errors.ArgumentError, match="names must give 2 coordinate names; got 1"):
         samples.to_arviz(names=["w"])
 
 
@@ -111,7 +111,7 @@ def test_ess_refuses_too_few_draws_and_names_frozen_coordinates():
     two = mi.PosteriorSamples(
         torch.randn(1, 2, 2, dtype=torch.float64), "nuts", torch.ones(1), torch.zeros(1), torch.ones(1), 1.0
     )
-    with pytest.raises(mi.ArgumentError, match="at least 4 draws per chain; got 2"):
+    with pytest.raises(mi.errors.ArgumentError, match="at least 4 draws per chain; got 2"):
         two.ess()
     draws = torch.randn(2, 50, 2, generator=torch.Generator().manual_seed(6), dtype=torch.float64)
     draws[..., 0] = 0.25
@@ -124,7 +124,7 @@ def test_progress_lines_say_where_a_chain_is_and_how_long_it_has_left():
     import io
     from types import SimpleNamespace
 
-    from torch_mapirl.inference.progress_lines import ProgressLines
+    from torch_mapirl.inference._progress_lines import ProgressLines
 
     stream, seen = io.StringIO(), []
     lines = ProgressLines(1, 4, 100, 50, then=lambda *args: seen.append(args[-1]), interval=0.0, stream=stream)
@@ -144,5 +144,5 @@ def test_progress_takes_lines_and_refuses_anything_else():
     posterior = mi.LogPosterior(mi.LinearReward(mdp), mi.GaussianPrior(0.0, 0.5), mi.BoltzmannLikelihood(mdp, demos))
     samples = mi.sample_posterior(posterior, 4, warmup_steps=4, num_chains=1, progress="lines", generator=0, warn=False)
     assert samples.samples.shape == (1, 4, mdp.num_features)
-    with pytest.raises(mi.ArgumentError, match="progress must be True, False, 'lines' or None; got 'bar'"):
+    with pytest.raises(mi.errors.ArgumentError, match="progress must be True, False, 'lines' or None; got 'bar'"):
         mi.sample_posterior(posterior, 4, warmup_steps=4, progress="bar")

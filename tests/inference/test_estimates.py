@@ -115,27 +115,27 @@ def test_boltzmann_supports_robust_errors():
     result = mi.fit_map(posterior)
     laplace_errors = mi.estimate(posterior, result)
     assert laplace_errors.covariance_type == "Laplace posterior"
-    with pytest.raises(mi.ArgumentError, match="maximum-likelihood covariances: use prior=None"):
+    with pytest.raises(mi.errors.ArgumentError, match="maximum-likelihood covariances: use prior=None"):
         mi.estimate(posterior, result, covariance="robust")
 
 
 def test_bad_requests_name_the_rule(fitted):
     posterior, result = fitted
-    with pytest.raises(mi.ArgumentError, match="covariance must be one of"):
+    with pytest.raises(mi.errors.ArgumentError, match="covariance must be one of"):
         mi.estimate(posterior, result, covariance="hc3")
-    with pytest.raises(mi.ArgumentError, match="cluster must be 'trajectory' or None"):
+    with pytest.raises(mi.errors.ArgumentError, match="cluster must be 'trajectory' or None"):
         mi.estimate(posterior, result, cluster="bus")
-    with pytest.raises(mi.ArgumentError, match="names must hold 2 names"):
+    with pytest.raises(mi.errors.ArgumentError, match="names must hold 2 names"):
         mi.estimate(posterior, result, names=("a",))
-    with pytest.raises(mi.ArgumentError, match="level must be a number in"):
+    with pytest.raises(mi.errors.ArgumentError, match="level must be a number in"):
         mi.estimate(posterior, result).confidence_interval(1.5)
     likelihood = posterior.likelihood
     mean = mi.SoftChoiceLikelihood(likelihood.mdp, likelihood.demonstrations, aggregate="mean")
-    with pytest.raises(mi.ArgumentError, match="aggregate='sum'"):
+    with pytest.raises(mi.errors.ArgumentError, match="aggregate='sum'"):
         mi.estimate(mi.LogPosterior(posterior.reward_model, None, mean), result)
     maxent = mi.MaxEntLikelihood(likelihood.mdp, likelihood.demonstrations)
     flat_maxent = mi.LogPosterior(mi.LinearReward(likelihood.mdp), mi.GaussianPrior(0.0, 1.0), maxent)
-    with pytest.raises(mi.ArgumentError, match="MaxEntLikelihood does not have"):
+    with pytest.raises(mi.errors.ArgumentError, match="MaxEntLikelihood does not have"):
         mi.estimate(mi.LogPosterior(flat_maxent.reward_model, None, maxent), covariance="robust")
 
 
@@ -145,7 +145,7 @@ def test_fit_map_refuses_a_flat_prior_for_scale_free_likelihoods(kind):
     demos = mi.Demonstrations(torch.tensor([[0, 1, 2]]), torch.tensor([[0, 1, 0]]))
     likelihood = (mi.ValueLikelihood if kind == "value" else mi.GameLikelihood)(mdp, demos)
     posterior = mi.LogPosterior(mi.LinearReward(mdp), None, likelihood)
-    with pytest.raises(mi.ArgumentError, match="no maximum likelihood estimate under a flat prior"):
+    with pytest.raises(mi.errors.ArgumentError, match="no maximum likelihood estimate under a flat prior"):
         mi.fit_map(posterior)
 
 
@@ -157,7 +157,7 @@ def test_a_fit_without_a_maximum_has_no_standard_errors():
         warnings.simplefilter("ignore")
         result = mi.fit_map(posterior, max_steps=200)
     assert result.status == mi.MAPStatus.NO_MAXIMUM
-    with pytest.raises(mi.ArgumentError, match="found no maximum"):
+    with pytest.raises(mi.errors.ArgumentError, match="found no maximum"):
         mi.estimate(posterior, result)
-    with pytest.raises(mi.ArgumentError, match="pass TabularReward\\(mdp.num_states\\)"):
+    with pytest.raises(mi.errors.ArgumentError, match="pass TabularReward\\(mdp.num_states\\)"):
         mi.TabularReward(mdp)

@@ -15,7 +15,7 @@ from torch_mapirl.inference import log_posterior_function
 def _taken_as_a_mode(result):
     """``result`` marked certified, to test the Hessian at a chosen interior point.
 
-    ``laplace`` refuses uncertified results (tests/test_kinks.py); these tests want the exact
+    ``laplace`` refuses uncertified results (tests/fitting/test_kinks.py); these tests want the exact
     Hessian at a point well inside one optimality region, which a MAP need not be.
     """
     certified = dataclasses.replace(result.stationarity, certified=True)
@@ -24,7 +24,7 @@ def _taken_as_a_mode(result):
 
 def _problem(generator, prior, *, beta=2.0, features=4):
     mdp = random_mdp(6, 3, discount=0.9, generator=generator, num_features=features)
-    policy = mi.policy_iteration(mdp, mdp.linear_reward(torch.randn(features, generator=generator))).policy
+    policy = mi.mdp.policy_iteration(mdp, mdp.linear_reward(torch.randn(features, generator=generator))).policy
     demos = mi.Demonstrations.sample(mdp, policy, num_trajectories=6, horizon=8, generator=generator)
     return mdp, mi.LogPosterior(mi.LinearReward(mdp.features), prior, mi.BoltzmannLikelihood(mdp, demos, beta=beta))
 
@@ -48,10 +48,12 @@ def test_precision_is_the_negative_hessian_of_the_log_posterior(generator):
     with torch.no_grad():
         posterior.reward_model.weight.copy_(torch.randn(4, generator=generator) * 0.5)
     result = _taken_as_a_mode(mi.fit_map(posterior, max_steps=0))
-    policy = mi.policy_iteration(mdp, mdp.linear_reward(result.weight)).policy
+    policy = mi.mdp.policy_iteration(mdp, mdp.linear_reward(result.weight)).policy
     for step in 1e-4 * torch.eye(4):
         for sign in (1, -1):
-            assert torch.equal(mi.policy_iteration(mdp, mdp.linear_reward(result.weight + sign * step)).policy, policy)
+            assert torch.equal(
+                mi.mdp.policy_iteration(mdp, mdp.linear_reward(result.weight + sign * step)).policy, policy
+            )
     approximation = mi.laplace(posterior, result)
     function = log_posterior_function(posterior)
     theta, eps = result.weight.detach(), 1e-5
@@ -94,21 +96,21 @@ def test_samples_are_seeded(generator):
 def test_a_shift_invariant_posterior_is_not_positive_definite(generator):
     # a tabular state reward under a flat box prior: the Boltzmann likelihood ignores R + c
     mdp = random_mdp(5, 2, discount=0.9, generator=generator)
-    policy = mi.policy_iteration(mdp, torch.randn(5, generator=generator)).policy
+    policy = mi.mdp.policy_iteration(mdp, torch.randn(5, generator=generator)).policy
     demos = mi.Demonstrations.sample(mdp, policy, num_trajectories=4, horizon=6, generator=generator)
     model = mi.TabularReward(5)
     posterior = mi.LogPosterior(model, mi.UniformPrior(-1.0, 1.0), mi.BoltzmannLikelihood(mdp, demos, beta=0.5))
     with torch.no_grad():
         model.weight.copy_(torch.randn(5, generator=generator) * 0.2)
     result = _taken_as_a_mode(mi.fit_map(posterior, max_steps=0))  # an interior point: every coordinate free
-    with pytest.raises(mi.NotPositiveDefiniteError, match="smallest eigenvalue"):
+    with pytest.raises(mi.errors.NotPositiveDefiniteError, match="smallest eigenvalue"):
         mi.laplace(posterior, result)
 
 
 def test_bad_arguments_are_named(generator):
     _, posterior = _problem(generator, mi.GaussianPrior(loc=0.0, scale=1.0))
     approximation = mi.laplace(posterior)
-    with pytest.raises(mi.ArgumentError, match="level must be a number in \\(0, 1\\)"):
+    with pytest.raises(mi.errors.ArgumentError, match="level must be a number in \\(0, 1\\)"):
         approximation.credible_interval(1.5)
-    with pytest.raises(mi.ArgumentError, match="num_samples must be an int >= 1; got 0"):
+    with pytest.raises(mi.errors.ArgumentError, match="num_samples must be an int >= 1; got 0"):
         approximation.sample(0)

@@ -6,9 +6,9 @@ import pytest
 import torch
 
 import torch_mapirl as mi
+from mapirl_paper.chain import chain_figure
+from mapirl_paper.problems import build_posterior, make_problem
 from tests.helpers import random_mdp
-from torch_mapirl.experiments.chain import chain_figure
-from torch_mapirl.experiments.problems import build_posterior, make_problem
 
 pytest.importorskip("pyro")
 
@@ -16,7 +16,7 @@ pytest.importorskip("pyro")
 def _flat_likelihood_posterior(generator, prior, features=3):
     """A posterior equal to its prior up to ~1e-12: the likelihood has β = 1e-12."""
     mdp = random_mdp(6, 3, discount=0.9, generator=generator, num_features=features)
-    policy = mi.policy_iteration(mdp, mdp.linear_reward(torch.randn(features, generator=generator))).policy
+    policy = mi.mdp.policy_iteration(mdp, mdp.linear_reward(torch.randn(features, generator=generator))).policy
     demos = mi.Demonstrations.sample(mdp, policy, num_trajectories=3, horizon=5, generator=generator)
     likelihood = mi.BoltzmannLikelihood(mdp, demos, beta=1e-12)
     return mdp, mi.LogPosterior(mi.LinearReward(mdp.features), prior, likelihood)
@@ -102,7 +102,7 @@ def test_save_load_round_trip_and_foreign_files(generator, tmp_path):
     assert torch.equal(loaded.samples, samples.samples) and loaded.cache == samples.cache
     assert loaded.extra == samples.extra and loaded.seed == samples.seed
     (tmp_path / "junk.pt").write_bytes(b"not a torch file")
-    with pytest.raises(mi.MapIRLError, match="junk.pt"):
+    with pytest.raises(mi.errors.MapIRLError, match="junk.pt"):
         mi.PosteriorSamples.load(tmp_path / "junk.pt")
 
 
@@ -112,19 +112,19 @@ def test_action_probabilities_count_each_draws_optimal_actions(generator):
     probabilities = samples.action_probabilities(mdp)
     expected = torch.zeros(6, 3)
     for theta in samples.samples.reshape(-1, 2):
-        expected += mi.mdp.near_best(mi.policy_iteration(mdp, mdp.linear_reward(theta)).q).double()
+        expected += mi.mdp.near_best(mi.mdp.policy_iteration(mdp, mdp.linear_reward(theta)).q).double()
     torch.testing.assert_close(probabilities, expected / 60)
     assert bool((probabilities.sum(-1) >= 1 - 1e-12).all())
 
 
 def test_bad_inputs_are_named(generator):
     _, posterior = _flat_likelihood_posterior(generator, mi.GaussianPrior(loc=0.0, scale=1.0), features=2)
-    with pytest.raises(mi.ArgumentError, match="num_samples must be an int >= 1; got 0"):
+    with pytest.raises(mi.errors.ArgumentError, match="num_samples must be an int >= 1; got 0"):
         mi.sample_posterior(posterior, 0, warmup_steps=10)
-    with pytest.raises(mi.ArgumentError, match="kernel must be one of"):
+    with pytest.raises(mi.errors.ArgumentError, match="kernel must be one of"):
         mi.sample_posterior(posterior, 10, warmup_steps=10, kernel="gibbs")
     flat = mi.LogPosterior(posterior.reward_model, None, posterior.likelihood)
-    with pytest.raises(mi.ArgumentError, match="needs a proper prior"):
+    with pytest.raises(mi.errors.ArgumentError, match="needs a proper prior"):
         mi.sample_posterior(flat, 10, warmup_steps=10)
     # (a likelihood that turns NaN is refused by the likelihood itself; poison the prior here)
     original = posterior.prior.forward
@@ -136,14 +136,14 @@ def test_bad_inputs_are_named(generator):
         return value * float("nan") if calls["n"] > 40 else value
 
     posterior.prior.forward = poisoned
-    with pytest.raises(mi.NonFiniteError, match="the log posterior is nan at potential call"):
+    with pytest.raises(mi.errors.NonFiniteError, match="the log posterior is nan at potential call"):
         _sample(posterior, num_samples=20, warmup_steps=10, whiten=False)
 
 
 def test_mcmc_logger_writes_step_sizes_and_diagnostics(generator, tmp_path):
     from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
 
-    from torch_mapirl.logger import MCMCLogger
+    from torch_mapirl.fitting._logger import MCMCLogger
 
     _, posterior = _flat_likelihood_posterior(generator, mi.GaussianPrior(loc=0.0, scale=1.0), features=2)
     _sample(posterior, num_samples=20, warmup_steps=10, callback=MCMCLogger(tmp_path, every=5))
@@ -165,7 +165,7 @@ def test_chains_in_worker_processes_give_the_same_draws(generator):
 def test_linear_memory_ess_equals_pyros_estimator():
     from pyro.ops.stats import effective_sample_size as pyro_ess
 
-    from torch_mapirl.inference.samples import effective_sample_size
+    from torch_mapirl.inference._samples import effective_sample_size
 
     generator = torch.Generator().manual_seed(0)
     for chains, n in ((1, 301), (4, 200), (3, 57)):

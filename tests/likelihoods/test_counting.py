@@ -25,7 +25,7 @@ LIKELIHOODS = {
 def _problem(seed=0, trajectories=6):
     generator = torch.Generator().manual_seed(seed)
     mdp = random_mdp(8, 3, generator=generator, num_features=3)
-    policy = mi.policy_iteration(mdp, mdp.linear_reward(torch.randn(3, generator=generator))).policy
+    policy = mi.mdp.policy_iteration(mdp, mdp.linear_reward(torch.randn(3, generator=generator))).policy
     demos = mi.Demonstrations.sample(mdp, policy, trajectories, 10, generator)
     return mdp, demos, torch.randn(3, generator=generator)
 
@@ -70,7 +70,7 @@ def test_the_laplace_spread_shrinks_like_one_over_root_n(name):
     mdp = random_mdp(8, 3, generator=generator, num_features=3)
     # a noisy expert (softmax of Q*), so that no finite reward explains the data perfectly and
     # the MAP sits where the likelihood curves, not off at infinity
-    q = mi.policy_iteration(mdp, mdp.linear_reward(torch.randn(3, generator=generator))).q
+    q = mi.mdp.policy_iteration(mdp, mdp.linear_reward(torch.randn(3, generator=generator))).q
     demos = mi.Demonstrations.sample(mdp, torch.softmax(2.0 * q, dim=-1), 8, 10, generator)
     quadrupled = _doubled(_doubled(demos))
     stds = []
@@ -89,5 +89,5 @@ def test_the_laplace_spread_shrinks_like_one_over_root_n(name):
 
 def test_aggregate_is_checked():
     mdp, demos, _ = _problem()
-    with pytest.raises(mi.ArgumentError, match=r"aggregate must be one of \('sum', 'mean'\); got 'avg'"):
+    with pytest.raises(mi.errors.ArgumentError, match=r"aggregate must be one of \('sum', 'mean'\); got 'avg'"):
         mi.MaxEntLikelihood(mdp, demos, aggregate="avg")

@@ -15,7 +15,7 @@ def problem():
     mdp = envs.gridworld_mdp(8, 2)
     weight = envs.sample_gridworld_weights(mdp.num_features, generator)
     truth = mdp.linear_reward(weight)
-    policy = mi.policy_iteration(mdp, truth).policy
+    policy = mi.mdp.policy_iteration(mdp, truth).policy
     demos = mi.Demonstrations.sample(mdp, policy, 8, 30, generator)
     return mdp, demos, weight
 
@@ -64,7 +64,7 @@ def test_gradcheck_state_action_reward(problem, name):
 def test_boltzmann_value_is_eq_4(problem):
     mdp, demos, weight = problem
     reward = mdp.linear_reward(weight)
-    q = mi.policy_iteration(mdp, reward).q
+    q = mi.mdp.policy_iteration(mdp, reward).q
     counts = demos.counts(mdp)
     expected = (counts * (5.0 * q - torch.logsumexp(5.0 * q, -1, keepdim=True))).sum()
     torch.testing.assert_close(mi.BoltzmannLikelihood(mdp, demos, beta=5.0)(reward), expected)
@@ -128,8 +128,8 @@ def test_game_value_and_zero_gradient(problem):
     value = likelihood(model())
     value.backward()
     assert bool((model.weight.grad == 0).all())
-    policy = mi.policy_iteration(mdp, model()).policy
-    occupancy = mi.state_action_occupancy(mdp, policy)
+    policy = mi.mdp.policy_iteration(mdp, model()).policy
+    occupancy = mi.mdp.state_action_occupancy(mdp, policy)
     expected = (mdp.feature_expectations(occupancy) - demos.feature_expectations(mdp)).min()
     torch.testing.assert_close(value.detach(), expected)
 
@@ -157,22 +157,22 @@ def test_likelihoods_share_an_optimal_q(problem):
 
 def test_bad_arguments(problem):
     mdp, demos, _ = problem
-    with pytest.raises(mi.ArgumentError, match="beta must be a finite number > 0; got 0.0"):
+    with pytest.raises(mi.errors.ArgumentError, match="beta must be a finite number > 0; got 0.0"):
         mi.BoltzmannLikelihood(mdp, demos, beta=0.0)
-    with pytest.raises(mi.ArgumentError, match="beta must be a finite number > 0; got inf"):
+    with pytest.raises(mi.errors.ArgumentError, match="beta must be a finite number > 0; got inf"):
         mi.BoltzmannLikelihood(mdp, demos, beta=float("inf"))
-    with pytest.raises(mi.ArgumentError, match="policy_beta must be a real number; got str"):
+    with pytest.raises(mi.errors.ArgumentError, match="policy_beta must be a real number; got str"):
         mi.PolicyMatchingLikelihood(mdp, demos, policy_beta="1")
-    with pytest.raises(mi.ArgumentError, match="power must be 1 or 2; got 3"):
+    with pytest.raises(mi.errors.ArgumentError, match="power must be 1 or 2; got 3"):
         mi.ValueLikelihood(mdp, demos, power=3)
-    with pytest.raises(mi.ArgumentError, match="horizon must be 'match_data', 'infinite' or a positive int"):
+    with pytest.raises(mi.errors.ArgumentError, match="horizon must be 'match_data', 'infinite' or a positive int"):
         mi.MaxEntLikelihood(mdp, demos, horizon=0)
-    with pytest.raises(mi.ArgumentError, match="GameLikelihood needs an MDP with features"):
+    with pytest.raises(mi.errors.ArgumentError, match="GameLikelihood needs an MDP with features"):
         mi.GameLikelihood(mi.TabularMDP(envs.chain_mdp().transitions, 0.9), mi.Demonstrations([[0]], [[0]]))
     outside = mi.Demonstrations([[0, 64]], [[0, 1]])
-    with pytest.raises(mi.DemonstrationError, match=r"states\[0, 1\] = 64 is outside \[0, 64\)"):
+    with pytest.raises(mi.errors.DemonstrationError, match=r"states\[0, 1\] = 64 is outside \[0, 64\)"):
         mi.BoltzmannLikelihood(mdp, outside)
-    with pytest.raises(mi.ArgumentError, match="optimal_q was built for a different MDP"):
+    with pytest.raises(mi.errors.ArgumentError, match="optimal_q was built for a different MDP"):
         mi.BoltzmannLikelihood(mdp, demos, optimal_q=mi.OptimalQ(envs.gridworld_mdp(8, 2)))
-    with pytest.raises(mi.ArgumentError, match=r"reward must have shape \(\.\.\., 64\)"):
+    with pytest.raises(mi.errors.ArgumentError, match=r"reward must have shape \(\.\.\., 64\)"):
         mi.BoltzmannLikelihood(mdp, demos)(torch.ones(63))

@@ -24,7 +24,7 @@ def _problem(discount=0.95, sparse=False, seed=0):
 def test_fixed_point_matches_a_long_value_iteration():
     mdp, demos, reward = _problem(discount=0.99)
     likelihood = mi.SoftChoiceLikelihood(mdp, demos, temperature=0.7)
-    reference = mi.soft_value_iteration(mdp, reward, temperature=0.7, method="iteration", max_iterations=200_000)
+    reference = mi.mdp.soft_value_iteration(mdp, reward, temperature=0.7, method="iteration", max_iterations=200_000)
     assert reference.converged
     torch.testing.assert_close(likelihood.log_choice_probabilities(reward), reference.log_policy, rtol=0, atol=1e-11)
     assert likelihood.last_iterations <= 10  # Newton: a handful of solves, not thousands of sweeps
@@ -132,14 +132,14 @@ def test_maximum_likelihood_recovers_the_reward_of_simulated_choices():
 
 def test_bad_arguments_name_the_rule():
     mdp, demos, _ = _problem()
-    with pytest.raises(mi.ArgumentError, match="temperature must be a finite number > 0; got -1.0"):
+    with pytest.raises(mi.errors.ArgumentError, match="temperature must be a finite number > 0; got -1.0"):
         mi.SoftChoiceLikelihood(mdp, demos, temperature=-1)
-    with pytest.raises(mi.ArgumentError, match="max_iterations"):
+    with pytest.raises(mi.errors.ArgumentError, match="max_iterations"):
         mi.SoftChoiceLikelihood(mdp, demos, max_iterations=0)
-    with pytest.raises(mi.ArgumentError, match="aggregate"):
+    with pytest.raises(mi.errors.ArgumentError, match="aggregate"):
         mi.SoftChoiceLikelihood(mdp, demos, aggregate="median")
     undiscounted = mi.TabularMDP(mdp.transitions, 1.0)
-    with pytest.raises(mi.MapIRLError, match="SoftChoiceLikelihood"):
+    with pytest.raises(mi.errors.MapIRLError, match="SoftChoiceLikelihood"):
         mi.SoftChoiceLikelihood(undiscounted, demos)
 
 
@@ -149,4 +149,6 @@ def test_a_capped_solve_warns():
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
         likelihood(reward)
-    assert any(issubclass(w.category, mi.ConvergenceWarning) and "max_iterations=1" in str(w.message) for w in caught)
+    assert any(
+        issubclass(w.category, mi.errors.ConvergenceWarning) and "max_iterations=1" in str(w.message) for w in caught
+    )

@@ -34,15 +34,15 @@ def test_infinite_horizon_solvers_refuse_discount_one():
     mdp, _, truth, policy, demos = gridworld_problem(4, 2, trajectories=2, horizon=5)
     undiscounted = mdp.with_discount(1.0)
     for call, name in [
-        (lambda: mi.policy_iteration(undiscounted, truth), "policy_iteration"),
-        (lambda: mi.value_iteration(undiscounted, truth), "value_iteration"),
-        (lambda: mi.policy_evaluation(undiscounted, truth, policy), "policy_evaluation"),
+        (lambda: mi.mdp.policy_iteration(undiscounted, truth), "policy_iteration"),
+        (lambda: mi.mdp.value_iteration(undiscounted, truth), "value_iteration"),
+        (lambda: mi.mdp.policy_evaluation(undiscounted, truth, policy), "policy_evaluation"),
         (lambda: mi.BoltzmannLikelihood(undiscounted, demos), "OptimalQ"),
         (lambda: mi.mdp.state_occupancy(undiscounted, policy), "factorize_policy"),
     ]:
-        with pytest.raises(mi.MDPValidationError, match=f"{name}.* needs discount < 1.*finite horizons only"):
+        with pytest.raises(mi.errors.MDPValidationError, match=f"{name}.* needs discount < 1.*finite horizons only"):
             call()
-    with pytest.raises(mi.ArgumentError, match="pass horizon=H for γ = 1"):
-        mi.soft_value_iteration(undiscounted, truth)
+    with pytest.raises(mi.errors.ArgumentError, match="pass horizon=H for γ = 1"):
+        mi.mdp.soft_value_iteration(undiscounted, truth)
     finite = mi.mdp.state_occupancy(undiscounted, policy, horizon=5)
     assert float(finite.sum()) == pytest.approx(5.0)  # H steps, each of mass 1 (imitation counts H + 1 states)

@@ -8,7 +8,7 @@ import torch
 import torch_mapirl as mi
 from tests.helpers import random_mdp
 from torch_mapirl.envs import gridworld_mdp
-from torch_mapirl.mdp import systems
+from torch_mapirl.mdp import _policies as systems
 
 
 def _system(generator, n=30):
@@ -26,7 +26,7 @@ def test_backends_match_dense_solve(generator, backend, layout):
     rhs = torch.randn(30, generator=generator)
     many = torch.randn(30, 4, generator=generator)
     given = matrix.to_sparse_csr() if layout == "csr" else matrix
-    factorization = mi.factorize(given, backend)
+    factorization = mi.mdp.factorize(given, backend)
     torch.testing.assert_close(factorization.solve(rhs), torch.linalg.solve(matrix, rhs))
     torch.testing.assert_close(factorization.solve(many), torch.linalg.solve(matrix, many))
     torch.testing.assert_close(factorization.solve(rhs, transpose=True), torch.linalg.solve(matrix.t(), rhs))
@@ -35,8 +35,8 @@ def test_backends_match_dense_solve(generator, backend, layout):
 
 def test_auto_picks_dense_for_dense_and_superlu_for_sparse_cpu(generator):
     matrix = _system(generator)
-    assert isinstance(mi.factorize(matrix), mi.mdp.DenseLU)
-    assert isinstance(mi.factorize(matrix.to_sparse_csr()), mi.mdp.SparseLU)
+    assert isinstance(mi.mdp.factorize(matrix), mi.mdp.DenseLU)
+    assert isinstance(mi.mdp.factorize(matrix.to_sparse_csr()), mi.mdp.SparseLU)
 
 
 def test_pivoting_sparse_lu_handles_a_non_dominant_matrix(generator):
@@ -58,28 +58,28 @@ def test_iterative_warm_start_uses_fewer_iterations(generator):
 
 def test_iterative_warns_when_capped(generator):
     solver = mi.mdp.IterativeSolver(_system(generator).to_sparse_csr(), max_iterations=1)
-    with pytest.warns(mi.ConvergenceWarning, match="BiCGSTAB"):
+    with pytest.warns(mi.errors.ConvergenceWarning, match="BiCGSTAB"):
         solver.solve(torch.randn(30, generator=generator))
 
 
 def test_singular_and_bad_rhs_errors(generator):
-    with pytest.raises(mi.SolverError, match="exactly zero"):
+    with pytest.raises(mi.errors.SolverError, match="exactly zero"):
         mi.mdp.DenseLU(torch.zeros(3, 3))
-    with pytest.raises(mi.SolverError):
+    with pytest.raises(mi.errors.SolverError):
         mi.mdp.SparseLU(torch.tensor([[1.0, 1.0], [1.0, 1.0]]).to_sparse_csr()).solve(torch.ones(2))
-    lu = mi.factorize(_system(generator))
-    with pytest.raises(mi.ArgumentError, match=r"rhs must have shape \(30,\) or \(30, k\); got \(29,\)"):
+    lu = mi.mdp.factorize(_system(generator))
+    with pytest.raises(mi.errors.ArgumentError, match=r"rhs must have shape \(30,\) or \(30, k\); got \(29,\)"):
         lu.solve(torch.ones(29))
-    with pytest.raises(mi.ArgumentError, match="backend must be one of"):
-        mi.factorize(_system(generator), "cholesky")
-    with pytest.raises(mi.SolverError, match="zero-free diagonal"):
+    with pytest.raises(mi.errors.ArgumentError, match="backend must be one of"):
+        mi.mdp.factorize(_system(generator), "cholesky")
+    with pytest.raises(mi.errors.SolverError, match="zero-free diagonal"):
         mi.mdp.IterativeSolver(torch.tensor([[0.0, 1.0], [1.0, 0.0]]))
 
 
 def test_shared_ordering_is_used_and_exact_for_gridworld(generator):
     mdp = gridworld_mdp(6, 2)
     policy = torch.randint(0, 4, (36,), generator=generator)
-    factorization = mi.factorize_policy(mdp, policy)
+    factorization = mi.mdp.factorize_policy(mdp, policy)
     assert isinstance(factorization, mi.mdp.PermutedFactorization)
     dense = mi.mdp.policy_system(mdp, policy).to_dense()
     rhs = torch.randn(36, 2, generator=generator)
@@ -95,7 +95,7 @@ def test_shared_ordering_is_skipped_when_patterns_differ(generator):
     transitions[:, 1] = 1.0 / S
     mdp = mi.TabularMDP(transitions.to_sparse(), 0.9)
     assert systems._shared_ordering(mdp) is None
-    assert isinstance(mi.factorize_policy(mdp, torch.zeros(S, dtype=torch.int64)), mi.mdp.SparseLU)
+    assert isinstance(mi.mdp.factorize_policy(mdp, torch.zeros(S, dtype=torch.int64)), mi.mdp.SparseLU)
 
 
 def test_policy_system_is_i_minus_gamma_t_pi(small_mdp, generator):
@@ -108,21 +108,21 @@ def test_policy_system_is_i_minus_gamma_t_pi(small_mdp, generator):
 
 def test_a_dense_enough_stochastic_system_of_a_sparse_mdp_is_factored_dense():
     """Mixing every action's rows fills I − γT^π: past S²/10 entries it is built and factored dense."""
-    from torch_mapirl.mdp.linalg import DenseLU, SparseLU
+    from torch_mapirl.mdp._linalg import DenseLU, SparseLU
 
     generator = torch.Generator().manual_seed(4)
     dense = random_mdp(12, 4, generator=generator)
     sparse = mi.TabularMDP(dense.transitions.to_sparse(), dense.discount)
     policy = torch.softmax(torch.randn(12, 4, generator=generator, dtype=torch.float64), -1)
     rhs = torch.randn(12, generator=generator, dtype=torch.float64)
-    chosen = mi.factorize_policy(sparse, policy)
+    chosen = mi.mdp.factorize_policy(sparse, policy)
     assert isinstance(chosen, DenseLU)  # 12·4·12 entries ≥ 12²/10
-    assert isinstance(mi.factorize_policy(sparse, policy, "sparse_lu"), SparseLU)
-    reference = mi.factorize_policy(dense, policy)
+    assert isinstance(mi.mdp.factorize_policy(sparse, policy, "sparse_lu"), SparseLU)
+    reference = mi.mdp.factorize_policy(dense, policy)
     for transpose in (False, True):
         torch.testing.assert_close(
             chosen.solve(rhs, transpose=transpose), reference.solve(rhs, transpose=transpose), rtol=1e-12, atol=1e-14
         )
     sparse_grid = random_mdp(400, 2, generator=generator, sparse=True, density=0.005)
     few = torch.full((400, 2), 0.5, dtype=torch.float64)
-    assert not isinstance(mi.factorize_policy(sparse_grid, few), DenseLU)  # few entries: SuperLU
+    assert not isinstance(mi.mdp.factorize_policy(sparse_grid, few), DenseLU)  # few entries: SuperLU

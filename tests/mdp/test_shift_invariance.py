@@ -42,9 +42,9 @@ def test_policies_and_values_follow_shifts_and_scalings(
 ):
     mdp = random_mdp(num_states, num_actions, discount=discount, generator=torch.Generator().manual_seed(seed))
     reward = _exact_reward(num_states, num_actions, state_only, seed)
-    base = mi.policy_iteration(mdp, reward)
-    shifted = mi.policy_iteration(mdp, reward + shift)
-    scaled = mi.policy_iteration(mdp, reward * 2.0**power)
+    base = mi.mdp.policy_iteration(mdp, reward)
+    shifted = mi.mdp.policy_iteration(mdp, reward + shift)
+    scaled = mi.mdp.policy_iteration(mdp, reward * 2.0**power)
     assert torch.equal(shifted.policy, base.policy)
     assert torch.equal(scaled.policy, base.policy)
     offset = shift / (1 - mdp.discount)
@@ -52,7 +52,7 @@ def test_policies_and_values_follow_shifts_and_scalings(
     torch.testing.assert_close(shifted.q - offset, base.q, atol=resolution + 1e-12, rtol=0)
     torch.testing.assert_close(scaled.q, base.q * 2.0**power, atol=0, rtol=1e-12)
     # value iteration and the cached solver agree with policy iteration at every offset
-    assert torch.equal(mi.value_iteration(mdp, reward + shift).policy, base.policy)
+    assert torch.equal(mi.mdp.value_iteration(mdp, reward + shift).policy, base.policy)
     solver = mi.OptimalQ(mdp)
     solver(reward)  # the cache holds the region of r: r + c must be answered from it, identically
     torch.testing.assert_close(solver(reward + shift), shifted.q, atol=0, rtol=0)
@@ -96,7 +96,7 @@ def test_likelihoods_are_invariant_or_change_by_their_exact_offset_slope(name, s
 
 def test_maxent_offset_slope_is_the_data_mass_minus_the_horizon_mass():
     mdp, truth, _ = _likelihood_problem()
-    policy = mi.policy_iteration(mdp, truth).policy
+    policy = mi.mdp.policy_iteration(mdp, truth).policy
     ragged = mi.Demonstrations([[0, 1, 2], [3]], [[int(policy[0]), int(policy[1]), int(policy[2])], [int(policy[3])]])
     likelihood = mi.MaxEntLikelihood(mdp, ragged, beta=1.0, horizon=3, aggregate="mean")
     gamma = mdp.discount
@@ -111,10 +111,10 @@ def test_maxent_offset_slope_is_the_data_mass_minus_the_horizon_mass():
 def test_gridworld_policies_survive_inexact_shifts_and_scales(shift, scale):
     # true action gaps 0.003–0.34: float64 resolves them at every offset up to 1e8
     mdp, truth, _ = _likelihood_problem()
-    base = mi.policy_iteration(mdp, truth).policy
+    base = mi.mdp.policy_iteration(mdp, truth).policy
     moved = truth * scale + shift * scale
-    assert torch.equal(mi.policy_iteration(mdp, moved).policy, base)
-    assert torch.equal(mi.value_iteration(mdp, moved).policy, base)
+    assert torch.equal(mi.mdp.policy_iteration(mdp, moved).policy, base)
+    assert torch.equal(mi.mdp.value_iteration(mdp, moved).policy, base)
     assert mi.metrics.value_loss(mdp, truth, moved) == pytest.approx(0.0, abs=1e-9)
 
 

@@ -66,7 +66,7 @@ def test_to_moves_dtype_and_keeps_int32_indices(generator):
     assert single.features.dtype == torch.float32
     assert single.transition_matrix.crow_indices().dtype == torch.int32
     assert single.discount == mdp.discount
-    with pytest.raises(mi.MDPTypeError, match="float32 or torch.float64"):
+    with pytest.raises(mi.errors.MDPTypeError, match="float32 or torch.float64"):
         mdp.to(dtype=torch.float16)
 
 
@@ -111,12 +111,16 @@ def _valid(generator):
 @pytest.mark.parametrize(
     "make, error, message",
     [
-        (lambda T: T[0], mi.MDPValidationError, r"must be 3-D \(S, A, S\).*got shape \(2, 4\)"),
-        (lambda T: T[:, :, :0], mi.MDPValidationError, r"must be non-empty; got shape \(4, 2, 0\)"),
-        (lambda T: T[:, :0, :], mi.MDPValidationError, r"non-empty"),
-        (lambda T: T[:3], mi.MDPValidationError, r"equal first and last dims; got \(3, 2, 4\)"),
-        (lambda T: T.to(torch.int64), mi.MDPTypeError, r"floating tensor \(float32 or float64\); got torch.int64"),
-        (lambda T: T.to(torch.float16), mi.MDPTypeError, r"got torch.float16"),
+        (lambda T: T[0], mi.errors.MDPValidationError, r"must be 3-D \(S, A, S\).*got shape \(2, 4\)"),
+        (lambda T: T[:, :, :0], mi.errors.MDPValidationError, r"must be non-empty; got shape \(4, 2, 0\)"),
+        (lambda T: T[:, :0, :], mi.errors.MDPValidationError, r"non-empty"),
+        (lambda T: T[:3], mi.errors.MDPValidationError, r"equal first and last dims; got \(3, 2, 4\)"),
+        (
+            lambda T: T.to(torch.int64),
+            mi.errors.MDPTypeError,
+            r"floating tensor \(float32 or float64\); got torch.int64",
+        ),
+        (lambda T: T.to(torch.float16), mi.errors.MDPTypeError, r"got torch.float16"),
     ],
 )
 def test_transition_shape_and_type_errors(generator, make, error, message):
@@ -128,19 +132,19 @@ def test_transition_value_errors_name_first_offender(generator):
     T = _valid(generator)
     bad = T.clone()
     bad[2, 1, 3] = float("nan")
-    with pytest.raises(mi.MDPValidationError, match=re.escape("transitions[2, 1, 3] = nan is not finite")):
+    with pytest.raises(mi.errors.MDPValidationError, match=re.escape("transitions[2, 1, 3] = nan is not finite")):
         mi.TabularMDP(bad, 0.9)
     bad = T.clone()
     bad[1, 0, 0] = float("inf")
-    with pytest.raises(mi.MDPValidationError, match=re.escape("transitions[1, 0, 0] = inf is not finite")):
+    with pytest.raises(mi.errors.MDPValidationError, match=re.escape("transitions[1, 0, 0] = inf is not finite")):
         mi.TabularMDP(bad, 0.9)
     bad = T.clone()
     bad[3, 1, 2] = -0.25
-    with pytest.raises(mi.MDPValidationError, match=re.escape("transitions[3, 1, 2] = -0.25 is negative")):
+    with pytest.raises(mi.errors.MDPValidationError, match=re.escape("transitions[3, 1, 2] = -0.25 is negative")):
         mi.TabularMDP(bad, 0.9)
     bad = T.clone()
     bad[3, 1] *= 1.1
-    with pytest.raises(mi.MDPValidationError, match=re.escape("transitions[3, 1, :] sums to 1.1, expected 1")):
+    with pytest.raises(mi.errors.MDPValidationError, match=re.escape("transitions[3, 1, :] sums to 1.1, expected 1")):
         mi.TabularMDP(bad, 0.9)
 
 
@@ -149,14 +153,14 @@ def test_sparse_transition_errors_use_state_action_indices(generator):
     bad = T.clone()
     bad[2, 1] *= 0.5
     for layout in (bad.to_sparse(), _csr(bad)):
-        with pytest.raises(mi.MDPValidationError, match=re.escape("transitions[2, 1, :] sums to 0.5")):
+        with pytest.raises(mi.errors.MDPValidationError, match=re.escape("transitions[2, 1, :] sums to 0.5")):
             mi.TabularMDP(layout, 0.9)
     bad = T.clone()
     bad[1, 1, 2] = -0.5
     for layout in (bad.to_sparse(), _csr(bad)):
-        with pytest.raises(mi.MDPValidationError, match=re.escape("transitions[1, 1, 2] = -0.5 is negative")):
+        with pytest.raises(mi.errors.MDPValidationError, match=re.escape("transitions[1, 1, 2] = -0.5 is negative")):
             mi.TabularMDP(layout, 0.9)
-    with pytest.raises(mi.MDPValidationError, match=r"\(S\*A, S\).*got \(7, 4\)"):
+    with pytest.raises(mi.errors.MDPValidationError, match=r"\(S\*A, S\).*got \(7, 4\)"):
         mi.TabularMDP(torch.ones(7, 4).to_sparse_csr(), 0.9)
 
 
@@ -165,19 +169,23 @@ def test_row_sum_tolerance_depends_on_dtype(generator):
     nudged = T.clone()
     nudged[0, 0, 0] += 1e-7  # fine for float32 rounding, far too much for float64
     mi.TabularMDP(nudged.to(torch.float32), 0.9)
-    with pytest.raises(mi.MDPValidationError, match="tolerance 1e-10"):
+    with pytest.raises(mi.errors.MDPValidationError, match="tolerance 1e-10"):
         mi.TabularMDP(nudged, 0.9)
 
 
 @pytest.mark.parametrize(
     "discount, error, message",
     [
-        (1.5, mi.MDPValidationError, r"discount must lie in \[0, 1\] \(1 for finite-horizon use only\); got 1.5"),
-        (-0.1, mi.MDPValidationError, r"got -0.1"),
-        (float("nan"), mi.MDPValidationError, r"got nan"),
-        (True, mi.MDPTypeError, r"discount must be a real number; got bool"),
-        ("0.9", mi.MDPTypeError, r"got str"),
-        (torch.tensor([0.9, 0.8]), mi.MDPValidationError, r"scalar"),
+        (
+            1.5,
+            mi.errors.MDPValidationError,
+            r"discount must lie in \[0, 1\] \(1 for finite-horizon use only\); got 1.5",
+        ),
+        (-0.1, mi.errors.MDPValidationError, r"got -0.1"),
+        (float("nan"), mi.errors.MDPValidationError, r"got nan"),
+        (True, mi.errors.MDPTypeError, r"discount must be a real number; got bool"),
+        ("0.9", mi.errors.MDPTypeError, r"got str"),
+        (torch.tensor([0.9, 0.8]), mi.errors.MDPValidationError, r"scalar"),
     ],
 )
 def test_discount_errors(generator, discount, error, message):
@@ -200,7 +208,7 @@ def test_discount_zero_and_tensor_accepted(generator):
     ],
 )
 def test_initial_errors(generator, initial, message):
-    with pytest.raises(mi.MDPValidationError, match=message):
+    with pytest.raises(mi.errors.MDPValidationError, match=message):
         mi.TabularMDP(_valid(generator), 0.9, initial)
 
 
@@ -214,24 +222,24 @@ def test_initial_errors(generator, initial, message):
     ],
 )
 def test_feature_shape_errors(generator, features, message):
-    with pytest.raises(mi.MDPValidationError, match=message):
+    with pytest.raises(mi.errors.MDPValidationError, match=message):
         mi.TabularMDP(_valid(generator), 0.9, None, features)
 
 
 def test_feature_value_errors(generator):
     phi = torch.ones(4, 2)
     phi[3, 1] = float("inf")
-    with pytest.raises(mi.MDPValidationError, match=re.escape("features[3, 1] = inf is not finite")):
+    with pytest.raises(mi.errors.MDPValidationError, match=re.escape("features[3, 1] = inf is not finite")):
         mi.TabularMDP(_valid(generator), 0.9, None, phi)
-    with pytest.raises(mi.MDPValidationError, match=re.escape("features[3, 1] = inf is not finite")):
+    with pytest.raises(mi.errors.MDPValidationError, match=re.escape("features[3, 1] = inf is not finite")):
         mi.TabularMDP(_valid(generator), 0.9, None, phi.to_sparse())
-    with pytest.raises(mi.MDPTypeError, match="real tensor"):
+    with pytest.raises(mi.errors.MDPTypeError, match="real tensor"):
         mi.TabularMDP(_valid(generator), 0.9, None, torch.ones(4, 2, dtype=torch.complex64))
 
 
 def test_linear_reward_errors(generator):
     mdp = mi.TabularMDP(_valid(generator), 0.9, None, torch.ones(4, 3))
-    with pytest.raises(mi.MDPValidationError, match=r"weight must have shape \(\.\.\., 3\).*got \(2,\)"):
+    with pytest.raises(mi.errors.MDPValidationError, match=r"weight must have shape \(\.\.\., 3\).*got \(2,\)"):
         mdp.linear_reward(torch.ones(2))
-    with pytest.raises(mi.MDPValidationError, match="has none"):
+    with pytest.raises(mi.errors.MDPValidationError, match="has none"):
         mi.TabularMDP(_valid(generator), 0.9).linear_reward(torch.ones(2))

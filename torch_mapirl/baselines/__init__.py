@@ -2,14 +2,14 @@
 
 [`PolicyWalk`][] (BIRL MCMC), [`mmp`][], [`natpm`][] (and PlainPM as ``natural=False``),
 [`lp_irl`][] and [`mwal`][]. MaxEnt and PlainPM of Table 2 are also ``fit_map``
-configurations (MAP-E-U, MAP-J-U; see [`torch_mapirl.experiments.table2`][]).
+configurations (MAP-E-U, MAP-J-U; see [`mapirl_paper.table2`][]).
 """
 
-from torch_mapirl.baselines.lp_irl import LPIRLResult, lp_irl
-from torch_mapirl.baselines.mmp import MMPResult, mmp
-from torch_mapirl.baselines.mwal import MWALResult, mwal
-from torch_mapirl.baselines.natpm import NatPMResult, natpm, policy_matching_step
-from torch_mapirl.baselines.policy_walk import PolicyWalk, PolicyWalkResult
+from torch_mapirl.baselines._lp_irl import LPIRLResult, lp_irl
+from torch_mapirl.baselines._mmp import MMPResult, mmp
+from torch_mapirl.baselines._mwal import MWALResult, mwal
+from torch_mapirl.baselines._natpm import NatPMResult, natpm, policy_matching_step
+from torch_mapirl.baselines._policy_walk import PolicyWalk, PolicyWalkResult
 
 __all__ = [
     "PolicyWalk",

@@ -1,28 +1,20 @@
-"""Expert demonstrations, one module per job.
+"""Expert demonstrations and the transition model estimated from them.
 
-* [`types`][torch_mapirl.data.types]: the [`Demonstrations`][] container and its validation;
-* [`rollout`][torch_mapirl.data.rollout]: seeded sampling of trajectories from an MDP and a policy;
-* [`statistics`][torch_mapirl.data.statistics]: empirical counts, policy, visitation, occupancy and
-  feature expectations;
-* [`serialize`][torch_mapirl.data.serialize]: the on-disk format (save and load);
-* [`panel`][torch_mapirl.data.panel]: demonstrations from (state, action) pairs and panel tables;
-* [`transitions`][torch_mapirl.data.transitions]: transition probabilities estimated from observed moves.
-
-The container's methods (``sample``, ``counts``, ``occupancy``, ``save``, ...) are thin wrappers
-around the functions of the other three modules.
+[`Demonstrations`][torch_mapirl.data.Demonstrations] holds trajectories, validated once: sample
+them from an MDP and a policy (``sample``), build them from (state, action) pairs or a panel
+table (``from_pairs``, ``from_table``), count them (``counts``, ``empirical_policy``,
+``visitation``, ``occupancy``, ``feature_expectations``), save and load them.
+[`estimate_transitions`][torch_mapirl.data.estimate_transitions] estimates ``T`` from the observed
+moves (counts, or Rust's increments); [`increment_transitions`][torch_mapirl.data.increment_transitions]
+builds the increment form for given probabilities.
 """
 
-from torch_mapirl.data import panel, rollout, serialize, statistics
-from torch_mapirl.data.transitions import TransitionEstimate, estimate_transitions, increment_transitions
-from torch_mapirl.data.types import Demonstrations
+from torch_mapirl.data._transitions import TransitionEstimate, estimate_transitions, increment_transitions
+from torch_mapirl.data._types import Demonstrations
 
 __all__ = [
     "Demonstrations",
     "TransitionEstimate",
     "estimate_transitions",
     "increment_transitions",
-    "panel",
-    "rollout",
-    "serialize",
-    "statistics",
 ]

@@ -8,18 +8,21 @@ the id names the module: ``gymnasium.make("torch_mapirl.envs:torch_mapirl/GridWo
 
 from gymnasium.envs.registration import register, registry
 
-from torch_mapirl.envs.base import TabularEnv
-from torch_mapirl.envs.chain import CHAIN_TRUE_REWARD, ChainEnv, chain_mdp
-from torch_mapirl.envs.export import TabularModel, to_tabular_mdp
-from torch_mapirl.envs.gridworld import GridWorldEnv, gridworld_mdp, gridworld_pictures, sample_gridworld_weights
-from torch_mapirl.envs.racetrack import (
+from torch_mapirl.envs._base import TabularEnv
+from torch_mapirl.envs._chain import CHAIN_TRUE_REWARD, ChainEnv, chain_mdp
+from torch_mapirl.envs._export import TabularModel, to_tabular_mdp
+from torch_mapirl.envs._gridworld import GridWorldEnv, gridworld_mdp, gridworld_pictures, sample_gridworld_weights
+from torch_mapirl.envs._racetrack import (
     FAST_EXPERT,
+    FEATURE_NAMES,
     SLOW_EXPERT,
+    STATISTICS,
     RaceTrackEnv,
     episode_statistics,
     load_track,
     racetrack_mdp,
     racetrack_pictures,
+    render_track,
     sample_episodes,
 )
 
@@ -48,9 +51,9 @@ __all__ = [
 #: Env ids registered with gymnasium, with the paper's 50-step trajectories as the time limit
 #: (100 steps for the racetrack, whose episodes end at the goal).
 ENV_IDS = {
-    "torch_mapirl/Chain-v0": "torch_mapirl.envs.chain:ChainEnv",
-    "torch_mapirl/GridWorld-v0": "torch_mapirl.envs.gridworld:GridWorldEnv",
-    "torch_mapirl/RaceTrack-v0": "torch_mapirl.envs.racetrack:RaceTrackEnv",
+    "torch_mapirl/Chain-v0": "torch_mapirl.envs._chain:ChainEnv",
+    "torch_mapirl/GridWorld-v0": "torch_mapirl.envs._gridworld:GridWorldEnv",
+    "torch_mapirl/RaceTrack-v0": "torch_mapirl.envs._racetrack:RaceTrackEnv",
 }
 
 for _env_id, _entry_point in ENV_IDS.items():

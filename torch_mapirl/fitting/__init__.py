@@ -1,18 +1,27 @@
-r"""The parts of [`fit_map`][torch_mapirl.fit_map], which [`torch_mapirl.map`][] puts together.
+r"""The MAP fit: [`fit_map`][torch_mapirl.fitting.fit_map] and the parts a user configures.
 
-* [`records`][torch_mapirl.fitting.records]: [`MAPStatus`][], [`StepInfo`][], [`MAPResult`][].
-* [`stopping`][torch_mapirl.fitting.stopping]: stopping criteria (``rtol``, ``gtol``, step and time
-  limits, and the base class for a user's ``stopping=`` criterion).
-* [`checkpoint`][torch_mapirl.fitting.checkpoint]: atomic checkpoints and resuming from them.
-* [`objective`][torch_mapirl.fitting.objective]: the memoized objective and the evaluation of a point.
-* [`optimizers`][torch_mapirl.fitting.optimizers]: trainable parameters, the box, projection, optimizers.
-* [`callbacks`][torch_mapirl.fitting.callbacks]: callbacks, run read-only.
+* Records: [`MAPResult`][torch_mapirl.fitting.MAPResult] (with its [`MAPStatus`][torch_mapirl.fitting.MAPStatus])
+  and the per-step [`StepInfo`][torch_mapirl.fitting.StepInfo] that callbacks receive.
+* Stopping criteria for ``stopping=``: [`RelativeTolerance`][torch_mapirl.fitting.RelativeTolerance],
+  [`GradientTolerance`][torch_mapirl.fitting.GradientTolerance], [`MaxSteps`][torch_mapirl.fitting.MaxSteps],
+  [`Timeout`][torch_mapirl.fitting.Timeout], [`AnyOf`][torch_mapirl.fitting.AnyOf], and the base class
+  [`StoppingCriterion`][torch_mapirl.fitting.StoppingCriterion] for a criterion of your own.
+* Optimizers: [`default_optimizer`][torch_mapirl.fitting.default_optimizer] (L-BFGS with projection onto
+  the prior's box), [`BoundedLBFGS`][torch_mapirl.fitting.BoundedLBFGS] and the shared
+  [`LBFGS_DEFAULTS`][torch_mapirl.fitting.LBFGS_DEFAULTS].
+* Logging, as callbacks: [`TensorBoardLogger`][torch_mapirl.fitting.TensorBoardLogger] and
+  ``MCMCLogger`` (imported on first use, so that ``import torch_mapirl`` does not load TensorBoard).
+
+Checkpoints (``checkpoint=``), restarts (``restarts=``) and the stationarity certificate are
+arguments of ``fit_map``; their machinery stays private to this room.
 """
 
 from __future__ import annotations
 
-from torch_mapirl.fitting.records import MAPResult, MAPStatus, StepInfo
-from torch_mapirl.fitting.stopping import (
+from torch_mapirl.fitting._fit_map import default_optimizer, fit_map
+from torch_mapirl.fitting._projected import LBFGS_DEFAULTS, BoundedLBFGS
+from torch_mapirl.fitting._records import MAPResult, MAPStatus, StepInfo
+from torch_mapirl.fitting._stopping import (
     AnyOf,
     GradientTolerance,
     MaxSteps,
@@ -21,7 +30,23 @@ from torch_mapirl.fitting.stopping import (
     Timeout,
 )
 
+
+def __getattr__(name: str):
+    # the logger is imported lazily so that `import torch_mapirl` does not load tensorboard
+    if name in ("TensorBoardLogger", "MCMCLogger", "write_series"):
+        from torch_mapirl.fitting import _logger
+
+        return getattr(_logger, name)
+    raise AttributeError(f"module 'torch_mapirl.fitting' has no attribute {name!r}")
+
+
 __all__ = [
+    "fit_map",
+    "default_optimizer",
+    "BoundedLBFGS",
+    "LBFGS_DEFAULTS",
+    "TensorBoardLogger",
+    "MCMCLogger",
     "MAPResult",
     "MAPStatus",
     "StepInfo",

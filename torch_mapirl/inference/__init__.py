@@ -4,11 +4,11 @@ Pyro is imported only when a chain runs or a diagnostic is computed, so ``import
 does not load it.
 """
 
-from torch_mapirl.inference.estimates import Estimates, estimate
-from torch_mapirl.inference.laplace import LaplacePosterior, laplace
-from torch_mapirl.inference.mcmc import sample_posterior, whitened_potential
-from torch_mapirl.inference.potential import ParameterSpace, log_posterior_function, parameter_space
-from torch_mapirl.inference.samples import PosteriorSamples
+from torch_mapirl.inference._estimates import Estimates, estimate
+from torch_mapirl.inference._laplace import LaplacePosterior, laplace
+from torch_mapirl.inference._mcmc import sample_posterior, whitened_potential
+from torch_mapirl.inference._potential import ParameterSpace, log_posterior_function, parameter_space
+from torch_mapirl.inference._samples import PosteriorSamples
 
 __all__ = [
     "estimate",

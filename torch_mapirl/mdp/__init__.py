@@ -1,24 +1,34 @@
 """Tabular MDPs and their exact solvers (layer 0: imports only torch, numpy and, in linalg, scipy).
 
-The public seam other rooms build on: [`TabularMDP`][]; the solvers; policy evaluation with
-a given factorization ([`evaluate_policy`][]) and action values from values
-([`q_values`][]); the checked-reward value ([`check_reward`][]); greedy policies with the
-shared tie-breaking; the action-major reward layout; and the factorizations of ``I − γT^π``.
+[`TabularMDP`][torch_mapirl.mdp.TabularMDP] holds ``⟨S, A, T, γ, α⟩`` (dense or sparse ``T``,
+dense or CSR features), validated once. The solvers take a reward ``(..., S)`` or
+``(..., S, A)`` with any leading batch dims: [`policy_iteration`][torch_mapirl.mdp.policy_iteration]
+and [`value_iteration`][torch_mapirl.mdp.value_iteration] (returning a
+[`SolveResult`][torch_mapirl.mdp.SolveResult]), [`soft_value_iteration`][torch_mapirl.mdp.soft_value_iteration],
+[`policy_evaluation`][torch_mapirl.mdp.policy_evaluation] of a fixed policy,
+[`q_from_values`][torch_mapirl.mdp.q_from_values], [`greedy_policy`][torch_mapirl.mdp.greedy_policy]
+with the shared tie-breaking, and the discounted occupancies. The linear systems ``I − γT^π`` are
+factorized by [`factorize`][torch_mapirl.mdp.factorize] with a backend of your choice
+([`SparseLU`][torch_mapirl.mdp.SparseLU], [`DenseLU`][torch_mapirl.mdp.DenseLU],
+[`IterativeSolver`][torch_mapirl.mdp.IterativeSolver]).
+
+The other names importable here (the checked reward, the centring, the policy systems, the CSR
+product) are seams between the library's rooms, not public API.
 """
 
-from torch_mapirl.mdp.centering import CenteredReward, center_reward, split_offset, without_offset
-from torch_mapirl.mdp.checks import CheckedReward, check_policy, check_reward, tie_tolerance
-from torch_mapirl.mdp.columns import reward_columns
-from torch_mapirl.mdp.evaluation import (
-    PolicyValues,
-    evaluate_policy,
-    policy_evaluation,
-    policy_reward,
-    q_from_values,
-    q_values,
+from torch_mapirl.mdp import _csr as csr  # noqa: F401  (a seam: the CSR feature product)
+from torch_mapirl.mdp._checks import (
+    CenteredReward,
+    CheckedReward,
+    center_reward,
+    check_policy,
+    check_reward,
+    reward_columns,
+    split_offset,
+    tie_tolerance,
+    without_offset,
 )
-from torch_mapirl.mdp.greedy import greedy_policy, near_best, tie_threshold
-from torch_mapirl.mdp.linalg import (
+from torch_mapirl.mdp._linalg import (
     DenseLU,
     Factorization,
     IterativeSolver,
@@ -26,13 +36,38 @@ from torch_mapirl.mdp.linalg import (
     SparseLU,
     factorize,
 )
-from torch_mapirl.mdp.occupancy import state_action_occupancy, state_occupancy
-from torch_mapirl.mdp.policy_iteration import policy_iteration
-from torch_mapirl.mdp.results import SoftSolveResult, SolveResult
-from torch_mapirl.mdp.soft import soft_backups, soft_value_iteration
-from torch_mapirl.mdp.systems import factorize_policy, policy_system
-from torch_mapirl.mdp.tabular import TabularMDP
-from torch_mapirl.mdp.value_iteration import value_iteration
+from torch_mapirl.mdp._occupancy import (
+    forward_visitation,
+    state_action_occupancy,
+    state_occupancy,
+)
+from torch_mapirl.mdp._policies import (
+    PolicyValues,
+    evaluate_policy,
+    factorize_policy,
+    greedy_policy,
+    near_best,
+    policy_evaluation,
+    policy_reward,
+    policy_system,
+    q_from_values,
+    q_values,
+    tie_threshold,
+)
+from torch_mapirl.mdp._soft import (
+    soft_backups,
+    soft_newton_fixed_point,
+    soft_value_iteration,
+)
+from torch_mapirl.mdp._solvers import (
+    SWEEP_RTOL,
+    SoftSolveResult,
+    SolveResult,
+    policy_iteration,
+    value_iteration,
+)
+from torch_mapirl.mdp._tabular import TabularMDP
+from torch_mapirl.mdp._validation import check_initial
 
 __all__ = [
     "TabularMDP",
@@ -42,32 +77,14 @@ __all__ = [
     "policy_iteration",
     "policy_evaluation",
     "soft_value_iteration",
-    "soft_backups",
     "greedy_policy",
-    "near_best",
     "q_from_values",
-    "q_values",
-    "evaluate_policy",
-    "PolicyValues",
-    "policy_reward",
-    "reward_columns",
-    "CheckedReward",
-    "check_reward",
-    "check_policy",
-    "tie_tolerance",
-    "tie_threshold",
-    "CenteredReward",
-    "center_reward",
-    "without_offset",
-    "split_offset",
-    "policy_system",
-    "factorize_policy",
     "state_occupancy",
     "state_action_occupancy",
-    "Factorization",
-    "DenseLU",
-    "SparseLU",
-    "IterativeSolver",
-    "PermutedFactorization",
+    "factorize_policy",
     "factorize",
+    "Factorization",
+    "SparseLU",
+    "DenseLU",
+    "IterativeSolver",
 ]

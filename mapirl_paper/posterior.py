@@ -1,0 +1,226 @@
+r"""Posterior studies: NUTS and Laplace against quadrature, a ValueWalk-style benchmark, Table 2's BIRL rows.
+
+* [`chain_study`][] — Figure 1's chain (β = 1.1, Gaussian and uniform priors): the NUTS
+  posterior mean and covariance against lattice quadrature, and the Laplace approximation.
+* [`valuewalk_study`][] — the setting of ValueWalk (Bajgar et al., UAI 2024) as closely as our
+  domains allow: a 12×12 gridworld, a tabular state reward (144 parameters), γ = 0.9, β = 1, a
+  N(0, 10²) prior, 50 demonstrated state-action pairs; NUTS and our PolicyWalk on the same
+  posterior in the same run, judged by the same diagnostics.
+* [`fit_nuts_cell`][] — one Table 2 training set with BIRL's posterior sampled by NUTS (a
+  worker of [`torch_mapirl.studies`][]).
+"""
+
+from __future__ import annotations
+
+import os
+import time
+
+import torch
+
+from mapirl_paper.chain import DEFAULT_BETA, chain_figure
+from mapirl_paper.problems import build_posterior, make_problem
+from mapirl_paper.table2 import HYPERPARAMETERS
+from torch_mapirl import metrics
+from torch_mapirl._posterior import LogPosterior
+from torch_mapirl._rewards import TabularReward
+from torch_mapirl.baselines import PolicyWalk
+from torch_mapirl.data import Demonstrations
+from torch_mapirl.envs import gridworld_mdp, sample_gridworld_weights
+from torch_mapirl.errors import NotPositiveDefiniteError
+from torch_mapirl.fitting import fit_map
+from torch_mapirl.inference import PosteriorSamples, laplace, parameter_space, sample_posterior, whitened_potential
+from torch_mapirl.likelihoods import BoltzmannLikelihood
+from torch_mapirl.mdp import policy_iteration
+from torch_mapirl.priors import GaussianPrior
+
+__all__ = ["chain_study", "valuewalk_posterior", "valuewalk_study", "fit_nuts_cell", "NUTS_SETTINGS"]
+
+#: Table 2 with NUTS: 4 chains, warm-up and draws per chain (the issue's R-hat ≤ 1.05 check
+#: needs several chains; the draws are few because each Table 2 iteration costs ~0.1–1 s).
+NUTS_SETTINGS = {"num_chains": 4, "warmup_steps": 150, "num_samples": 150}
+
+
+def _moments(draws: torch.Tensor) -> tuple[list[float], list[list[float]]]:
+    flat = draws.reshape(-1, draws.shape[-1])
+    return flat.mean(0).tolist(), torch.cov(flat.T).reshape(flat.shape[-1], -1).tolist()
+
+
+def chain_study(*, num_samples: int = 1000, warmup_steps: int = 500, num_chains: int = 4, seed: int = 0) -> dict:
+    """NUTS and Laplace against lattice quadrature on Figure 1's chain, for both priors.
+
+    Returns:
+        ``{prior: {"quadrature": …, "nuts": …, "laplace": …}}`` with means, covariances and the
+        sampler's diagnostics.
+    """
+    out = {}
+    for prior in ("gaussian", "uniform"):
+        figure = chain_figure(prior, points=201)
+        probability, grid = figure.log_posterior.exp(), figure.grid
+        r1, r5 = torch.meshgrid(grid, grid, indexing="ij")
+        mean = torch.stack([(probability * r1).sum(), (probability * r5).sum()])
+        centred = torch.stack([r1 - mean[0], r5 - mean[1]])
+        covariance = torch.einsum("ixy,jxy,xy->ij", centred, centred, probability)
+        posterior = build_posterior(make_problem("chain"), "boltzmann", prior, beta=DEFAULT_BETA)
+        samples = sample_posterior(
+            posterior,
+            num_samples,
+            warmup_steps=warmup_steps,
+            num_chains=num_chains,
+            generator=torch.Generator().manual_seed(seed),
+            warn=False,  # the study reports R-hat and ESS itself
+        )
+        nuts_mean, nuts_covariance = _moments(samples.samples)
+        out[prior] = {
+            "quadrature": {"mean": mean.tolist(), "covariance": covariance.tolist()},
+            "nuts": {"mean": nuts_mean, "covariance": nuts_covariance, **samples.summary()},
+            "laplace": _laplace_record(posterior),
+            "laplace_unconstrained": _unconstrained_laplace(posterior, seed),
+        }
+    return out
+
+
+def _unconstrained_laplace(posterior: LogPosterior, seed: int, draws: int = 20_000) -> dict:
+    """Moments of the ``u``-space Laplace approximation mapped back to θ (by Monte Carlo)."""
+    space = parameter_space(posterior)
+    potential = whitened_potential(posterior, space, posterior.theta().detach())
+    z = torch.randn(draws, space.dimension, generator=torch.Generator().manual_seed(seed), dtype=space.dtype)
+    with torch.no_grad():
+        theta = potential.theta_of_u(potential.u_of_z(z))
+    mean, covariance = _moments(theta)
+    return {"mean": mean, "covariance": covariance, "u_mode": potential.center.tolist()}
+
+
+def _laplace_record(posterior: LogPosterior) -> dict:
+    result = fit_map(posterior)
+    try:
+        approximation = laplace(posterior, result)
+    except NotPositiveDefiniteError as error:
+        return {"map": result.weight.tolist(), "error": str(error)}
+    return {
+        "map": result.weight.tolist(),
+        "free": approximation.free.tolist(),
+        "covariance": approximation.covariance.tolist(),
+    }
+
+
+def valuewalk_posterior(seed: int = 0, *, box: float = 50.0) -> tuple[LogPosterior, torch.Tensor]:
+    """ValueWalk's gridworld setting on our 12×12 gridworld; returns the posterior and the expert policy.
+
+    The expert is optimal for a block reward (3×3-cell blocks, weights from the paper's truncated
+    Gaussian); its 50 state-action pairs are 5 trajectories of 10 steps. The reward model is
+    tabular over the 144 states, the prior N(0, 10²) on each, truncated to ``±box`` (5σ: it
+    changes the density by under 1e-6 and gives PolicyWalk the lattice it needs).
+    """
+    mdp = gridworld_mdp(12, 3, discount=0.9)
+    generator = torch.Generator().manual_seed(seed)
+    weight = sample_gridworld_weights(mdp.num_features, generator)
+    policy = policy_iteration(mdp, mdp.linear_reward(weight)).policy
+    demos = Demonstrations.sample(mdp, policy, num_trajectories=5, horizon=10, generator=generator)
+    prior = GaussianPrior(loc=0.0, scale=10.0, low=-box, high=box)
+    model = TabularReward(mdp.num_states)
+    return LogPosterior(model, prior, BoltzmannLikelihood(mdp, demos, beta=1.0)), policy
+
+
+def valuewalk_study(
+    out_dir: str,
+    *,
+    seed: int = 0,
+    num_samples: int = 1000,
+    warmup_steps: int = 500,
+    num_chains: int = 2,
+    walk_steps: int = 100_000,
+) -> dict:
+    """NUTS and PolicyWalk on ValueWalk's setting, in one run: seconds per effective sample.
+
+    Each sampler's draws are saved under ``out_dir`` as soon as it finishes
+    (``valuewalk_nuts.pt``, ``valuewalk_policy_walk.pt``) and reused by a rerun.
+
+    Returns:
+        ``{"nuts": summary, "policy_walk": summary, "ratio_seconds_per_effective_sample": …}``,
+        the ratio being PolicyWalk's seconds per (min-over-coordinates) effective sample over NUTS's.
+    """
+    nuts_path = os.path.join(out_dir, "valuewalk_nuts.pt")
+    if not os.path.exists(nuts_path):
+        posterior, _ = valuewalk_posterior(seed)
+        generator = torch.Generator().manual_seed(seed)
+        sample_posterior(
+            posterior, num_samples, warmup_steps=warmup_steps, num_chains=num_chains, generator=generator, warn=False
+        ).save(nuts_path)
+    walk_path = os.path.join(out_dir, "valuewalk_policy_walk.pt")
+    if not os.path.exists(walk_path):
+        posterior, _ = valuewalk_posterior(seed)
+        walk = PolicyWalk(posterior, num_samples=walk_steps, burn_in=0.2, generator=1000 * seed + 1)
+        walk.run(warn=False).save(walk_path)  # the study reports ESS itself
+    nuts, walk = PosteriorSamples.load(nuts_path), PosteriorSamples.load(walk_path)
+    out = {"nuts": nuts.summary(), "policy_walk": walk.summary()}
+    out["policy_walk"]["step_size"] = float(walk.step_size[0])
+    out["policy_walk"]["steps"] = walk_steps
+    out["ratio_seconds_per_effective_sample"] = (
+        out["policy_walk"]["seconds_per_effective_sample"] / out["nuts"]["seconds_per_effective_sample"]
+    )
+    return out
+
+
+def fit_nuts_cell(
+    prior: str, size: int, block: int, seed: int, settings: dict | None = None, draws_dir: str | None = None
+) -> dict:
+    """One Table 2 training set: BIRL's posterior by NUTS, its mean scored like every method.
+
+    Args:
+        prior: ``"gaussian"`` (BIRL-G) or ``"uniform"`` (BIRL-U).
+        size: Gridworld side N.
+        block: Feature block side M.
+        seed: Training set.
+        settings: Overrides of `NUTS_SETTINGS`.
+        draws_dir: Folder for the [`PosteriorSamples`][], saved as ``seed<k>.pt`` (optional).
+
+    Returns:
+        The record of [`fit_cell`][mapirl_paper.table2_study.fit_cell] plus ``ess_min``,
+        ``rhat_max``, the sampler's summary, and the MAP's metrics on the same set.
+    """
+    settings = {**NUTS_SETTINGS, **(settings or {})}
+    problem = make_problem("gridworld", size=size, block=block, seed=seed)
+    posterior = build_posterior(problem, "boltzmann", prior, beta=HYPERPARAMETERS["boltzmann_beta"])
+    start = time.perf_counter()
+    result = fit_map(posterior, max_steps=HYPERPARAMETERS["map_steps"])
+    map_seconds = time.perf_counter() - start
+    samples = sample_posterior(
+        posterior,
+        settings["num_samples"],
+        generator=torch.Generator().manual_seed(seed),
+        warn=False,  # the table records R-hat and ESS per fit
+        **_sampler_options(settings),
+    )
+    if draws_dir is not None:
+        samples.save(os.path.join(draws_dir, f"seed{seed}.pt"))
+    summary = samples.summary()
+    record = {
+        "method": f"BIRL-{prior[0].upper()} (NUTS)",
+        "grid": f"{size}x{size}",
+        "features": problem.mdp.num_features,
+        "seed": seed,
+        **_scores(problem, samples.mean),
+        "seconds": summary["seconds"] + map_seconds,
+        "ess_min": summary["ess_min"],
+        "rhat_max": summary.get("rhat_max"),
+        "sampler": summary,
+        "settings": settings,
+        "map": _scores(problem, result.weight),
+        "weight": samples.mean.tolist(),
+        "std": samples.std.tolist(),
+        "true_weight": problem.true_weight.tolist(),
+    }
+    return record
+
+
+def _sampler_options(settings: dict) -> dict:
+    return {k: v for k, v in settings.items() if k != "num_samples"}
+
+
+def _scores(problem, weight: torch.Tensor) -> dict:
+    learned = problem.mdp.linear_reward(weight)
+    return {
+        "reward_error": metrics.reward_error(problem.true_weight, weight),
+        "value_loss": metrics.value_loss(problem.mdp, problem.true_reward, learned),
+        "policy_disagreement": metrics.policy_disagreement(problem.mdp, problem.true_reward, learned),
+    }

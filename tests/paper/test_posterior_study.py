@@ -1,0 +1,56 @@
+"""The posterior study drivers end to end on tiny settings: records, the CSV/markdown, the figure."""
+
+from __future__ import annotations
+
+import csv
+import json
+
+import pytest
+
+from mapirl_paper.posterior import fit_nuts_cell, valuewalk_posterior
+from mapirl_paper.posterior_table import (
+    CSV_COLUMNS,
+    _fit_path,
+    figure_gridworld,
+    posterior_tasks,
+    write_posterior_table,
+)
+from torch_mapirl.studies import run_tasks
+
+pytest.importorskip("pyro")
+TINY = {"num_chains": 2, "warmup_steps": 4, "num_samples": 8}
+
+
+@pytest.mark.slow
+def test_table2_nuts_cells_write_the_csv_markdown_and_figure(tmp_path, monkeypatch):
+    monkeypatch.setattr("mapirl_paper.posterior.NUTS_SETTINGS", TINY)
+    tasks = posterior_tasks(str(tmp_path), columns=[(24, 4)], priors=["gaussian"], seeds=[0])
+    assert len(tasks) == 1 and tasks[0].path.endswith("BIRL-G/24x24-d36/seed0.json")
+    assert run_tasks(tasks) == [tasks[0].path]
+    assert run_tasks(tasks) == []  # finished fits are not redone
+    with open(tasks[0].path) as handle:
+        record = json.load(handle)
+    assert record["method"] == "BIRL-G (NUTS)" and record["sampler"]["chains"] == 2
+    assert set(record["map"]) == {"reward_error", "value_loss", "policy_disagreement"}
+    csv_path = tmp_path / "table.csv"
+    markdown = write_posterior_table(str(tmp_path), csv_path=str(csv_path))
+    with open(csv_path) as handle:
+        rows = list(csv.DictReader(handle))
+    assert tuple(rows[0]) == CSV_COLUMNS and {r["method"] for r in rows} == {"BIRL-G (NUTS)", "MAP-B-G (same sets)"}
+    assert "BIRL-G (NUTS)" in markdown
+    pytest.importorskip("matplotlib")  # the figure needs the plot extra
+    summary = json.loads(figure_gridworld(str(tmp_path), path=str(tmp_path / "figure.png")))
+    assert (tmp_path / "figure.png").stat().st_size > 0 and 0 <= summary["mean_expert_action_probability"] <= 1
+
+
+def test_valuewalk_setting_is_the_published_one():
+    posterior, policy = valuewalk_posterior(0)
+    likelihood = posterior.likelihood
+    assert likelihood.mdp.num_states == 144 and likelihood.mdp.discount == 0.9 and likelihood.beta == 1.0
+    assert likelihood.demonstrations.total_steps == 50 and posterior.theta().numel() == 144
+    assert float(posterior.prior.scale) == 10.0 and policy.shape == (144,)
+
+
+def test_fit_paths_name_prior_column_and_set(tmp_path):
+    assert _fit_path(str(tmp_path), "uniform", 32, 1024, 3, "pt").endswith("BIRL-U/32x32-d1024/seed3.pt")
+    assert fit_nuts_cell.__doc__

@@ -1,0 +1,231 @@
+r"""Diagnostics that speak: what is wrong with a set of draws, in words a user acts on, and a summary table.
+
+[`sampler_problems`][] lists what makes draws unreliable. ``sample_posterior`` (and
+PolicyWalk) raise them as one [`SamplerWarning`][torch_mapirl.errors.SamplerWarning] before the user
+reads any number. The checks:
+
+* **R-hat** (split Gelman–Rubin) above 1.01 in any coordinate: the chains disagree;
+* **ESS** (the bulk, rank-normalized effective sample size of Vehtari et al. 2021) below 100
+  per chain in any coordinate: too few independent draws for a mean or a quantile;
+* **divergences**: the integrator left the posterior's typical set, and the draws near the
+  divergence are biased;
+* **a collapsed step size** (below 10⁻³ in the whitened space, where a healthy NUTS step is
+  of order 0.1–1): the sampler crawls, usually at a kink or a funnel;
+* **trees at the depth cap**: NUTS spent on average more than half of the ``2^depth − 1``
+  leapfrog steps its cap allows, so many trajectories were cut short;
+* **coordinates that never moved**, or an R-hat or ESS that is not finite.
+
+[`coordinate_summary`][] and [`summary_table`][] give per-coordinate mean, sd, 5%/50%/95%
+quantiles, bulk and tail ESS and R-hat, laid out like Pyro's ``MCMC.summary()``.
+"""
+
+from __future__ import annotations
+
+import math
+
+import torch
+from torch import Tensor
+
+from torch_mapirl._optional import require
+
+__all__ = [
+    "sampler_problems",
+    "coordinate_summary",
+    "summary_table",
+    "bulk_ess",
+    "tail_ess",
+    "MAX_RHAT",
+    "MIN_ESS_PER_CHAIN",
+    "MIN_STEP_SIZE",
+]
+
+#: Split R-hat above this in any coordinate is a problem (Vehtari et al. 2021).
+MAX_RHAT = 1.01
+#: Bulk ESS below this many per chain in any coordinate is a problem.
+MIN_ESS_PER_CHAIN = 100
+#: An adapted step size below this (whitened space) counts as collapsed.
+MIN_STEP_SIZE = 1e-3
+
+
+def _rank_normal(draws: Tensor) -> Tensor:
+    """Draws replaced by the normal scores of their ranks over all chains (per coordinate)."""
+    chains, n, d = draws.shape
+    flat = draws.reshape(chains * n, d)
+    ranks = flat.argsort(dim=0).argsort(dim=0).to(torch.float64) + 1.0  # 1..S (ties broken by order)
+    scores = (ranks - 0.375) / (chains * n + 0.25)
+    return torch.special.ndtri(scores).reshape(chains, n, d)
+
+
+def bulk_ess(draws: Tensor) -> Tensor:
+    """Bulk ESS: the ESS of the rank-normalized draws (Vehtari et al. 2021), per coordinate.
+
+    Args:
+        draws: ``(chains, draws, d)``.
+
+    Returns:
+        ``(d,)``; NaN for a coordinate that never moved.
+    """
+    from torch_mapirl.inference._samples import effective_sample_size
+
+    moved = _moved(draws)
+    ess = effective_sample_size(_rank_normal(draws.double()))
+    return torch.where(moved, ess, torch.full_like(ess, math.nan))
+
+
+def tail_ess(draws: Tensor) -> Tensor:
+    """Tail ESS: the smaller ESS of the indicators of the 5% and 95% quantiles, per coordinate.
+
+    Args:
+        draws: ``(chains, draws, d)``.
+
+    Returns:
+        ``(d,)``; NaN for a coordinate that never moved.
+    """
+    from torch_mapirl.inference._samples import effective_sample_size
+
+    draws = draws.double()
+    flat = draws.reshape(-1, draws.shape[-1])
+    low, high = torch.quantile(flat, 0.05, dim=0), torch.quantile(flat, 0.95, dim=0)
+    below = effective_sample_size((draws <= low).double())
+    above = effective_sample_size((draws <= high).double())
+    ess = torch.minimum(below, above)
+    return torch.where(_moved(draws), ess, torch.full_like(ess, math.nan))
+
+
+def _moved(draws: Tensor) -> Tensor:
+    flat = draws.reshape(-1, draws.shape[-1])
+    return (flat.amax(0) > flat.amin(0)) & torch.isfinite(flat).all(0)
+
+
+def _rhat(draws: Tensor) -> Tensor | None:
+    if draws.shape[0] < 2 or draws.shape[1] < 4:
+        return None
+    split_gelman_rubin = require("pyro.ops.stats", "mcmc", "R-hat").split_gelman_rubin
+
+    return split_gelman_rubin(draws.double(), chain_dim=0, sample_dim=1)
+
+
+def _worst(values: Tensor, largest: bool) -> tuple[int, float]:
+    index = int(values.argmax() if largest else values.argmin())
+    return index, float(values[index])
+
+
+def sampler_problems(
+    draws: Tensor,
+    *,
+    divergences: int = 0,
+    step_size: Tensor | None = None,
+    leapfrog_per_iteration: float | None = None,
+    max_tree_depth: int | None = None,
+) -> list[str]:
+    """What makes these draws unreliable, one sentence per problem (empty when none is seen).
+
+    Args:
+        draws: ``(chains, draws, d)``.
+        divergences: Divergent transitions over all chains.
+        step_size: ``(chains,)`` adapted step sizes (``None`` for a sampler that adapts none).
+        leapfrog_per_iteration: Mean gradient evaluations per NUTS iteration, if known.
+        max_tree_depth: NUTS's tree-depth cap, if NUTS ran.
+
+    Returns:
+        The sentences.
+    """
+    problems = _mixing_problems(draws, _moved(draws))
+    if divergences > 0:
+        problems.append(
+            f"{divergences} divergent transitions: the integrator left the typical set and the draws near them "
+            "are biased; raise target_accept or reparameterize"
+        )
+    if step_size is not None:
+        sizes = step_size[torch.isfinite(step_size)]
+        if sizes.numel() and float(sizes.min()) < MIN_STEP_SIZE:
+            problems.append(
+                f"the adapted step size collapsed to {float(sizes.min()):.2g} (< {MIN_STEP_SIZE}): the sampler "
+                "crawls, usually at a kink of the log posterior or a funnel"
+            )
+    if leapfrog_per_iteration is not None and max_tree_depth is not None:
+        cap = 2**max_tree_depth - 1
+        if leapfrog_per_iteration > 0.5 * cap:
+            problems.append(
+                f"NUTS took {leapfrog_per_iteration:.0f} leapfrog steps per iteration on average, more than half "
+                f"its cap of {cap} (max_tree_depth={max_tree_depth}): trajectories were cut short"
+            )
+    return problems
+
+
+def _mixing_problems(draws: Tensor, moved: Tensor) -> list[str]:
+    """Coordinates that never moved, the worst R-hat and the worst bulk ESS, where they fail."""
+    chains = draws.shape[0]
+    problems: list[str] = []
+    if not bool(moved.all()):
+        stuck = (~moved).nonzero().flatten().tolist()
+        problems.append(
+            f"coordinates {stuck[:5]}{'…' if len(stuck) > 5 else ''} never moved (or are not finite): "
+            "no chain explored them"
+        )
+    rhat = _rhat(draws)
+    usable = None if rhat is None else torch.isfinite(rhat) & moved
+    if usable is not None and bool(usable.any()):
+        index, value = _worst(torch.where(usable, rhat, torch.full_like(rhat, -math.inf)), True)
+        if value > MAX_RHAT:
+            problems.append(
+                f"R-hat is {value:.3g} at coordinate {index} (> {MAX_RHAT}): the {chains} chains disagree "
+                "and have not mixed; run longer (more warmup_steps and draws)"
+            )
+    ess = bulk_ess(draws)
+    if bool(torch.isfinite(ess).any()):
+        index, value = _worst(torch.where(torch.isfinite(ess), ess, torch.full_like(ess, math.inf)), False)
+        if value < MIN_ESS_PER_CHAIN * chains:
+            problems.append(
+                f"bulk ESS is {value:.3g} at coordinate {index} (< {MIN_ESS_PER_CHAIN} per chain, "
+                f"{MIN_ESS_PER_CHAIN * chains} for {chains}): too few independent draws for means or quantiles"
+            )
+    return problems
+
+
+def coordinate_summary(draws: Tensor) -> dict[str, Tensor]:
+    """Per-coordinate mean, sd, 5%/50%/95% quantiles, bulk and tail ESS, and R-hat.
+
+    Args:
+        draws: ``(chains, draws, d)``.
+
+    Returns:
+        ``{"mean", "sd", "5%", "50%", "95%", "ess_bulk", "ess_tail", "r_hat"}`` of ``(d,)``
+        tensors (``r_hat`` NaN with one chain or fewer than 4 draws).
+    """
+    draws = draws.double()
+    flat = draws.reshape(-1, draws.shape[-1])
+    quantiles = torch.quantile(flat, torch.tensor([0.05, 0.5, 0.95], dtype=flat.dtype), dim=0)
+    rhat = _rhat(draws)
+    return {
+        "mean": flat.mean(0),
+        "sd": flat.std(0),
+        "5%": quantiles[0],
+        "50%": quantiles[1],
+        "95%": quantiles[2],
+        "ess_bulk": bulk_ess(draws),
+        "ess_tail": tail_ess(draws),
+        "r_hat": torch.full((flat.shape[1],), math.nan, dtype=flat.dtype) if rhat is None else rhat,
+    }
+
+
+def summary_table(draws: Tensor, names: list[str] | None = None) -> str:
+    """The per-coordinate summary as a fixed-width table, one row per coordinate.
+
+    Args:
+        draws: ``(chains, draws, d)``.
+        names: Row names (``θ[0]``, ``θ[1]``, … by default).
+
+    Returns:
+        The table.
+    """
+    columns = coordinate_summary(draws)
+    d = draws.shape[-1]
+    names = names or [f"θ[{i}]" for i in range(d)]
+    width = max(8, *(len(name) for name in names))
+    header = f"{'':>{width}} " + " ".join(f"{key:>9}" for key in columns)
+    rows = [header]
+    for i in range(d):
+        cells = " ".join(f"{float(columns[key][i]):>9.3f}" for key in columns)
+        rows.append(f"{names[i]:>{width}} {cells}")
+    return "\n".join(rows)

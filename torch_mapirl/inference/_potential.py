@@ -1,0 +1,182 @@
+r"""The log posterior as a function of one flat parameter vector θ, and the box it lives in.
+
+Laplace approximations and gradient samplers work on ``θ ↦ log P(θ | X)`` rather than on a
+module with parameters. [`log_posterior_function`][] evaluates a
+[`LogPosterior`][torch_mapirl.LogPosterior] at any θ: its reward model through
+`torch.func.functional_call` (the module's own parameters are never overwritten), its
+prior and likelihood on the result, and gradients (and, through the adjoint of
+`_adjoint`, second derivatives) flow to θ.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import torch
+from torch import Tensor
+from torch.distributions import biject_to, constraints
+
+from torch_mapirl._posterior import LogPosterior
+from torch_mapirl.errors import ArgumentError, NonFiniteError
+
+__all__ = ["ParameterSpace", "parameter_space", "log_posterior_function", "WhitenedPotential"]
+
+
+@dataclass(frozen=True)
+class ParameterSpace:
+    """The flat θ of a posterior: its size, dtype and the prior's box.
+
+    Attributes:
+        names: Names of the reward model's trainable parameters.
+        shapes: Their shapes, in order.
+        dimension: ``d``, the total number of entries.
+        dtype: θ's dtype.
+        low: ``(d,)`` lower bounds of the prior's box, or ``None`` without a box.
+        high: ``(d,)`` upper bounds, or ``None``.
+    """
+
+    names: tuple[str, ...]
+    shapes: tuple[torch.Size, ...]
+    dimension: int
+    dtype: torch.dtype
+    low: Tensor | None
+    high: Tensor | None
+
+    @property
+    def bounded(self) -> bool:
+        """Whether the prior has a box."""
+        return self.low is not None
+
+    def unflatten(self, theta: Tensor) -> dict[str, Tensor]:
+        """``{name: parameter}`` views of a flat θ ``(d,)``."""
+        out, offset = {}, 0
+        for name, shape in zip(self.names, self.shapes, strict=True):
+            n = shape.numel()
+            out[name] = theta[offset : offset + n].view(shape)
+            offset += n
+        return out
+
+    def inside(self, theta: Tensor) -> Tensor:
+        """Whether each row of ``theta`` ``(..., d)`` lies in the box (always true without one)."""
+        if not self.bounded:
+            return torch.ones(theta.shape[:-1], dtype=torch.bool, device=theta.device)
+        return ((theta >= self.low) & (theta <= self.high)).all(-1)
+
+
+def parameter_space(posterior: LogPosterior) -> ParameterSpace:
+    """The flat parameter space of ``posterior``'s reward model.
+
+    Args:
+        posterior: The posterior.
+
+    Returns:
+        Its [`ParameterSpace`][].
+
+    Raises:
+        ArgumentError: ``posterior`` is not a [`LogPosterior`][torch_mapirl.LogPosterior], or its reward
+            model has no trainable parameters.
+    """
+    if not isinstance(posterior, LogPosterior):
+        raise ArgumentError(f"posterior must be a LogPosterior; got {type(posterior).__name__}")
+    named = [(n, p) for n, p in posterior.reward_model.named_parameters() if p.requires_grad]
+    if not named:
+        raise ArgumentError("the reward model has no trainable parameters")
+    dimension = sum(p.numel() for _, p in named)
+    dtype = named[0][1].dtype
+    low = high = None
+    bounds = None if posterior.prior is None else posterior.prior.bounds
+    if bounds is not None:
+        low, high = (b.detach().to(dtype).expand(dimension).clone() for b in bounds)
+    return ParameterSpace(
+        names=tuple(n for n, _ in named),
+        shapes=tuple(p.shape for _, p in named),
+        dimension=dimension,
+        dtype=dtype,
+        low=low,
+        high=high,
+    )
+
+
+def log_posterior_function(posterior: LogPosterior, space: ParameterSpace | None = None) -> Callable[[Tensor], Tensor]:
+    """``θ ↦ log P(θ | X)`` (up to a constant) for a flat θ ``(d,)``, differentiable to any order.
+
+    The smooth log prior is used (no ``−∞`` outside the box): samplers keep θ inside through
+    a bijection, and a Laplace approximation is taken at a point inside.
+
+    Args:
+        posterior: The posterior.
+        space: Its [`ParameterSpace`][] (computed when omitted).
+
+    Returns:
+        A function of θ returning a 0-dim tensor.
+    """
+    space = space or parameter_space(posterior)
+    model, prior, likelihood = posterior.reward_model, posterior.prior, posterior.likelihood
+
+    def log_posterior(theta: Tensor) -> Tensor:
+        log_likelihood = likelihood(torch.func.functional_call(model, space.unflatten(theta), ()))
+        if prior is None:
+            return log_likelihood
+        return prior(theta, enforce_support=False) + log_likelihood
+
+    return log_posterior
+
+
+class WhitenedPotential:
+    r"""``z ↦ −log p(u(z))``: the negative log density of the whitened, unconstrained parameters.
+
+    Args:
+        posterior: The posterior.
+        space: Its [`ParameterSpace`][].
+        center: ``(d,)`` the ``u`` at ``z = 0``.
+        whitening: ``(d, d)`` ``W`` in ``u = center + W z`` (identity when ``None``).
+    """
+
+    def __init__(self, posterior: LogPosterior, space: ParameterSpace, center: Tensor, whitening: Tensor | None):
+        self.space = space
+        self.log_posterior = log_posterior_function(posterior, space)
+        self.likelihood = posterior.likelihood
+        self.transform = biject_to(constraints.interval(space.low, space.high)) if space.bounded else None
+        self.center = center
+        self.whitening = whitening
+        self.calls = 0
+
+    def theta_of_u(self, u: Tensor) -> Tensor:
+        """θ of unconstrained ``u``."""
+        return u if self.transform is None else self.transform(u)
+
+    def u_of_theta(self, theta: Tensor) -> Tensor:
+        """Unconstrained ``u`` of θ (θ strictly inside the box)."""
+        return theta if self.transform is None else self.transform.inv(theta)
+
+    def u_of_z(self, z: Tensor) -> Tensor:
+        """``u = center + W z``."""
+        return self.center + (z if self.whitening is None else z @ self.whitening.T)
+
+    def log_density_u(self, u: Tensor) -> Tensor:
+        """``log P(θ(u) | X) + log|dθ/du|``."""
+        theta = self.theta_of_u(u)
+        value = self.log_posterior(theta)
+        if self.transform is not None:
+            value = value + self.transform.log_abs_det_jacobian(u, theta).sum()
+        return value
+
+    def __call__(self, params: dict) -> Tensor:
+        """Pyro's potential: ``−log p(u(z))`` for ``params = {"z": z}``.
+
+        Raises:
+            NonFiniteError: The log density is NaN or infinite (θ and the call are named).
+        """
+        self.calls += 1
+        z = params["z"]
+        value = self.log_density_u(self.u_of_z(z))
+        number = float(value.detach())
+        if not math.isfinite(number):
+            theta = self.theta_of_u(self.u_of_z(z.detach()))
+            raise NonFiniteError(
+                f"the log posterior is {number} at potential call {self.calls} "
+                f"(θ[:5] = {theta[:5].tolist()}); the potential must stay finite"
+            )
+        return -value

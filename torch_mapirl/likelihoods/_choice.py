@@ -1,0 +1,46 @@
+"""The shared form of the Boltzmann and soft-choice likelihoods: observed choices under a policy.
+
+Both are ``Σ_{s,a} n(s, a) log π(a|s)``, a sum over the demonstrated (state, action) pairs of the
+log-probability that a policy of the reward gives them: BIRL's ``π = softmax(βQ*)`` and the
+dynamic logit's ``π = exp((Q_soft − V_soft)/σ)``. The per-choice terms are what robust
+standard errors score (`estimates`).
+"""
+
+from __future__ import annotations
+
+from torch import Tensor
+
+from torch_mapirl.likelihoods._base import Likelihood
+
+__all__ = ["ChoiceLikelihood"]
+
+
+class ChoiceLikelihood(Likelihood):
+    """``Σ_{s,a} n(s, a) log π(a|s)`` for the policy of [`log_choice_probabilities`][].
+
+    Subclasses implement [`log_choice_probabilities`][]; the counts ``n`` are a buffer.
+
+    Attributes:
+        counts: ``(S, A)`` choice counts ``n(s, a)``.
+    """
+
+    native_aggregate = "sum"  # a sum over the observed (s, a) pairs
+
+    def __init__(self, mdp, demonstrations, **kwargs) -> None:
+        super().__init__(mdp, demonstrations, **kwargs)
+        self.register_buffer("counts", demonstrations.counts(mdp))
+
+    def log_choice_probabilities(self, reward: Tensor) -> Tensor:  # pragma: no cover - abstract
+        """``log π(a|s)`` of the reward: ``(..., S, A)``, differentiable."""
+        raise NotImplementedError
+
+    def forward(self, reward: Tensor) -> Tensor:
+        """``Σ_{s,a} n(s, a) log π(a|s)`` (scaled by the data's count for ``aggregate="mean"``).
+
+        Args:
+            reward: ``(..., S)`` or ``(..., S, A)``.
+
+        Returns:
+            ``(...)``: one value per reward (0-dim for a single reward).
+        """
+        return self.data_scale * (self.counts * self.log_choice_probabilities(reward)).sum(dim=(-2, -1))

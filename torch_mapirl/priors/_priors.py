@@ -1,0 +1,385 @@
+"""The priors (see the package docstring)."""
+
+from __future__ import annotations
+
+import math
+
+import torch
+from torch import Tensor, nn
+from torch.distributions import Distribution, constraints
+
+from torch_mapirl._arguments import as_tensor
+from torch_mapirl.errors import ArgumentError
+from torch_mapirl.priors._truncated import TRUNCATION_MODES, sample_truncated_normal, truncate
+
+__all__ = ["Prior", "UniformPrior", "GaussianPrior", "LaplacePrior"]
+
+_HYPERPARAMETERS = ("low", "high", "loc", "scale")
+
+
+def _buffer(value, name: str) -> Tensor:
+    tensor = torch.as_tensor(value, dtype=torch.float64).clone()
+    bad = (~torch.isfinite(tensor)).nonzero()
+    if bad.shape[0]:
+        index = tuple(int(i) for i in bad[0])
+        where = f"{name}{list(index)}" if tensor.dim() else name
+        raise ArgumentError(f"{where} = {tensor[index].item()} is not finite")
+    return tensor
+
+
+def _check_positive(tensor: Tensor, name: str) -> None:
+    bad = (tensor <= 0).nonzero()
+    if bad.shape[0]:
+        index = tuple(int(i) for i in bad[0])
+        where = f"{name}{list(index)}" if tensor.dim() else name
+        raise ArgumentError(f"{where} = {tensor[index].item()} must be > 0 (it is a standard deviation)")
+
+
+class Prior(nn.Module, Distribution):
+    """Base class: an i.i.d. log density over θ, optionally truncated to ``[low, high]``.
+
+    A ``torch.distributions.Distribution`` over one coordinate, batched over the hyperparameters'
+    shape ([`batch_shape`][]; event shape ``()``), with the box as [`support`][]. ``prior(theta)`` is
+    the joint log density of one θ (0-dim), ``prior(thetas, event_dim=1)`` that of each θ of a batch,
+    [`log_prob`][] the per-coordinate one. ``validate_args`` is always ``False``: the constructor checks
+    the hyperparameters more strictly than [`arg_constraints`][] (finite, ``low < high``, with an
+    [`ArgumentError`][torch_mapirl.errors.ArgumentError]), and a value outside the box gets ``−∞``, not
+    torch's ``ValueError``: the library evaluates points outside it (``enforce_support=False``).
+
+    Args:
+        low (float | Tensor | None): Lower bound of the box (scalar or per-coordinate), or ``None``.
+        high (float | Tensor | None): Upper bound, or ``None``. Both or neither must be given.
+    """
+
+    def __init__(self, low=None, high=None) -> None:
+        nn.Module.__init__(self)
+        Distribution.__init__(self, validate_args=False)
+        if (low is None) != (high is None):
+            raise ArgumentError("give both low and high for a box, or neither")
+        if low is None:
+            self.register_buffer("low", None)
+            self.register_buffer("high", None)
+            return
+        low, high = _buffer(low, "low"), _buffer(high, "high")
+        try:
+            gap = high - low
+        except RuntimeError as error:
+            raise ArgumentError(f"low {tuple(low.shape)} and high {tuple(high.shape)} do not broadcast") from error
+        bad = (gap <= 0).nonzero()
+        if bad.shape[0]:
+            index = tuple(int(i) for i in bad[0])
+            where = f"[{', '.join(map(str, index))}]" if gap.dim() else ""
+            raise ArgumentError(
+                f"low{where} = {low.expand_as(gap)[index].item()} must be < high{where} = "
+                f"{high.expand_as(gap)[index].item()}"
+            )
+        self.register_buffer("low", low)
+        self.register_buffer("high", high)
+
+    @property
+    def bounds(self) -> tuple[Tensor, Tensor] | None:
+        """``(low, high)`` for projection, or ``None`` when unbounded."""
+        return None if self.low is None else (self.low, self.high)
+
+    @property
+    def batch_shape(self) -> torch.Size:
+        """The broadcast shape of the hyperparameters: ``()`` when all are scalars, else ``(d,)`` or wider."""
+        shapes = [tuple(getattr(self, n).shape) for n in _HYPERPARAMETERS if getattr(self, n, None) is not None]
+        try:
+            return torch.broadcast_shapes(*shapes)
+        except RuntimeError as error:
+            raise ArgumentError(f"the prior's hyperparameters of shapes {shapes} do not broadcast") from error
+
+    @property
+    def arg_constraints(self) -> dict[str, constraints.Constraint]:
+        """``low`` and ``high`` real when there is a box (the constructor also demands finite, ``low < high``)."""
+        return {} if self.low is None else {"low": constraints.real, "high": constraints.real}
+
+    @constraints.dependent_property(is_discrete=False, event_dim=0)
+    def support(self) -> constraints.Constraint:
+        """``constraints.interval(low, high)`` with a box (closed, as [`contains`][]), else ``constraints.real``."""
+        return constraints.real if self.low is None else constraints.interval(self.low, self.high)
+
+    def forward(self, theta: Tensor, *, enforce_support: bool = True, event_dim: int | None = None) -> Tensor:
+        """The log density of ``theta``, summed over the coordinates of each θ.
+
+        Args:
+            theta (Tensor): The parameter vector, or with ``event_dim`` a batch of them.
+            enforce_support (bool): Return ``−∞`` when a coordinate lies outside the box (the true
+                truncated density); with ``event_dim``, for each θ of the batch that has one. With
+                ``False`` the smooth density with the same normalizer is returned everywhere: the
+                objective of projected optimization (docs/math.md, Projection), where the box is
+                enforced by projection rather than by ``−∞``.
+            event_dim (int | None): ``None``: all of ``theta`` is one θ, and the result is 0-dim.
+                ``k``: the last ``k`` dims of ``theta`` (broadcast against the hyperparameters) are
+                one θ and the leading dims a batch: the result has shape ``theta.shape[:-k]``
+                (``k = 0`` gives [`log_prob`][]).
+
+        Raises:
+            ArgumentError: ``theta`` does not broadcast with a hyperparameter, or ``event_dim`` is
+                not an int from 0 to its number of dims.
+        """
+        theta = as_tensor(theta)
+        self._check_shape(theta)
+        if event_dim is not None:
+            return self._batched(theta, event_dim, enforce_support)
+        log_density = self.log_density(theta).sum()
+        if self.low is None:
+            return log_density
+        log_density = log_density - self._cached_normalizer(theta)
+        if enforce_support and not bool(self.contains(theta)):
+            return log_density + theta.new_tensor(-math.inf)
+        return log_density
+
+    def log_prob(self, value: Tensor, *, enforce_support: bool = True) -> Tensor:
+        """Per-coordinate log densities, each less its own log normalizer: ``self(value, event_dim=0)``.
+
+        Args:
+            value (Tensor): Any shape that broadcasts with [`batch_shape`][] (the result's shape).
+            enforce_support (bool): ``−∞`` at the coordinates outside the box (else the smooth density).
+        """
+        return self.forward(value, enforce_support=enforce_support, event_dim=0)
+
+    def _batched(self, theta: Tensor, event_dim: int, enforce_support: bool) -> Tensor:
+        """[`forward`][] for a batch: sums over the last ``event_dim`` dims, ``−∞`` per θ."""
+        shape = self._broadcast_shape(theta, event_dim)
+        log_density = _sum_last(self.log_density(theta).expand(shape), event_dim)
+        if self.low is None:
+            return log_density
+        log_density = log_density - self._cached_normalizer(theta, event_dim)
+        if enforce_support:
+            outside = ~_sum_last(self.support.check(theta).expand(shape), event_dim, all_=True)
+            log_density = log_density + torch.zeros_like(log_density).masked_fill_(outside, -math.inf)
+        return log_density
+
+    def _broadcast_shape(self, theta: Tensor, event_dim: int) -> torch.Size:
+        shape = torch.broadcast_shapes(theta.shape, self.batch_shape)
+        if isinstance(event_dim, bool) or not isinstance(event_dim, int) or not 0 <= event_dim <= len(shape):
+            raise ArgumentError(
+                f"event_dim must be an int from 0 to {len(shape)} (the dims of theta); got {event_dim!r}"
+            )
+        return shape
+
+    def _cached_normalizer(self, theta: Tensor, event_dim: int | None = None) -> Tensor:
+        """[`log_normalizer`][], computed once per shape, dtype, device and event_dim (it is a constant)."""
+        key = (tuple(theta.shape), theta.dtype, theta.device, event_dim) + tuple(
+            (b.data_ptr(), b._version) for b in self.buffers()
+        )
+        if getattr(self, "_normalizer_key", None) != key:
+            self._normalizer_key = key
+            with torch.no_grad():
+                if event_dim is None:
+                    self._normalizer_value = self.log_normalizer(theta.detach())
+                else:
+                    normalizer = self.coordinate_log_normalizer().expand(self._broadcast_shape(theta, event_dim))
+                    self._normalizer_value = _sum_last(normalizer, event_dim).to(theta.dtype)
+        return self._normalizer_value
+
+    def contains(self, theta: Tensor, *, event_dim: int | None = None) -> Tensor:
+        """Whether every coordinate of ``theta`` (of each θ with ``event_dim``, as in [`forward`][]) is in the box."""
+        if event_dim is None:
+            return torch.tensor(True) if self.low is None else self.support.check(theta).all()
+        shape = self._broadcast_shape(theta, event_dim)
+        inside = theta.new_ones((), dtype=torch.bool) if self.low is None else self.support.check(theta)
+        return _sum_last(inside.expand(shape), event_dim, all_=True)
+
+    def _check_shape(self, theta: Tensor) -> None:
+        for name in _HYPERPARAMETERS:
+            value = getattr(self, name, None)
+            if value is None or value.dim() == 0:
+                continue
+            try:
+                torch.broadcast_shapes(value.shape, theta.shape)
+            except RuntimeError as error:
+                raise ArgumentError(
+                    f"theta of shape {tuple(theta.shape)} does not match prior {name} of shape {tuple(value.shape)}"
+                ) from error
+
+    def log_density(self, theta: Tensor) -> Tensor:
+        """Per-coordinate untruncated log density."""
+        raise NotImplementedError
+
+    def coordinate_log_normalizer(self) -> Tensor:
+        """Per-coordinate ``log P(low ≤ x ≤ high)`` under the untruncated density, of [`batch_shape`][]."""
+        raise NotImplementedError
+
+    def log_normalizer(self, theta: Tensor) -> Tensor:
+        """``Σ log P(low ≤ x ≤ high)`` over the coordinates of ``theta`` (a 0-dim constant)."""
+        return self.coordinate_log_normalizer().expand_as(theta).sum().to(theta.dtype)
+
+    def sample(self, shape=None, generator: torch.Generator | None = None, *, truncation: str = "reject") -> Tensor:
+        """Draw θ of ``shape`` (truncated to the box: rejection by default, or ``"clip"``).
+
+        ``shape`` is the whole shape of the draw, which the hyperparameters broadcast against (not
+        torch's ``sample_shape`` prefix to [`batch_shape`][]); ``None`` draws one of [`batch_shape`][].
+        """
+        raise NotImplementedError
+
+    def _check_truncation(self, truncation: str) -> None:
+        if truncation not in TRUNCATION_MODES:
+            raise ArgumentError(f"truncation must be one of {TRUNCATION_MODES}; got {truncation!r}")
+
+
+def _sum_last(tensor: Tensor, count: int, *, all_: bool = False) -> Tensor:
+    """Sum (or ``all``) over the last ``count`` dims; none when ``count`` is 0 (torch reduces all for ``dim=()``)."""
+    if count == 0:
+        return tensor
+    dims = tuple(range(-count, 0))
+    return tensor.all(dim=dims) if all_ else tensor.sum(dim=dims)
+
+
+class UniformPrior(Prior):
+    """Uniform on the box ``[low, high]``: log density ``−Σ log(high − low)`` inside, ``−∞`` outside.
+
+    Args:
+        low (float | Tensor): Lower bound (scalar or per-coordinate).
+        high (float | Tensor): Upper bound.
+    """
+
+    def __init__(self, low, high) -> None:
+        super().__init__(low, high)
+
+    def log_density(self, theta: Tensor) -> Tensor:
+        """Zeros like ``theta``: the density is constant on the box."""
+        return torch.zeros_like(theta)
+
+    def coordinate_log_normalizer(self) -> Tensor:
+        """Per-coordinate ``log(high − low)``."""
+        return torch.log(self.high - self.low)
+
+    def sample(self, shape=None, generator=None, *, truncation: str = "reject") -> Tensor:
+        """Draw θ of ``shape`` uniformly on the box (no truncation is needed).
+
+        Args:
+            shape (Sequence[int] | None): The shape; ``None``: [`batch_shape`][torch_mapirl.priors.Prior.batch_shape].
+            generator (torch.Generator | None): Source of randomness.
+            truncation: Validated only: ``"reject"`` or ``"clip"``.
+        """
+        self._check_truncation(truncation)
+        shape = self.batch_shape if shape is None else shape
+        u = torch.rand(shape, generator=generator, dtype=self.low.dtype, device=self.low.device)
+        return self.low + (self.high - self.low) * u
+
+    def extra_repr(self) -> str:
+        """The box."""
+        return f"low={self.low.tolist()}, high={self.high.tolist()}"
+
+
+class _LocationScalePrior(Prior):
+    """Shared construction of the location-scale priors."""
+
+    def __init__(self, loc, scale, low, high) -> None:
+        super().__init__(low, high)
+        self.register_buffer("loc", _buffer(loc, "loc"))
+        scale = _buffer(scale, "scale")
+        _check_positive(scale, "scale")
+        self.register_buffer("scale", scale)
+
+    @property
+    def arg_constraints(self) -> dict[str, constraints.Constraint]:
+        """``loc`` real, ``scale`` positive, and the box's ``low`` and ``high`` real when there is one."""
+        return {"loc": constraints.real, "scale": constraints.positive, **super().arg_constraints}
+
+    def extra_repr(self) -> str:
+        box = "" if self.low is None else f", low={self.low.tolist()}, high={self.high.tolist()}"
+        return f"loc={self.loc.tolist()}, scale={self.scale.tolist()}{box}"
+
+
+class GaussianPrior(_LocationScalePrior):
+    """``N(loc, scale²)`` per coordinate, optionally truncated to ``[low, high]``.
+
+    Args:
+        loc (float | Tensor): Mean.
+        scale (float | Tensor): Standard deviation (> 0). The paper's "variance 0.1" is read as
+            ``scale = 0.1`` because Table 2's error scale ≈ 0.1·√d matches it (docs/math.md, Gaussian).
+        low (float | Tensor | None): Optional lower bound of the truncation box.
+        high (float | Tensor | None): Optional upper bound.
+    """
+
+    def __init__(self, loc=0.0, scale=1.0, low=None, high=None) -> None:
+        super().__init__(loc, scale, low, high)
+
+    def log_density(self, theta: Tensor) -> Tensor:
+        """Per-coordinate ``log N(θ; loc, scale²)``."""
+        z = (theta - self.loc) / self.scale
+        return -0.5 * z * z - torch.log(self.scale) - 0.5 * math.log(2 * math.pi)
+
+    def coordinate_log_normalizer(self) -> Tensor:
+        """Per-coordinate ``log P(low ≤ x ≤ high)`` for ``x ~ N(loc, scale²)``."""
+        normal = torch.distributions.Normal(self.loc, self.scale)
+        return torch.log(normal.cdf(self.high) - normal.cdf(self.low))
+
+    def sample(self, shape=None, generator=None, *, truncation: str = "reject") -> Tensor:
+        """Draw θ of ``shape``, truncated to the box when there is one.
+
+        Args:
+            shape (Sequence[int] | None): The shape; ``None``: [`batch_shape`][torch_mapirl.priors.Prior.batch_shape].
+            generator (torch.Generator | None): Source of randomness.
+            truncation: ``"reject"`` (redraw outside the box) or ``"clip"``.
+        """
+        self._check_truncation(truncation)
+        shape = self.batch_shape if shape is None else shape
+        if self.low is None:
+            noise = torch.randn(shape, generator=generator, dtype=self.loc.dtype, device=self.loc.device)
+            return self.loc + self.scale * noise
+        return sample_truncated_normal(
+            tuple(shape),
+            self.loc,
+            self.scale,
+            self.low,
+            self.high,
+            generator=generator,
+            mode=truncation,
+            dtype=self.loc.dtype,
+        )
+
+
+class LaplacePrior(_LocationScalePrior):
+    """``Laplace(loc, scale)`` per coordinate (``−|x − μ|/b − log 2b``), optionally truncated.
+
+    The gradient at ``x = μ`` is taken as 0 (docs/math.md, Laplace).
+
+    Args:
+        loc (float | Tensor): Location μ.
+        scale (float | Tensor): Scale b (> 0).
+        low (float | Tensor | None): Optional lower bound.
+        high (float | Tensor | None): Optional upper bound.
+    """
+
+    def __init__(self, loc=0.0, scale=1.0, low=None, high=None) -> None:
+        super().__init__(loc, scale, low, high)
+
+    def log_density(self, theta: Tensor) -> Tensor:
+        """Per-coordinate ``−|θ − μ|/b − log 2b`` (subgradient 0 at ``θ = μ``)."""
+        # torch's abs has subgradient 0 at 0 (docs/math.md, Laplace)
+        return -(theta - self.loc).abs() / self.scale - torch.log(2 * self.scale)
+
+    def coordinate_log_normalizer(self) -> Tensor:
+        """Per-coordinate ``log P(low ≤ x ≤ high)`` for ``x ~ Laplace(loc, scale)``."""
+        laplace = torch.distributions.Laplace(self.loc, self.scale)
+        return torch.log(laplace.cdf(self.high) - laplace.cdf(self.low))
+
+    def sample(self, shape=None, generator=None, *, truncation: str = "reject", max_rounds: int = 1000) -> Tensor:
+        """Draw θ of ``shape`` by inverse CDF, truncated to the box when there is one.
+
+        Args:
+            shape (Sequence[int] | None): The shape; ``None``: [`batch_shape`][torch_mapirl.priors.Prior.batch_shape].
+            generator (torch.Generator | None): Source of randomness.
+            truncation: ``"reject"`` (redraw outside the box) or ``"clip"``.
+            max_rounds: Rejection rounds before giving up.
+        """
+        self._check_truncation(truncation)
+        shape = self.batch_shape if shape is None else shape
+
+        def draw() -> Tensor:
+            return self.loc + self.scale * _standard_laplace(shape, generator, self.loc)
+
+        if self.low is None:
+            return draw()
+        return truncate(draw, self.low, self.high, mode=truncation, max_rounds=max_rounds)
+
+
+def _standard_laplace(shape, generator, like: Tensor) -> Tensor:
+    """Laplace(0, 1) by inverse CDF from one uniform draw per coordinate."""
+    u = torch.rand(shape, generator=generator, dtype=like.dtype, device=like.device) - 0.5
+    return -torch.sign(u) * torch.log1p(-2 * u.abs())
