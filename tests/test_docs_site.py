@@ -4,7 +4,9 @@
 submodule (no path component starting with ``_``) — is documented: functions, classes and the
 public methods of public classes carry a non-empty docstring. (b) ``mkdocs build --strict``
 succeeds (griffe's docstring warnings and broken links fail it), when MkDocs is installed
-(``pip install -e ".[docs]"``).
+(``pip install -e ".[docs]"``). (c) The built site, opened in headless Chromium as a reader
+opens it (offline, from files), shows rendered math and no raw LaTeX or reST role on the home,
+math and an API page.
 """
 
 from __future__ import annotations
@@ -17,6 +19,7 @@ import os
 import pathlib
 import pkgutil
 import re
+import shutil
 import subprocess
 import sys
 
@@ -101,20 +104,28 @@ def test_the_documentation_pages_exist():
     assert "strict: true" in config
 
 
-@pytest.mark.slow
-@pytest.mark.skipif(
-    importlib.util.find_spec("mkdocs") is None, reason='mkdocs is installed by the docs extra: pip install -e ".[docs]"'
-)
-def test_mkdocs_build_is_strict_clean(tmp_path):
+@pytest.fixture(scope="module")
+def built_site(tmp_path_factory):
+    """``mkdocs build --strict`` into a temporary folder: ``(returncode, output, root of the site)``."""
+    if importlib.util.find_spec("mkdocs") is None:
+        pytest.skip('mkdocs is installed by the docs extra: pip install -e ".[docs]"')
+    site = tmp_path_factory.mktemp("docs") / "site"
     result = subprocess.run(
-        [sys.executable, "-m", "mkdocs", "build", "--strict", "--site-dir", str(tmp_path / "site")],
+        [sys.executable, "-m", "mkdocs", "build", "--strict", "--site-dir", str(site)],
         cwd=ROOT,
         capture_output=True,
         text=True,
         env={**os.environ, "NO_MKDOCS_2_WARNING": "1"},
         timeout=600,
     )
-    assert result.returncode == 0, result.stdout + result.stderr
+    return result.returncode, result.stdout + result.stderr, site
+
+
+@pytest.mark.slow
+def test_mkdocs_build_is_strict_clean(built_site):
+    returncode, output, site = built_site
+    assert returncode == 0, output
+    tmp_path = site.parent
     assert (tmp_path / "site" / "api" / "index.html").is_file()
     assert (tmp_path / "site" / "math" / "index.html").is_file()
     # the math renders offline: MathJax and its fonts are served with the site, no page loads a remote script
@@ -161,3 +172,52 @@ def test_docstrings_use_cross_references_not_rest_roles():
         for match in raw.finditer(line)
     ]
     assert not found, f"write [`name`][] or [`name`][torch_mapirl.path] instead: {found[:10]}"
+
+
+def _chromium() -> str | None:
+    return shutil.which("chromium") or shutil.which("chromium-browser") or shutil.which("google-chrome")
+
+
+def _shown_text(dom: str) -> str:
+    """The text a reader sees: the DOM without scripts, styles and tags."""
+    import html
+
+    body = re.sub(r"<(script|style)[^>]*>.*?</\1>", "", dom, flags=re.S)
+    return html.unescape(re.sub(r"<[^>]+>", " ", body))
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("page", ["index.html", "math/index.html", "api/qstar/index.html"])
+def test_the_site_renders_in_a_headless_browser_without_a_network(built_site, page, tmp_path):
+    """Chromium opens the built files (file://, nothing remote) and runs MathJax; a reader sees no raw markup.
+
+    ``.ci/run`` installs Debian's chromium and sets ``TORCH_MAPIRL_REQUIRE_BROWSER=1``, so there the
+    test fails rather than skips without a browser.
+    """
+    returncode, output, site = built_site
+    assert returncode == 0, output
+    chromium = _chromium()
+    if chromium is None:
+        if os.environ.get("TORCH_MAPIRL_REQUIRE_BROWSER") == "1":
+            pytest.fail("no chromium on the path, but TORCH_MAPIRL_REQUIRE_BROWSER=1")
+        pytest.skip("no headless browser (Debian: apt-get install chromium)")
+    url = (site / page).as_uri()
+    flags = ["--headless=new", "--no-sandbox", "--disable-gpu", "--virtual-time-budget=20000"]
+    dom = subprocess.run(
+        [chromium, *flags, "--dump-dom", url], capture_output=True, text=True, timeout=120, check=True
+    ).stdout
+    shot = tmp_path / "page.png"
+    subprocess.run(
+        [chromium, *flags, "--window-size=1280,1600", f"--screenshot={shot}", url],
+        capture_output=True,
+        timeout=120,
+        check=True,
+    )
+    assert shot.stat().st_size > 20_000  # a rendered page, not a blank one
+    raw_source = (site / page).read_text(encoding="utf-8")
+    shown = _shown_text(dom)
+    assert len(shown) > 500, shown[:200]
+    assert "\\(" not in shown and "\\[" not in shown, "raw LaTeX delimiters are shown"
+    assert not re.search(r":(func|class|meth|mod|attr|exc):`", shown), "a raw reST role is shown"
+    if "\\(" in raw_source:  # a page with math: MathJax, served with the site, typeset it
+        assert dom.count("<mjx-container") > 0

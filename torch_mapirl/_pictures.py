@@ -2,7 +2,7 @@
 
 [`GridPictures`][] turns a state reward (and a greedy policy) of an MDP whose states sit on
 a grid — the gridworld's cells, the racetrack's locations — into images that
-[`TensorBoardLogger`][torch_mapirl.TensorBoardLogger] writes as image summaries: the learned and the true
+[`TensorBoardLogger`][torch_mapirl.fitting.TensorBoardLogger] writes as image summaries: the learned and the true
 reward maps, the greedy policy as arrows, and a posterior's standard deviation map.
 """
 

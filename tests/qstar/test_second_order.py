@@ -121,3 +121,42 @@ def test_maxent_first_order_gradient_is_unchanged_under_create_graph(mdp, genera
     (plain,) = torch.autograd.grad(likelihood(reward), reward)
     (graphed,) = torch.autograd.grad(likelihood(reward), reward, create_graph=True)
     torch.testing.assert_close(graphed, plain, rtol=1e-12, atol=1e-12)
+
+
+def _stack_of(function, rewards):
+    return torch.stack([function(r) for r in rewards])
+
+
+# torch's forward-mode AD loads its jvp decompositions through torch.jit.script, which warns
+@pytest.mark.filterwarnings("ignore:`torch.jit.script` is deprecated:DeprecationWarning")
+@pytest.mark.parametrize("transform", ["grad", "jacrev", "jacfwd", "hessian"])
+@pytest.mark.parametrize("shape", [(4, 6), (4, 6, 3)], ids=str)
+def test_vmap_of_a_derivative_of_optimal_q_equals_the_loop(mdp, generator, transform, shape):
+    """A vmap over rewards outside jacrev/jacfwd/hessian equals the loop.
+
+    The rewards' batch and the transform's own vmap (a basis, directions) meet in the adjoint and
+    tangent maps; each goes to its own place.
+    """
+    solver = mi.OptimalQ(mdp)
+    weights = torch.randn(6, 3, generator=generator)
+
+    def value(reward):
+        q, values = solver(reward, return_values=True)
+        return (q.amax(-1) * values).sum() + (q * weights).sum()
+
+    derivative = getattr(tf, transform)(value)
+    rewards = torch.randn(*shape, generator=generator)
+    torch.testing.assert_close(tf.vmap(derivative)(rewards), _stack_of(derivative, rewards), rtol=1e-12, atol=1e-12)
+
+
+@pytest.mark.filterwarnings("ignore:`torch.jit.script` is deprecated:DeprecationWarning")
+def test_nested_vmaps_of_a_likelihood_hessian_equal_the_loops(mdp, generator):
+    likelihood = mi.BoltzmannLikelihood(mdp, _demos(mdp, generator), beta=3.0)
+    hessian = tf.hessian(lambda w: likelihood(mdp.features @ w))
+    weights = torch.randn(2, 3, 4, generator=generator) * 0.5
+    batched = tf.vmap(tf.vmap(hessian))(weights)
+    loop = torch.stack([_stack_of(hessian, row) for row in weights])
+    assert batched.shape == (2, 3, 4, 4)
+    torch.testing.assert_close(batched, loop, rtol=1e-12, atol=1e-12)
+    vector = tf.vmap(tf.jacrev(lambda w: likelihood(mdp.features @ w)))(weights[0])
+    torch.testing.assert_close(vector, _stack_of(tf.grad(lambda w: likelihood(mdp.features @ w)), weights[0]))

@@ -2,7 +2,7 @@
 
 [`PolicyWalk`][] (BIRL MCMC), [`mmp`][], [`natpm`][] (and PlainPM as ``natural=False``),
 [`lp_irl`][] and [`mwal`][]. MaxEnt and PlainPM of Table 2 are also ``fit_map``
-configurations (MAP-E-U, MAP-J-U; see [`mapirl_paper.table2`][]).
+configurations (MAP-E-U, MAP-J-U; see `table2`).
 """
 
 from torch_mapirl.baselines._lp_irl import LPIRLResult, lp_irl

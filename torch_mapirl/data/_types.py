@@ -224,7 +224,7 @@ class Demonstrations:
 
     # ------------------------------------------------------------------ statistics
     def counts(self, mdp: TabularMDP) -> Tensor:
-        """``n(s, a)``: ``(S, A)`` visit counts in the MDP's dtype ([`statistics.counts`][]).
+        """``n(s, a)``: ``(S, A)`` visit counts in the MDP's dtype (`statistics.counts`).
 
         Args:
             mdp: The MDP (range check, dtype and device).

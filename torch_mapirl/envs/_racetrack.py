@@ -248,7 +248,7 @@ def racetrack_mdp(
     """Build the racetrack as a sparse [`TabularMDP`][] with the 5 features.
 
     Args:
-        track: A [`RaceTrack`][], a map path or map text; the default map when omitted.
+        track: A `RaceTrack`, a map path or map text; the default map when omitted.
         goal: ``"reset"`` (default: a goal state returns to the start distribution,
             the option under which the default map matches Table 4's fast expert) or
             ``"absorbing"``.

@@ -18,6 +18,8 @@ arguments of ``fit_map``; their machinery stays private to this room.
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 from torch_mapirl.fitting._fit_map import default_optimizer, fit_map
 from torch_mapirl.fitting._projected import LBFGS_DEFAULTS, BoundedLBFGS
 from torch_mapirl.fitting._records import MAPResult, MAPStatus, StepInfo
@@ -29,6 +31,9 @@ from torch_mapirl.fitting._stopping import (
     StoppingCriterion,
     Timeout,
 )
+
+if TYPE_CHECKING:  # for type checkers and the API docs; at run time they load on first use
+    from torch_mapirl.fitting._logger import MCMCLogger, TensorBoardLogger
 
 
 def __getattr__(name: str):

@@ -105,7 +105,7 @@ def fit_map(
         gtol: Stop when the projected-gradient norm ≤ gtol; ``None`` disables.
         callback: Called with a [`StepInfo`][] at step 0 and after every step; returning
             ``True`` stops the fit. An object with an ``on_end(result)`` method also gets the
-            result (as [`TensorBoardLogger`][torch_mapirl.TensorBoardLogger] does). A list or tuple of
+            result (as [`TensorBoardLogger`][torch_mapirl.fitting.TensorBoardLogger] does). A list or tuple of
             callbacks is called in order. Callbacks run under ``torch.no_grad()`` and must not
             change θ (``StepInfo.theta`` is a copy they may use).
         checkpoint: Path of a checkpoint file. If it exists, the fit resumes from it (a fit

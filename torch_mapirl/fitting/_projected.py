@@ -108,10 +108,10 @@ class ProjectedGradient(torch.optim.Optimizer):
         return loss
 
 
-#: The L-BFGS settings of every fit: one iteration per ``fit_map`` step, a strong-Wolfe line
-#: search, 20 curvature pairs. ``max_eval`` is explicit because torch derives it from ``max_iter``
-#: (1.25·max_iter), which for one iteration per step would leave the line search one evaluation.
 LBFGS_DEFAULTS = {"lr": 1.0, "max_iter": 1, "max_eval": 25, "history_size": 20, "line_search_fn": "strong_wolfe"}
+"""The L-BFGS settings of every fit: one iteration per ``fit_map`` step, a strong-Wolfe line search,
+20 curvature pairs. ``max_eval`` is explicit because torch derives it from ``max_iter``
+(1.25·max_iter), which for one iteration per step would leave the line search one evaluation."""
 
 
 class BoundedLBFGS(torch.optim.Optimizer):
@@ -122,7 +122,7 @@ class BoundedLBFGS(torch.optim.Optimizer):
     fits to the box corners (MAP-B-U on 24²/36: ‖w*−w^L‖ 5.75, V gap 11.5 over 3 sets). Gaussian-
     prior MAPs lie well inside the box, where L-BFGS is much faster than a first-order method.
     This optimizer therefore runs L-BFGS (strong Wolfe, one iteration per step) until a step ends
-    outside the box, then switches for good to [`ProjectedGradient`][].
+    outside the box, then switches for good to `ProjectedGradient`.
 
     Args:
         params (Iterable[Tensor]): Parameters.

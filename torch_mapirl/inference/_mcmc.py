@@ -187,7 +187,7 @@ def whitened_potential(
         whiten: Compute ``W`` (else ``W = I``).
 
     Returns:
-        The [`WhitenedPotential`][].
+        The `WhitenedPotential`.
     """
     potential = WhitenedPotential(posterior, space, torch.zeros(space.dimension, dtype=space.dtype), None)
     u = potential.u_of_theta(_inside(initial, space))

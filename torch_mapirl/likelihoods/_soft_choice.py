@@ -49,8 +49,8 @@ class SoftChoiceLikelihood(ChoiceLikelihood):
     r"""The dynamic discrete choice (logit) likelihood ``Σ_n log π_soft(a_n | s_n)``.
 
     Every observed (state, action) pair counts once: the data may be trajectories or a panel of
-    pairs ([`from_pairs`][torch_mapirl.Demonstrations.from_pairs],
-    [`from_table`][torch_mapirl.Demonstrations.from_table]). The MDP's discount is the
+    pairs ([`from_pairs`][torch_mapirl.data.Demonstrations.from_pairs],
+    [`from_table`][torch_mapirl.data.Demonstrations.from_table]). The MDP's discount is the
     agent's (Rust's β); γ = 0 gives the static logit ``softmax(r(s, ·)/σ)``.
 
     Args:

@@ -119,7 +119,7 @@ class SparseLU(Factorization):
             and fastest for diagonally dominant matrices such as ``I − γT^π``.
         ordering: ``"mmd"`` (minimum degree on ``Aᵀ + A``, computed by SuperLU) or
             ``"natural"`` (the matrix is already in a fill-reducing order, see
-            [`PermutedFactorization`][]).
+            `PermutedFactorization`).
     """
 
     def __init__(self, matrix: Tensor, *, pivot: bool = False, ordering: str = "mmd") -> None:

@@ -39,6 +39,10 @@ class Linearization:
         batch: The rewards' batch shape (``count = prod(batch)``).
         state_only: Whether the rewards are ``(..., S)`` rather than ``(..., S, A)``.
         reward_dtype: The rewards' dtype (gradients are returned in it).
+        vmap_levels: The ``torch.func.vmap`` levels (see [`vmap_level`][]) whose dims are the first
+            ``len(vmap_levels)`` batch dims, outermost first: rewards vmapped into ``Q*``. Cotangents
+            and directions batched at one of these levels carry the batch there; at any other level
+            (a ``jacrev``'s basis, a ``vmap`` over directions) their dim is an extra leading dim.
     """
 
     mdp: TabularMDP
@@ -47,6 +51,7 @@ class Linearization:
     batch: torch.Size
     state_only: bool
     reward_dtype: torch.dtype
+    vmap_levels: Sequence = ()
 
     @property
     def reward_tail(self) -> tuple[int, ...]:
@@ -152,8 +157,11 @@ class Tangent(torch.autograd.Function):
     @staticmethod
     def vmap(info, in_dims, direction: Tensor, linearization: Linearization):
         """Directions batched under ``torch.func.vmap`` are extra leading dims."""
-        direction = direction.movedim(in_dims[0], 0) if in_dims[0] is not None else direction
-        return Tangent.apply(direction, linearization), (0 if in_dims[0] is not None else None,) * 2
+        if in_dims[0] is None:
+            return Tangent.apply(direction, linearization), (None, None)
+        place = _Placement(linearization, info.batch_size)
+        dq, dv = Tangent.apply(place.input(direction, in_dims[0], len(linearization.reward_tail)), linearization)
+        return (dq, dv), (place.output(dq, 2), place.output(dv, 1))
 
 
 class Adjoint(torch.autograd.Function):
@@ -184,16 +192,46 @@ class Adjoint(torch.autograd.Function):
     @staticmethod
     def vmap(info, in_dims, grad_q, grad_values, linearization: Linearization):
         """Cotangents batched under ``torch.func.vmap`` are extra leading dims."""
-        size = info.batch_size
-        grad_q = _leading(grad_q, in_dims[0], size)
-        grad_values = _leading(grad_values, in_dims[1], size)
-        return Adjoint.apply(grad_q, grad_values, linearization), 0
+        place = _Placement(linearization, info.batch_size)
+        grad_q = place.input(grad_q, in_dims[0], 2)
+        grad_values = place.input(grad_values, in_dims[1], 1)
+        grad = Adjoint.apply(grad_q, grad_values, linearization)
+        return grad, place.output(grad, len(linearization.reward_tail))
 
 
-def _leading(tensor: Tensor | None, dim: int | None, size: int) -> Tensor | None:
-    """``tensor`` with its vmapped dim first (broadcast to ``size`` when it is not batched)."""
-    if tensor is None:
-        return None
-    if dim is None:
-        return tensor.expand(size, *tensor.shape)
-    return tensor.movedim(dim, 0)
+def vmap_level():
+    """An id of the ``torch.func.vmap`` level whose rule is running: the level just below it.
+
+    Inside a custom Function's ``vmap`` rule, torch has already stepped down one level, so the
+    level it reports identifies the rule's own level, the same in forward and in backward.
+    """
+    return torch._C._functorch.maybe_current_level()
+
+
+class _Placement:
+    """Where a vmap rule puts its dim in the ``(*extra, *batch, *tail)`` layout of `Linearization`.
+
+    At a level the rewards were vmapped at, the dim is a batch dim and goes to its batch position;
+    at any other level it is an extra leading dim and goes first.
+    """
+
+    def __init__(self, linearization: Linearization, size: int) -> None:
+        self.size, self.batch = size, len(linearization.batch)
+        level = vmap_level()
+        levels = list(linearization.vmap_levels)
+        # batch dims of this level and of the levels inside it are explicit here; outer ones are not
+        self.present = self.batch - levels.index(level) if level in levels else None
+
+    def input(self, tensor: Tensor | None, dim: int | None, tail: int) -> Tensor | None:
+        """``tensor`` with this level's dim in place (broadcast to the batch size when unbatched)."""
+        if tensor is None:
+            return None
+        if dim is None:
+            tensor, dim = tensor.unsqueeze(0).expand(self.size, *tensor.shape), 0
+        if self.present is None:
+            return tensor.movedim(dim, 0)
+        return tensor.movedim(dim, tensor.dim() - tail - self.present)
+
+    def output(self, tensor: Tensor, tail: int) -> int:
+        """The dim of this level in an output with ``tail`` trailing dims."""
+        return 0 if self.present is None else tensor.dim() - tail - self.present

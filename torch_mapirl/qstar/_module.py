@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import torch
 from torch import Tensor, nn
@@ -21,7 +21,7 @@ from torch_mapirl.mdp import (
     policy_iteration,
     tie_threshold,
 )
-from torch_mapirl.qstar._adjoint import Adjoint, Linearization, Tangent
+from torch_mapirl.qstar._adjoint import Adjoint, Linearization, Tangent, vmap_level
 from torch_mapirl.qstar._presweep import presweep_policy
 from torch_mapirl.qstar._region_cache import CACHE_COUNTERS, CacheInfo, Region, RegionCache, policy_key
 
@@ -125,7 +125,7 @@ class OptimalQ(nn.Module):
             return self._solve_all(reward).policies
 
     def region(self, reward: Tensor) -> Region:
-        """The [`Region`][] (policy and factorization) of one reward ``(S,)`` or ``(S, A)``."""
+        """The `Region` (policy and factorization) of one reward ``(S,)`` or ``(S, A)``."""
         with torch.no_grad():
             regions = self._solve_all(reward).regions
         if len(regions) != 1:
@@ -264,6 +264,8 @@ class _BatchSolution:
     policies: Tensor
     regions: list[Region]
     state_only: bool
+    #: the ``torch.func.vmap`` levels whose dims lead the batch, outermost first (see `vmap_level`)
+    vmap_levels: list = field(default_factory=list)
 
 
 @dataclass(frozen=True)
@@ -311,6 +313,7 @@ class _OptimalQ(torch.autograd.Function):
             batch=solution.policies.shape[:-1],
             state_only=solution.state_only,
             reward_dtype=reward.dtype,
+            vmap_levels=solution.vmap_levels,
         )
 
     @staticmethod
@@ -328,7 +331,11 @@ class _OptimalQ(torch.autograd.Function):
         """Rewards batched by ``torch.func.vmap`` are solved as one batch."""
         if in_dims[0] is None:
             return _OptimalQ.apply(reward, solver), (None, None)
-        return _OptimalQ.apply(reward.movedim(in_dims[0], 0), solver), (0, 0)
+        level = vmap_level()
+        output = _OptimalQ.apply(reward.movedim(in_dims[0], 0), solver)
+        # the rules of outer levels ran inside that call and put their dims first: this one follows
+        solver._last_solution.vmap_levels.append(level)
+        return output, (0, 0)
 
 
 def optimal_q(mdp: TabularMDP, reward: Tensor, *, return_values: bool = False, mode: str = "cold"):
