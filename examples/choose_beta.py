@@ -32,7 +32,7 @@ def main(argv=None) -> float:
     mdp = envs.gridworld_mdp(args.size, 4)
     truth = mdp.linear_reward(envs.sample_gridworld_weights(mdp.num_features, generator, std=1.0))
     # a noisy (Boltzmann-rational) expert, so that β matters
-    expert = torch.softmax(args.expert_beta * mi.mdp.policy_iteration(mdp, truth).q, dim=-1)
+    expert = torch.softmax(args.expert_beta * mi.policy_iteration(mdp, truth).q, dim=-1)
     train = mi.Demonstrations.sample(mdp, expert, 20, 30, generator)
     held_out = mi.Demonstrations.sample(mdp, expert, 20, 30, generator)
     steps = int(held_out.lengths.sum())

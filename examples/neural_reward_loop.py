@@ -52,7 +52,7 @@ def main(argv=None) -> float:
     generator = torch.Generator().manual_seed(args.seed)
     mdp = envs.gridworld_mdp(args.size, args.block)
     truth = mdp.linear_reward(envs.sample_gridworld_weights(mdp.num_features, generator))
-    demos = mi.Demonstrations.sample(mdp, mi.mdp.policy_iteration(mdp, truth).policy, 10, 50, generator)
+    demos = mi.Demonstrations.sample(mdp, mi.policy_iteration(mdp, truth).policy, 10, 50, generator)
     model = FeatureMLP(mdp.features.to_dense())
     posterior = mi.LogPosterior(model, mi.GaussianPrior(0.0, 1.0), mi.BoltzmannLikelihood(mdp, demos, beta=10.0))
     optimizer = torch.optim.Adam(posterior.parameters(), lr=0.01)

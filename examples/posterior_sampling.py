@@ -36,7 +36,7 @@ def main(argv=None) -> dict:
     generator = torch.Generator().manual_seed(args.seed)
     mdp = envs.gridworld_mdp(args.size, 2)
     truth = mdp.linear_reward(envs.sample_gridworld_weights(mdp.num_features, generator))
-    demos = mi.Demonstrations.sample(mdp, mi.mdp.policy_iteration(mdp, truth).policy, 5, 20, generator)
+    demos = mi.Demonstrations.sample(mdp, mi.policy_iteration(mdp, truth).policy, 5, 20, generator)
     prior = mi.GaussianPrior(0.0, 0.1, -1.0, 1.0)
     posterior = mi.LogPosterior(mi.LinearReward(mdp), prior, mi.BoltzmannLikelihood(mdp, demos, beta=10.0))
     samples = mi.sample_posterior(

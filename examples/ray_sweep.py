@@ -15,6 +15,7 @@ of the workers); in a project, put it in a module your cluster's image installs,
 from __future__ import annotations
 
 import argparse
+import csv
 import os
 import statistics
 import sys
@@ -33,7 +34,7 @@ def fit_one(beta: float, prior: str, seed: int, size: int = 8, block: int = 2) -
     mdp = envs.gridworld_mdp(size, block)
     true_weight = envs.sample_gridworld_weights(mdp.num_features, generator)
     true_reward = mdp.linear_reward(true_weight)
-    expert = mi.mdp.policy_iteration(mdp, true_reward).policy
+    expert = mi.policy_iteration(mdp, true_reward).policy
     demos = mi.Demonstrations.sample(mdp, expert, 10, 50, generator)
     priors = {
         "gaussian": mi.GaussianPrior(0.0, 0.1, -1.0, 1.0),
@@ -55,7 +56,6 @@ def fit_one(beta: float, prior: str, seed: int, size: int = 8, block: int = 2) -
 
 def main(argv=None) -> list[dict]:
     """Run the sweep; returns its rows (one per combination)."""
-    from torch_mapirl._atomic import atomic_write_csv
     from torch_mapirl.studies import add_study_arguments, describe_backend, grid_tasks, run_study, sweep_rows
 
     parser = argparse.ArgumentParser(
@@ -76,7 +76,10 @@ def main(argv=None) -> list[dict]:
     print(f"sweep: {len(tasks)} fits on {describe_backend(args)}", flush=True)
     run_study(tasks, args)
     rows = sweep_rows(tasks, grid)
-    atomic_write_csv(os.path.join(args.out, "sweep.csv"), rows, list(rows[0]))
+    with open(os.path.join(args.out, "sweep.csv"), "w", newline="") as file:
+        writer = csv.DictWriter(file, fieldnames=list(rows[0]))
+        writer.writeheader()
+        writer.writerows(rows)
     print(f"{'beta':>6} {'prior':9} {'value loss (mean over sets)':>28}")
     for beta in args.betas:
         for prior in args.priors:

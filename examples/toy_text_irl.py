@@ -39,13 +39,13 @@ def main(argv=None) -> float:
     kwargs = {"map_name": args.map_name} if args.map_name else {}
     model = envs.to_tabular_mdp(gym.make(args.env, **kwargs))
     mdp = model.mdp
-    expert = mi.mdp.policy_iteration(mdp, model.reward).policy
+    expert = mi.policy_iteration(mdp, model.reward).policy
     demos = mi.Demonstrations.sample(mdp, expert, args.trajectories, args.horizon, args.seed, terminal=model.terminal)
     reward_model = mi.TabularReward(mdp.num_states, mdp.num_actions)
     prior = mi.GaussianPrior(0.0, 1.0)
     posterior = mi.LogPosterior(reward_model, prior, mi.BoltzmannLikelihood(mdp, demos, beta=args.beta))
     result = mi.fit_map(posterior)
-    learned = mi.mdp.policy_iteration(mdp, reward_model().detach()).policy
+    learned = mi.policy_iteration(mdp, reward_model().detach()).policy
     visited = demos.visitation(mdp) > 0
     agreement = float((learned == expert)[visited].to(torch.float64).mean())
     print(

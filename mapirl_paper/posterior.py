@@ -20,9 +20,7 @@ import torch
 from mapirl_paper.chain import DEFAULT_BETA, chain_figure
 from mapirl_paper.problems import build_posterior, make_problem
 from mapirl_paper.table2 import HYPERPARAMETERS
-from torch_mapirl import metrics
-from torch_mapirl._posterior import LogPosterior
-from torch_mapirl._rewards import TabularReward
+from torch_mapirl import LogPosterior, TabularReward, metrics
 from torch_mapirl.baselines import PolicyWalk
 from torch_mapirl.data import Demonstrations
 from torch_mapirl.envs import gridworld_mdp, sample_gridworld_weights

@@ -10,9 +10,8 @@ import torch
 
 from mapirl_paper.paper import TABLE2_COLUMNS
 from mapirl_paper.problems import make_problem
-from torch_mapirl._atomic import atomic_write_csv, atomic_write_text
 from torch_mapirl.inference import PosteriorSamples
-from torch_mapirl.studies import Task, read_results
+from torch_mapirl.studies import Task, atomic_write_csv, atomic_write_text, read_results
 
 __all__ = ["posterior_tasks", "write_posterior_table", "figure_gridworld", "CSV_COLUMNS"]
 

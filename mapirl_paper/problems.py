@@ -14,8 +14,7 @@ from dataclasses import dataclass
 
 import torch
 
-from torch_mapirl._posterior import LogPosterior
-from torch_mapirl._rewards import LinearReward
+from torch_mapirl import LinearReward, LogPosterior
 from torch_mapirl.data import Demonstrations
 from torch_mapirl.envs import (
     FAST_EXPERT,

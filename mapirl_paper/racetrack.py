@@ -19,13 +19,12 @@ import torch
 
 from mapirl_paper.paper import TABLE3, TABLE4
 from mapirl_paper.problems import RACETRACK_EXPERTS, build_posterior, make_problem
-from torch_mapirl._atomic import atomic_write_csv, atomic_write_text
 from torch_mapirl.baselines import PolicyWalk
 from torch_mapirl.envs import FEATURE_NAMES, STATISTICS, episode_statistics
 from torch_mapirl.errors import ArgumentError
 from torch_mapirl.fitting import fit_map
 from torch_mapirl.metrics import optimal_policy
-from torch_mapirl.studies import Task, read_results
+from torch_mapirl.studies import Task, atomic_write_csv, atomic_write_text, read_results
 
 __all__ = [
     "RACETRACK_HYPERPARAMETERS",

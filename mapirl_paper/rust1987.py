@@ -21,10 +21,10 @@ import numpy as np
 import torch
 
 import torch_mapirl as mi
-from torch_mapirl._atomic import atomic_write_csv, atomic_write_text
-from torch_mapirl._reading import check_sha256
+from mapirl_paper.provenance import check_sha256
 from torch_mapirl.data import estimate_transitions, increment_transitions
 from torch_mapirl.errors import FileFormatError
+from torch_mapirl.studies import atomic_write_csv, atomic_write_text
 
 __all__ = [
     "PANEL_SHA256",

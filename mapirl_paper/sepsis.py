@@ -26,7 +26,7 @@ import torch
 from torch import Tensor, nn
 
 import torch_mapirl as mi
-from torch_mapirl._reading import check_sha256
+from mapirl_paper.provenance import check_sha256
 
 __all__ = [
     "SEPSIS_SHA256",

@@ -18,9 +18,8 @@ from mapirl_paper.paper import TABLE2, TABLE2_COLUMNS
 from mapirl_paper.problems import make_problem
 from mapirl_paper.table2 import METHODS, fit_method, method_seconds_hint
 from torch_mapirl import metrics
-from torch_mapirl._atomic import atomic_write_csv, atomic_write_text
 from torch_mapirl.fitting import write_series
-from torch_mapirl.studies import RunDirectory, Task, read_results
+from torch_mapirl.studies import RunDirectory, Task, atomic_write_csv, atomic_write_text, read_results
 
 __all__ = ["fit_cell", "table2_tasks", "write_table2", "check_claims", "CSV_COLUMNS", "METRICS", "CLAIMS"]
 

@@ -22,8 +22,14 @@ import torch
 from mapirl_paper.cli import table2_column
 from mapirl_paper.posterior import chain_study, valuewalk_study
 from mapirl_paper.posterior_table import figure_gridworld, posterior_tasks, write_posterior_table
-from torch_mapirl._atomic import atomic_write_text
-from torch_mapirl.studies import add_study_arguments, describe_backend, int_at_least, positive_int, run_study
+from torch_mapirl.studies import (
+    add_study_arguments,
+    atomic_write_text,
+    describe_backend,
+    int_at_least,
+    positive_int,
+    run_study,
+)
 
 
 def _write_json(path: str, payload: dict) -> None:

@@ -27,8 +27,7 @@ from mapirl_paper.sepsis import (
     optimal_action_probabilities,
     timed,
 )
-from torch_mapirl._atomic import atomic_write_csv, atomic_write_text
-from torch_mapirl.studies import positive_int
+from torch_mapirl.studies import atomic_write_csv, atomic_write_text, positive_int
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 MDP_FILE = os.path.join(ROOT, "data", "icu_sepsis", "icu_sepsis_mdp.npz")

@@ -22,8 +22,15 @@ import time
 import _harness  # noqa: F401  (puts the paper's harness, mapirl_paper, on the path)
 import torch
 
-from torch_mapirl._atomic import atomic_write_text
-from torch_mapirl.studies import Task, add_study_arguments, describe_backend, positive_int, read_results, run_study
+from torch_mapirl.studies import (
+    Task,
+    add_study_arguments,
+    atomic_write_text,
+    describe_backend,
+    positive_int,
+    read_results,
+    run_study,
+)
 
 WORKER = "mapirl_paper.timing:trace_task"
 COLUMNS = ((24, 4), (24, 2))

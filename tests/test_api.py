@@ -190,3 +190,16 @@ def test_no_source_file_passes_400_lines():
         if (n := len(path.read_text().splitlines())) > 400
     }
     assert not long, long
+
+
+def test_the_harness_scripts_examples_and_benchmarks_use_only_the_public_api():
+    """Outside the package, code imports torch_mapirl's public rooms, never a private module."""
+    root = PACKAGE.parent
+    problems = []
+    for folder in ("mapirl_paper", "scripts", "examples", "benchmarks"):
+        for path in (root / folder).rglob("*.py"):
+            for module in _imports(path):
+                parts = module.split(".")
+                if parts[0] == "torch_mapirl" and any(part.startswith("_") for part in parts[1:]):
+                    problems.append(f"{path.relative_to(root)} imports {module}")
+    assert not problems, "\n".join(problems)

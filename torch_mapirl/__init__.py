@@ -24,7 +24,7 @@ lives in subpackages, one room each:
     from torch_mapirl import envs
 
     mdp = envs.gridworld_mdp(size=24, block=4)
-    result = mi.mdp.policy_iteration(mdp, mdp.linear_reward(weight))
+    result = mi.policy_iteration(mdp, mdp.linear_reward(weight))
 """
 
 from torch_mapirl import data, errors, fitting, inference, likelihoods, mdp, metrics, priors, qstar  # noqa: F401

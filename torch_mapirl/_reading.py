@@ -23,7 +23,6 @@ __all__ = [
     "require_entries",
     "read_text_file",
     "read_json_file",
-    "check_sha256",
     "content_checksum",
     "with_checksum",
 ]
@@ -75,25 +74,6 @@ def _feed(digest, value) -> None:
         digest.update(b"f" + value.hex().encode())
     else:  # int, bool, str, None: their repr is exact
         digest.update(f"{type(value).__name__}:{value!r};".encode())
-
-
-def check_sha256(path: str | os.PathLike, expected: str, kind: str) -> None:
-    """Refuse a data file whose SHA-256 is not the one recorded with it.
-
-    Args:
-        path: The file.
-        expected: Its recorded SHA-256, hex.
-        kind: What it holds, for messages.
-
-    Raises:
-        FileNotFoundError: The file does not exist.
-        FileFormatError: Its digest differs (the file was altered, truncated or replaced).
-    """
-    name = _existing(path, kind)
-    with open(name, "rb") as handle:
-        digest = hashlib.sha256(handle.read()).hexdigest()
-    if digest != expected:
-        raise FileFormatError(f"{kind} file {name!r} has SHA-256 {digest}, not the recorded {expected}")
 
 
 def read_torch_file(

@@ -7,12 +7,15 @@ turns a worker function and a grid into [`Task`][torch_mapirl.studies.Task] s,
 [`sweep_rows`][torch_mapirl.studies.sweep_rows] reads the results back as flat rows.
 [`RunDirectory`][torch_mapirl.studies.RunDirectory] gives one training run a folder of its own, and
 [`add_study_arguments`][torch_mapirl.studies.add_study_arguments] /
-[`run_study`][torch_mapirl.studies.run_study] give a script the shared command-line options.
+[`run_study`][torch_mapirl.studies.run_study] give a script the shared command-line options, and
+[`atomic_write_text`][torch_mapirl.studies.atomic_write_text] /
+[`atomic_write_csv`][torch_mapirl.studies.atomic_write_csv] write a table of results all or nothing.
 
 The processes backend needs ``pip install "torch_mapirl[studies]"`` (Pebble), the Ray backend
 ``pip install "torch_mapirl[ray]"``; each says so when it is missing.
 """
 
+from torch_mapirl._atomic import atomic_write_csv, atomic_write_text
 from torch_mapirl.studies._cli import add_study_arguments, describe_backend, int_at_least, positive_int, run_study
 from torch_mapirl.studies._runner import BACKENDS, Task, read_results, run_tasks
 from torch_mapirl.studies._runs import RunDirectory
@@ -31,4 +34,6 @@ __all__ = [
     "run_study",
     "positive_int",
     "int_at_least",
+    "atomic_write_text",
+    "atomic_write_csv",
 ]
