@@ -141,7 +141,11 @@ def sampler_problems(
         if sizes.numel() and float(sizes.min()) < MIN_STEP_SIZE:
             problems.append(
                 f"the adapted step size collapsed to {float(sizes.min()):.2g} (< {MIN_STEP_SIZE}): the sampler "
-                "crawls, usually at a kink of the log posterior or a funnel"
+                "crawls. Where the likelihood is sharp (a Boltzmann beta of 10 or more with a discount near 1) "
+                "the curvature one Laplace standard deviation from the MAP is 10^2-10^4 times the MAP's, which "
+                "no single step size or mass matrix fits (benchmarks/posterior_geometry.py measures it). Sample "
+                "with a smaller beta, or with PolicyWalk (no gradients); the Laplace approximation is narrower than "
+                "such a posterior in some directions"
             )
     if leapfrog_per_iteration is not None and max_tree_depth is not None:
         cap = 2**max_tree_depth - 1
