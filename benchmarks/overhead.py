@@ -1,0 +1,179 @@
+"""What one evaluation of the log posterior costs: SuperLU's own work against everything else.
+
+Every fit step, NUTS leapfrog, Laplace Hessian and PolicyWalk step is one evaluation. This
+benchmark times, per call, the sparse LU work (SuperLU's numeric factorizations and triangular
+solves, timed inside scipy's ``splu`` object) and the rest: our Python, torch's dispatch and
+kernels, the autograd engine. Two calls are timed:
+
+* **potential + gradient**: ``θ ↦ (log P(θ | X), ∇ log P)`` as NUTS evaluates it
+  (``inference.log_posterior_function`` and one ``torch.autograd.grad``), at points drawn around the
+  MAP with the Laplace scale, so that a share of the calls hit the region cache and a share
+  solve the MDP;
+* **Hessian-vector product**: ``v ↦ ∇² log P · v`` at the MAP (forward over reverse), whose
+  arithmetic is two triangular solves with the region's cached factorization.
+
+Problem: the gridworld of Table 2 with one feature per state (ValueWalk's setting at 12²: d = S),
+10 × 50 expert demonstrations, ``BoltzmannLikelihood(beta=10)``, ``GaussianPrior(0, 0.1)`` on [−1, 1].
+The lean path of issue 21 will be timed against this generic path in the same run. Until then
+this is the baseline. One thread::
+
+    python benchmarks/overhead.py                         # 144, 576 and 1024 states; HVP at 10^4
+    python benchmarks/overhead.py --sizes 12 --calls 200
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+
+import scipy.sparse.linalg as sla
+import torch
+
+import torch_mapirl as mi
+from torch_mapirl import envs
+from torch_mapirl.inference import log_posterior_function
+
+
+class SuperLUClock:
+    """Times SuperLU's own work: ``splu`` (symbolic + numeric factorization) and every ``solve``."""
+
+    def __init__(self) -> None:
+        self.seconds, self.factorizations, self.solves = 0.0, 0, 0
+        self._splu = sla.splu
+
+    def __enter__(self):
+        clock = self
+
+        class Timed:
+            def __init__(self, lu) -> None:
+                self._lu = lu
+
+            def solve(self, *args, **kwargs):
+                started = time.perf_counter()
+                try:
+                    return self._lu.solve(*args, **kwargs)
+                finally:
+                    clock.seconds += time.perf_counter() - started
+                    clock.solves += 1
+
+            def __getattr__(self, name):
+                return getattr(self._lu, name)
+
+        def splu(*args, **kwargs):
+            started = time.perf_counter()
+            try:
+                return Timed(self._splu(*args, **kwargs))
+            finally:
+                clock.seconds += time.perf_counter() - started
+                clock.factorizations += 1
+
+        sla.splu = splu
+        return self
+
+    def __exit__(self, *exc) -> None:
+        sla.splu = self._splu
+
+    def reset(self) -> None:
+        """Zero the counters."""
+        self.seconds, self.factorizations, self.solves = 0.0, 0, 0
+
+
+def problem(size: int, block: int):
+    """The posterior of the module docstring, fitted: ``(posterior, MAP θ, Laplace scale)``."""
+    generator = torch.Generator().manual_seed(0)
+    mdp = envs.gridworld_mdp(size, block)
+    weight = envs.sample_gridworld_weights(mdp.num_features, generator)
+    expert = mi.policy_iteration(mdp, mdp.linear_reward(weight)).policy
+    demos = mi.Demonstrations.sample(mdp, expert, 10, 50, generator)
+    prior = mi.GaussianPrior(0.0, 0.1, -1.0, 1.0)
+    posterior = mi.LogPosterior(
+        mi.LinearReward(mdp, torch.zeros(mdp.num_features, dtype=torch.float64)),
+        prior,
+        mi.BoltzmannLikelihood(mdp, demos, beta=10.0),
+    )
+    result = mi.fit_map(posterior)
+    scale = mi.laplace(posterior, result).marginal_std()
+    return mdp, posterior, result.weight, scale
+
+
+def time_potential(posterior, center, scale, calls: int, clock: SuperLUClock) -> dict:
+    """Per-call seconds of value + gradient at ``calls`` points ``θ̂ + 0.5·σ ⊙ z``, and SuperLU's share."""
+    function = log_posterior_function(posterior)
+    generator = torch.Generator().manual_seed(1)
+    points = [
+        center + 0.5 * scale * torch.randn(center.shape, generator=generator, dtype=center.dtype) for _ in range(calls)
+    ]
+    for theta in points[:3]:  # warm the allocator and the first regions
+        theta = theta.clone().requires_grad_()
+        torch.autograd.grad(function(theta), theta)
+    clock.reset()
+    started = time.perf_counter()
+    for theta in points:
+        theta = theta.clone().requires_grad_()
+        torch.autograd.grad(function(theta), theta)
+    total = (time.perf_counter() - started) / calls
+    return _row(total, clock, calls)
+
+
+def time_hvp(posterior, center, calls: int, clock: SuperLUClock) -> dict:
+    """Per-call seconds of a Hessian-vector product at the MAP, and SuperLU's share."""
+    function = log_posterior_function(posterior)
+    generator = torch.Generator().manual_seed(2)
+    directions = [torch.randn(center.shape, generator=generator, dtype=center.dtype) for _ in range(calls)]
+    gradient = torch.func.grad(function)
+    torch.func.jvp(gradient, (center,), (directions[0],))  # the region is cached from here on
+    clock.reset()
+    started = time.perf_counter()
+    for direction in directions:
+        torch.func.jvp(gradient, (center,), (direction,))
+    total = (time.perf_counter() - started) / calls
+    return _row(total, clock, calls)
+
+
+def _row(total: float, clock: SuperLUClock, calls: int) -> dict:
+    lu = clock.seconds / calls
+    return {
+        "ms_per_call": 1e3 * total,
+        "superlu_ms": 1e3 * lu,
+        "other_ms": 1e3 * (total - lu),
+        "other_over_superlu": (total - lu) / lu if lu > 0 else float("inf"),
+        "factorizations_per_call": clock.factorizations / calls,
+        "solves_per_call": clock.solves / calls,
+    }
+
+
+def main(argv=None) -> list[dict]:
+    """Print the table; returns its rows."""
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--sizes", type=int, nargs="+", default=[12, 24, 32], help="grid sides (S = side²)")
+    parser.add_argument("--calls", type=int, default=100, help="timed calls per cell")
+    parser.add_argument("--hvp-size", type=int, default=100, help="grid side of the HVP cell (0 skips it)")
+    args = parser.parse_args(argv)
+    torch.set_num_threads(1)
+    torch.set_default_dtype(torch.float64)
+    header = "| call | S | d | ms/call | SuperLU ms | other ms | other / SuperLU | factorizations | solves |"
+    print(header, "|---|---|---|---|---|---|---|---|---|", sep="\n")
+    rows = []
+    with SuperLUClock() as clock:
+        cells = [("potential + gradient", size, 1) for size in args.sizes]
+        if args.hvp_size:
+            cells.append(("Hessian-vector product", args.hvp_size, 4))
+        for call, size, block in cells:
+            mdp, posterior, center, scale = problem(size, block)
+            if call == "potential + gradient":
+                row = time_potential(posterior, center, scale, args.calls, clock)
+            else:
+                row = time_hvp(posterior, center, max(10, args.calls // 5), clock)
+            row.update(call=call, states=mdp.num_states, d=mdp.num_features)
+            rows.append(row)
+            print(
+                f"| {call} | {row['states']} | {row['d']} | {row['ms_per_call']:.2f} | {row['superlu_ms']:.2f} | "
+                f"{row['other_ms']:.2f} | {row['other_over_superlu']:.1f}× | {row['factorizations_per_call']:.2f} | "
+                f"{row['solves_per_call']:.2f} |",
+                flush=True,
+            )
+    return rows
+
+
+if __name__ == "__main__":
+    main()
