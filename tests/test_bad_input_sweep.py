@@ -139,6 +139,8 @@ SWEEP = {
     "optimal_q.mode": (lambda: mi.OptimalQ(_mdp(), mode="fast"), "mode"),
     "optimal_q.cache_size": (lambda: mi.OptimalQ(_mdp(), 0), "cache_size"),
     "factorize.backend": (lambda: mi.mdp.factorize(torch.eye(2, dtype=torch.float64), "gpu"), "backend must be one of"),
+    # refused when built, not at the first cache miss inside a fit
+    "optimal_q.backend": (lambda: mi.OptimalQ(_mdp(), backend="gpu"), "backend must be one of .*got 'gpu'"),
     # --- demonstrations
     "demos.state.range": (lambda: mi.BoltzmannLikelihood(_mdp(), mi.Demonstrations([[99]], [[0]])), "99"),
     "demos.action.range": (lambda: mi.BoltzmannLikelihood(_mdp(), mi.Demonstrations([[0]], [[9]])), "9"),

@@ -29,6 +29,7 @@ from torch_mapirl.mdp._checks import (
     without_offset,
 )
 from torch_mapirl.mdp._linalg import (
+    BACKENDS,
     DenseLU,
     Factorization,
     IterativeSolver,
@@ -63,6 +64,7 @@ from torch_mapirl.mdp._solvers import (
     SWEEP_RTOL,
     SoftSolveResult,
     SolveResult,
+    improve_policy,
     policy_iteration,
     value_iteration,
 )

@@ -35,10 +35,10 @@ from torch_mapirl.mdp._checks import (
     reward_columns,
 )
 from torch_mapirl.mdp._linalg import Factorization
-from torch_mapirl.mdp._policies import evaluate_policy, factorize_policy, greedy_policy, q_values
+from torch_mapirl.mdp._policies import PolicyValues, evaluate_policy, factorize_policy, greedy_policy, q_values
 from torch_mapirl.mdp._tabular import TabularMDP
 
-__all__ = ["SolveResult", "SoftSolveResult", "value_iteration", "SWEEP_RTOL", "policy_iteration"]
+__all__ = ["SolveResult", "SoftSolveResult", "value_iteration", "SWEEP_RTOL", "policy_iteration", "improve_policy"]
 
 
 @dataclass(frozen=True)
@@ -256,14 +256,39 @@ def _starting_policies(mdp: TabularMDP, initial_policy, batch: torch.Size, count
 def _run(mdp: TabularMDP, reward: CheckedReward, policy: Tensor, backend: str, max_iterations: int) -> _Run:
     # solved without the reward's offset so that its size moves no tie (mdp.centering)
     centered = center_reward(reward, mdp.discount)
+    evaluated, policy, factorization, iterations, converged = improve_policy(
+        mdp, centered, policy, backend, max_iterations
+    )
+    return _restored(centered, evaluated, policy, factorization, iterations, converged)
+
+
+def improve_policy(
+    mdp: TabularMDP, centered: CenteredReward, policy: Tensor, backend: str = "auto", max_iterations: int = 1000
+) -> tuple[PolicyValues, Tensor, Factorization, int, bool]:
+    """Howard's loop on one reward already checked and centred, from a trusted deterministic start.
+
+    The seam for callers that have validated the reward once (``OptimalQ`` on a cache miss):
+    nothing is checked or centred again.
+
+    Args:
+        mdp: The MDP.
+        centered: One centred reward (``CenteredReward`` of an unbatched checked reward).
+        policy: ``(S,)`` int64 start.
+        backend: Linear-solve backend.
+        max_iterations: Cap on improvement steps.
+
+    Returns:
+        ``(evaluated, policy, factorization, iterations, converged)``, the values those of the
+        centred reward.
+    """
     for iteration in range(1, max_iterations + 1):
         factorization = factorize_policy(mdp, policy, backend, validate=False)
         evaluated = evaluate_policy(mdp, centered.reward, policy, factorization)
         improved = greedy_policy(evaluated.q, current=policy)
         if torch.equal(improved, policy):
-            return _restored(centered, evaluated, policy, factorization, iteration, True)
+            return evaluated, policy, factorization, iteration, True
         policy = improved
-    return _restored(centered, evaluated, policy, factorization, max_iterations, False)
+    return evaluated, policy, factorization, max_iterations, False
 
 
 def _restored(centered: CenteredReward, evaluated, policy, factorization, iterations: int, converged: bool) -> _Run:

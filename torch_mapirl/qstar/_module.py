@@ -8,8 +8,10 @@ import torch
 from torch import Tensor, nn
 
 from torch_mapirl._arguments import as_tensor, check_int
-from torch_mapirl.errors import ArgumentError
+from torch_mapirl._caller import warn_at_caller
+from torch_mapirl.errors import ArgumentError, ConvergenceWarning
 from torch_mapirl.mdp import (
+    BACKENDS,
     CenteredReward,
     CheckedReward,
     PolicyValues,
@@ -18,7 +20,7 @@ from torch_mapirl.mdp import (
     check_reward,
     evaluate_policy,
     greedy_policy,
-    policy_iteration,
+    improve_policy,
     tie_threshold,
 )
 from torch_mapirl.qstar._adjoint import Adjoint, Linearization, Tangent, vmap_level
@@ -95,6 +97,8 @@ class OptimalQ(nn.Module):
         if presweeps == "auto":
             presweeps = _auto_presweeps(mdp.num_states)
         check_int(presweeps, "presweeps", minimum=0)
+        if backend not in BACKENDS:  # here, not at the first miss deep inside a fit
+            raise ArgumentError(f"backend must be one of {BACKENDS}; got {backend!r}")
         mdp.require_discounted("OptimalQ")
         self.mdp = mdp
         self.mode = mode
@@ -103,7 +107,6 @@ class OptimalQ(nn.Module):
         self.presweeps = presweeps
         self.cache = RegionCache(cache_size if mode == "cached" else 0, cache_bytes)
         self._previous: Tensor | None = None
-        self._last_solution: _BatchSolution | None = None
         self._counts = dict.fromkeys(CACHE_COUNTERS, 0)
 
     def forward(self, reward: Tensor, *, return_values: bool = False):
@@ -116,7 +119,7 @@ class OptimalQ(nn.Module):
         Returns:
             (Tensor | tuple[Tensor, Tensor]): ``q`` or ``(q, values)``, in the MDP's dtype.
         """
-        q, values = _OptimalQ.apply(as_tensor(reward), self)
+        q, values, _ = _OptimalQ.apply(as_tensor(reward), self)
         return (q, values) if return_values else q
 
     def policy(self, reward: Tensor) -> Tensor:
@@ -148,7 +151,7 @@ class OptimalQ(nn.Module):
         """Pickle without the regions: their SuperLU factorizations do not cross processes."""
         state = self.__dict__.copy()
         state["cache"] = RegionCache(self.cache.capacity, self.cache.max_bytes)
-        state["_previous"] = state["_last_solution"] = None
+        state["_previous"] = None
         return state
 
     def _apply(self, fn, recurse=True):
@@ -201,16 +204,26 @@ class OptimalQ(nn.Module):
                 start, start_values = self._lowest_start(centered)
             start, sweeps = presweep_policy(self.mdp, centered.reward, start_values, start, self.presweeps)
             self._counts["sweeps"] += sweeps
-        result = policy_iteration(self.mdp, centered.reward.tensor, initial_policy=start, backend=self.backend)
-        self._counts["factorizations"] += result.iterations
-        region = Region(result.policy, result.factorization, policy_key(result.policy))
+        if start is None:
+            start = torch.zeros(self.mdp.num_states, dtype=torch.int64, device=self.mdp.device)
+        # the reward was checked and centred once above: the loop runs on it as it is
+        evaluated, policy, factorization, iterations, converged = improve_policy(
+            self.mdp, centered, start, self.backend
+        )
+        if not converged:
+            warn_at_caller(
+                "OptimalQ: policy iteration stopped at 1000 improvement steps with the policy still changing",
+                ConvergenceWarning,
+            )
+        self._counts["factorizations"] += iterations
+        region = Region(policy, factorization, policy_key(policy))
         if self.mode == "cached":
             held = self.cache.insert(region)
             if held is not region:  # an equal region was held but not scanned: reuse its factors
                 evaluated = evaluate_policy(self.mdp, centered.reward, held.policy, held.factorization)
                 return _Solved.of(centered, evaluated, held)
-        self._previous = result.policy
-        return _Solved.of(centered, PolicyValues(result.q, result.values), region)
+        self._previous = policy
+        return _Solved.of(centered, evaluated, region)
 
     def _scan_regions(self, centered: CenteredReward) -> tuple[_Solved | None, Tensor | None, Tensor | None]:
         """Test the most recent regions (Corollary 1) for the centred reward.
@@ -294,18 +307,20 @@ class _OptimalQ(torch.autograd.Function):
 
     @staticmethod
     def forward(reward: Tensor, solver: OptimalQ):
-        """Solve every batch element (cache hit or policy iteration)."""
+        """Solve every batch element (cache hit or policy iteration).
+
+        The third output is the solution itself (policies and regions): a non-tensor output,
+        which autograd passes through untouched, so that `setup_context` receives it with the
+        call's other outputs instead of through a side channel on the solver.
+        """
         solution = solver._solve_all(reward)
-        solver._last_solution = solution  # handed to setup_context, which runs next
-        return solution.q, solution.values
+        return solution.q, solution.values, solution
 
     @staticmethod
     def setup_context(ctx, inputs, output) -> None:
         """Keep the regions of the solve as the linearization ``J``."""
         reward, solver = inputs
-        # torch.func calls setup_context once per transform level after a single forward, so
-        # the hand-off is read, not consumed.
-        solution = solver._last_solution
+        solution = output[2]
         ctx.linearization = Linearization(
             mdp=solver.mdp,
             policies=solution.policies.reshape(-1, solver.mdp.num_states),
@@ -313,29 +328,31 @@ class _OptimalQ(torch.autograd.Function):
             batch=solution.policies.shape[:-1],
             state_only=solution.state_only,
             reward_dtype=reward.dtype,
+            # the list itself: the vmap rules of outer levels append to it after this call
             vmap_levels=solution.vmap_levels,
         )
 
     @staticmethod
-    def backward(ctx, grad_q: Tensor | None, grad_values: Tensor | None):
+    def backward(ctx, grad_q: Tensor | None, grad_values: Tensor | None, _solution=None):
         """``∂L/∂R = Jᵀ(∂L/∂Q, ∂L/∂V)``: one transposed solve per batch element."""
         return Adjoint.apply(grad_q, grad_values, ctx.linearization), None
 
     @staticmethod
     def jvp(ctx, reward_tangent: Tensor, _):
-        """``(dQ, dV) = J dR``: one plain solve per batch element."""
-        return Tangent.apply(reward_tangent, ctx.linearization)
+        """``(dQ, dV) = J dR``: one plain solve per batch element (the solution has no tangent)."""
+        dq, dv = Tangent.apply(reward_tangent, ctx.linearization)
+        return dq, dv, None
 
     @staticmethod
     def vmap(info, in_dims, reward: Tensor, solver: OptimalQ):
         """Rewards batched by ``torch.func.vmap`` are solved as one batch."""
         if in_dims[0] is None:
-            return _OptimalQ.apply(reward, solver), (None, None)
+            return _OptimalQ.apply(reward, solver), (None, None, None)
         level = vmap_level()
-        output = _OptimalQ.apply(reward.movedim(in_dims[0], 0), solver)
+        q, values, solution = _OptimalQ.apply(reward.movedim(in_dims[0], 0), solver)
         # the rules of outer levels ran inside that call and put their dims first: this one follows
-        solver._last_solution.vmap_levels.append(level)
-        return output, (0, 0)
+        solution.vmap_levels.append(level)
+        return (q, values, solution), (0, 0, None)
 
 
 def optimal_q(mdp: TabularMDP, reward: Tensor, *, return_values: bool = False, mode: str = "cold"):
