@@ -14,8 +14,9 @@ kernels, the autograd engine. Two calls are timed:
 
 Problem: the gridworld of Table 2 with one feature per state (ValueWalk's setting at 12²: d = S),
 10 × 50 expert demonstrations, ``BoltzmannLikelihood(beta=10)``, ``GaussianPrior(0, 0.1)`` on [−1, 1].
-The lean path of issue 21 will be timed against this generic path in the same run. Until then
-this is the baseline. One thread::
+The potential is timed on both paths in the same run: the generic one (modules, checks and
+autograd's graph) and the lean one (value and gradient in one pass, one autograd node), which
+``sample_posterior``'s potential uses. One thread::
 
     python benchmarks/overhead.py                         # 144, 576 and 1024 states; HVP at 10^4
     python benchmarks/overhead.py --sizes 12 --calls 200
@@ -31,7 +32,7 @@ import torch
 
 import torch_mapirl as mi
 from torch_mapirl import envs
-from torch_mapirl.inference import log_posterior_function
+from torch_mapirl.inference import lean_log_posterior, log_posterior_function
 
 
 class SuperLUClock:
@@ -96,9 +97,13 @@ def problem(size: int, block: int):
     return mdp, posterior, result.weight, scale
 
 
-def time_potential(posterior, center, scale, calls: int, clock: SuperLUClock) -> dict:
-    """Per-call seconds of value + gradient at ``calls`` points ``θ̂ + 0.5·σ ⊙ z``, and SuperLU's share."""
-    function = log_posterior_function(posterior)
+def time_potential(posterior, center, scale, calls: int, clock: SuperLUClock, *, lean: bool = False) -> dict:
+    """Per-call seconds of value + gradient at ``calls`` points ``θ̂ + 0.5·σ ⊙ z``, and SuperLU's share.
+
+    ``lean``: through the lean path (one autograd node, what NUTS's potential uses), else the
+    generic one (the modules and autograd's graph, what Laplace's Hessians use).
+    """
+    function = lean_log_posterior(posterior) if lean else log_posterior_function(posterior)
     generator = torch.Generator().manual_seed(1)
     points = [
         center + 0.5 * scale * torch.randn(center.shape, generator=generator, dtype=center.dtype) for _ in range(calls)
@@ -155,13 +160,13 @@ def main(argv=None) -> list[dict]:
     print(header, "|---|---|---|---|---|---|---|---|---|", sep="\n")
     rows = []
     with SuperLUClock() as clock:
-        cells = [("potential + gradient", size, 1) for size in args.sizes]
+        cells = [(f"potential + gradient, {path}", size, 1) for size in args.sizes for path in ("generic", "lean")]
         if args.hvp_size:
             cells.append(("Hessian-vector product", args.hvp_size, 4))
         for call, size, block in cells:
             mdp, posterior, center, scale = problem(size, block)
-            if call == "potential + gradient":
-                row = time_potential(posterior, center, scale, args.calls, clock)
+            if call.startswith("potential"):
+                row = time_potential(posterior, center, scale, args.calls, clock, lean=call.endswith("lean"))
             else:
                 row = time_hvp(posterior, center, max(10, args.calls // 5), clock)
             row.update(call=call, states=mdp.num_states, d=mdp.num_features)

@@ -99,6 +99,7 @@ LAYERS = {
     "priors": 2,
     "likelihoods": 2,
     "_posterior": 3,
+    "_lean": 3,
     "fitting": 4,
     "metrics": 4,
     "baselines": 5,

@@ -18,6 +18,7 @@ import torch
 from torch import Tensor
 from torch.distributions import biject_to, constraints
 
+from torch_mapirl._lean import lean_log_posterior
 from torch_mapirl._posterior import LogPosterior
 from torch_mapirl.errors import ArgumentError, NonFiniteError
 
@@ -99,6 +100,11 @@ def parameter_space(posterior: LogPosterior) -> ParameterSpace:
     )
 
 
+def lean_path_applies(posterior: LogPosterior, space: ParameterSpace) -> bool:
+    """Whether θ is the reward model's one parameter, as the lean path reads it."""
+    return len(space.names) == 1 and space.names[0] == "weight"
+
+
 def log_posterior_function(posterior: LogPosterior, space: ParameterSpace | None = None) -> Callable[[Tensor], Tensor]:
     """``θ ↦ log P(θ | X)`` (up to a constant) for a flat θ ``(d,)``, differentiable to any order.
 
@@ -137,6 +143,10 @@ class WhitenedPotential:
     def __init__(self, posterior: LogPosterior, space: ParameterSpace, center: Tensor, whitening: Tensor | None):
         self.space = space
         self.log_posterior = log_posterior_function(posterior, space)
+        # value and gradient in one pass for the library's own pieces (once differentiable:
+        # the Hessian at the mode goes through the generic path above)
+        lean = lean_log_posterior(posterior) if lean_path_applies(posterior, space) else None
+        self.lean_log_posterior = lean or self.log_posterior
         self.likelihood = posterior.likelihood
         self.transform = biject_to(constraints.interval(space.low, space.high)) if space.bounded else None
         self.center = center
@@ -155,10 +165,16 @@ class WhitenedPotential:
         """``u = center + W z``."""
         return self.center + (z if self.whitening is None else z @ self.whitening.T)
 
-    def log_density_u(self, u: Tensor) -> Tensor:
-        """``log P(θ(u) | X) + log|dθ/du|``."""
+    def log_density_u(self, u: Tensor, *, lean: bool = False) -> Tensor:
+        """``log P(θ(u) | X) + log|dθ/du|``.
+
+        Args:
+            u: Unconstrained parameters.
+            lean: Evaluate through the lean path (value and gradient in one pass, once
+                differentiable) where the posterior's pieces allow it.
+        """
         theta = self.theta_of_u(u)
-        value = self.log_posterior(theta)
+        value = (self.lean_log_posterior if lean else self.log_posterior)(theta)
         if self.transform is not None:
             value = value + self.transform.log_abs_det_jacobian(u, theta).sum()
         return value
@@ -171,7 +187,7 @@ class WhitenedPotential:
         """
         self.calls += 1
         z = params["z"]
-        value = self.log_density_u(self.u_of_z(z))
+        value = self.log_density_u(self.u_of_z(z), lean=True)
         number = float(value.detach())
         if not math.isfinite(number):
             theta = self.theta_of_u(self.u_of_z(z.detach()))

@@ -110,6 +110,9 @@ class DenseLU(Factorization):
         return _finite(x[:, 0] if column else x, "dense LU")
 
 
+_TORCH_DTYPES = {np.dtype(np.float64): torch.float64, np.dtype(np.float32): torch.float32}
+
+
 class SparseLU(Factorization):
     """SuperLU factorization (scipy) of a sparse CPU matrix.
 
@@ -123,23 +126,33 @@ class SparseLU(Factorization):
     """
 
     def __init__(self, matrix: Tensor, *, pivot: bool = False, ordering: str = "mmd") -> None:
-        import scipy.sparse as sp
-        import scipy.sparse.linalg as sla
-
         if matrix.device.type != "cpu":
             raise ArgumentError("SparseLU runs on the CPU only; use backend='iterative' on other devices")
         self.size = int(matrix.shape[0])
         self.dtype, self.device = matrix.dtype, matrix.device
+        arrays = (matrix.crow_indices().numpy(), matrix.col_indices().numpy(), matrix.values().numpy())
+        self._factor(*arrays, pivot=pivot, ordering=ordering)
+
+    @classmethod
+    def from_arrays(cls, crow: np.ndarray, col: np.ndarray, values: np.ndarray, *, ordering: str = "mmd") -> SparseLU:
+        """Factor the CSR matrix ``(crow, col, values)`` given as NumPy arrays (no torch round trip).
+
+        The seam of [`factorize_policy`][torch_mapirl.mdp.factorize_policy], which gathers a
+        policy's rows in NumPy: on small systems torch's per-op dispatch cost more than the gather.
+        """
+        self = cls.__new__(cls)
+        self.size = int(crow.shape[0]) - 1
+        self.dtype, self.device = _TORCH_DTYPES[values.dtype], torch.device("cpu")
+        self._factor(crow, col, values, pivot=False, ordering=ordering)
+        return self
+
+    def _factor(self, crow: np.ndarray, col: np.ndarray, values: np.ndarray, *, pivot: bool, ordering: str) -> None:
+        import scipy.sparse as sp
+        import scipy.sparse.linalg as sla
+
         # A CSR matrix read as CSC is its transpose: factor Aᵀ without a format conversion and
         # swap the meaning of `transpose` in solve().
-        a_t = sp.csc_matrix(
-            (
-                matrix.values().numpy(),
-                matrix.col_indices().numpy(),
-                matrix.crow_indices().numpy(),
-            ),
-            shape=(self.size, self.size),
-        )
+        a_t = sp.csc_matrix((values, col, crow), shape=(self.size, self.size))
         # Equilibration is pointless for these well-scaled systems, and single-column panels
         # without supernode relaxation measured 25-35% faster on gridworld systems (10² to 10⁵
         # states): their factors are too thin for BLAS-3 panels to pay off.

@@ -34,6 +34,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import numpy as np
 import torch
 from torch import Tensor
 
@@ -175,6 +176,7 @@ def policy_evaluation(mdp: TabularMDP, reward: Tensor, policy: Tensor, *, backen
 # of one policy's system; beyond that the per-policy minimum-degree ordering is kept.
 _SHARED_PATTERN_RATIO = 1.25
 _PLAN_KEY = "sparse_lu_plan"
+_NUMPY_ROWS_KEY = "sparse_lu_plan_numpy"
 # A stochastic policy's system with more than S²/10 entries is built and factored dense.
 _DENSE_FILL_DIVISOR = 10
 
@@ -242,11 +244,34 @@ def factorize_policy(mdp: TabularMDP, policy: Tensor, backend: str = "auto", *, 
         plan = _shared_ordering(mdp)
         if plan is not None:
             permuted_rows, order, position = plan
-            S = mdp.num_states
-            rows = policy[order] * S + torch.arange(S, device=mdp.device)
-            inner = SparseLU(csr.gather_rows_csr(permuted_rows, rows), ordering="natural")
-            return PermutedFactorization(inner, order, position)
+            return PermutedFactorization(_gathered_lu(mdp, permuted_rows, order, policy), order, position)
     return factorize(_policy_system(mdp, policy), backend)
+
+
+def _gathered_lu(mdp: TabularMDP, permuted_rows: Tensor, order: Tensor, policy: Tensor) -> SparseLU:
+    """SuperLU of the policy's rows of the permuted system, gathered in NumPy.
+
+    Row ``i`` of the result is row ``π(order[i])·S + i`` of ``permuted_rows``. The gather is the
+    one of ``csr.gather_rows_csr``, on NumPy arrays kept with the plan: on the paper's grids a
+    dozen small torch ops cost several times the gather itself.
+    """
+    key = (_NUMPY_ROWS_KEY, permuted_rows.values().data_ptr())
+    if key not in mdp.cache:
+        mdp.cache[key] = (
+            permuted_rows.crow_indices().numpy().astype(np.int64),
+            permuted_rows.col_indices().numpy(),
+            permuted_rows.values().numpy(),
+            order.numpy(),
+        )
+    crow, col, values, order_np = mdp.cache[key]
+    S = mdp.num_states
+    rows = policy.numpy()[order_np] * S + np.arange(S)
+    starts = crow[rows]
+    counts = crow[rows + 1] - starts
+    out_crow = np.zeros(S + 1, dtype=np.int64)
+    np.cumsum(counts, out=out_crow[1:])
+    position = np.arange(int(out_crow[-1])) + np.repeat(starts - out_crow[:-1], counts)
+    return SparseLU.from_arrays(out_crow.astype(col.dtype), col[position], values[position], ordering="natural")
 
 
 def _dense_stochastic_system(mdp: TabularMDP, policy: Tensor, *, force: bool) -> Tensor | None:

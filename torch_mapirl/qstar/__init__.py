@@ -33,6 +33,7 @@ from torch_mapirl.qstar._module import (
     CACHE_MODES,
     DEFAULT_CACHE_BYTES,
     OptimalQ,
+    adjoint_of,
     optimal_q,
 )
 from torch_mapirl.qstar._region_cache import (

@@ -355,6 +355,29 @@ class _OptimalQ(torch.autograd.Function):
         return (q, values, solution), (0, 0, None)
 
 
+def adjoint_of(solver: OptimalQ, solution: _BatchSolution, reward_dtype: torch.dtype, grad_q: Tensor) -> Tensor:
+    """``Jᵀ ∂L/∂Q`` for a solution of ``solver``, without autograd (the lean path's backward).
+
+    Args:
+        solver: The ``OptimalQ`` that solved.
+        solution: What its ``_solve_all`` returned.
+        reward_dtype: The rewards' dtype (the gradient is returned in it).
+        grad_q: ``(*batch, S, A)`` cotangent of ``Q*``.
+
+    Returns:
+        ``∂L/∂R`` shaped like the rewards.
+    """
+    linearization = Linearization(
+        mdp=solver.mdp,
+        policies=solution.policies.reshape(-1, solver.mdp.num_states),
+        factorizations=[region.factorization for region in solution.regions],
+        batch=solution.policies.shape[:-1],
+        state_only=solution.state_only,
+        reward_dtype=reward_dtype,
+    )
+    return linearization.adjoint(grad_q, None)
+
+
 def optimal_q(mdp: TabularMDP, reward: Tensor, *, return_values: bool = False, mode: str = "cold"):
     """Functional form of [`OptimalQ`][] without a persistent cache (one-off calls).
 
