@@ -54,6 +54,7 @@ from torch_mapirl.mdp._policies import (
     q_from_values,
     q_values,
     tie_threshold,
+    tie_threshold_value,
 )
 from torch_mapirl.mdp._soft import (
     soft_backups,

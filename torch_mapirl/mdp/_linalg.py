@@ -177,9 +177,25 @@ class SparseLU(Factorization):
     def solve(self, rhs: Tensor, *, transpose: bool = False) -> Tensor:
         """Solve as [`Factorization.solve`][], with SuperLU on the CPU (the result keeps ``rhs``'s dtype)."""
         self._check_rhs(rhs)
+        return self.solve_reordered(rhs, None, None, transpose=transpose)
+
+    def solve_reordered(self, rhs: Tensor, order, position, *, transpose: bool = False) -> Tensor:
+        """``x[position]`` for ``B x = rhs[order]``, the reordering done in NumPy around SuperLU.
+
+        `PermutedFactorization`'s solve: two NumPy
+        gathers on the arrays SuperLU reads and writes cost less than two torch gathers beside them.
+
+        Args:
+            rhs: ``(n,)`` or ``(n, k)`` on the CPU.
+            order (np.ndarray | None): Rows of ``rhs`` in ``B``'s order, or ``None``.
+            position (np.ndarray | None): Rows of the solution in the original order, or ``None``.
+            transpose: Solve with ``Bᵀ``.
+        """
         b = rhs.detach().cpu().numpy()
-        x = self._lu.solve(np.ascontiguousarray(b), trans="N" if transpose else "T")
-        return _finite(torch.from_numpy(x).to(rhs.dtype), "sparse LU")
+        b = np.ascontiguousarray(b) if order is None else b[order]
+        x = self._lu.solve(b, trans="N" if transpose else "T")
+        x = torch.from_numpy(x if position is None else x[position])
+        return _finite(x if x.dtype == rhs.dtype else x.to(rhs.dtype), "sparse LU")
 
     @property
     def column_permutation(self) -> np.ndarray:
@@ -202,6 +218,8 @@ class PermutedFactorization(Factorization):
     def __init__(self, inner: Factorization, order: Tensor, position: Tensor) -> None:
         self.inner, self.order, self.position = inner, order, position
         self.size, self.dtype, self.device = inner.size, inner.dtype, inner.device
+        on_numpy = isinstance(inner, SparseLU) and order.device.type == "cpu"
+        self._numpy = (order.numpy(), position.numpy()) if on_numpy else None
 
     @property
     def nbytes(self) -> int:
@@ -211,6 +229,8 @@ class PermutedFactorization(Factorization):
     def solve(self, rhs: Tensor, *, transpose: bool = False) -> Tensor:
         """Solve as [`Factorization.solve`][], permuting ``rhs`` into ``B``'s order and back."""
         self._check_rhs(rhs)
+        if self._numpy is not None and rhs.device.type == "cpu":
+            return self.inner.solve_reordered(rhs, *self._numpy, transpose=transpose)
         return self.inner.solve(rhs[self.order], transpose=transpose)[self.position]
 
 

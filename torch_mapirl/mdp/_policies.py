@@ -344,6 +344,20 @@ def tie_threshold(q: Tensor, rtol: float | None = None) -> Tensor:
     return torch.maximum(spread * rtol, resolution)
 
 
+def tie_threshold_value(q: Tensor) -> float:
+    """[`tie_threshold`][] of one ``(S, A)`` table as a float, with one reduction for float64.
+
+    The region cache tests every scanned region against it; the spread and the largest
+    magnitude both follow from the table's min and max, so one ``aminmax`` replaces four
+    reductions, and float64 arithmetic in Python gives the same bits as torch's.
+    """
+    if q.dtype != torch.float64:
+        return float(tie_threshold(q))
+    low, high = (float(v) for v in torch.aminmax(q.detach()))
+    resolution = max(abs(low), abs(high)) * (_RESOLUTION_ULPS * torch.finfo(torch.float64).eps)
+    return max((high - low) * tie_tolerance(torch.float64), resolution)
+
+
 def near_best(q: Tensor, rtol: float | None = None) -> Tensor:
     """The actions within the tie threshold ([`tie_threshold`][]) of each state's best.
 

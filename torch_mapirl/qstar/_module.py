@@ -21,7 +21,7 @@ from torch_mapirl.mdp import (
     evaluate_policy,
     greedy_policy,
     improve_policy,
-    tie_threshold,
+    tie_threshold_value,
 )
 from torch_mapirl.qstar._adjoint import Adjoint, Linearization, Tangent, vmap_level
 from torch_mapirl.qstar._presweep import presweep_policy
@@ -238,7 +238,7 @@ class OptimalQ(nn.Module):
             self._counts["tests"] += 1
             evaluated = evaluate_policy(self.mdp, centered.reward, region.policy, region.factorization)
             violation = float((evaluated.q - evaluated.values[:, None]).max())
-            if violation <= float(tie_threshold(evaluated.q)):
+            if violation <= tie_threshold_value(evaluated.q):
                 self._counts["hits"] += 1
                 self.cache.touch(region)
                 return _Solved.of(centered, evaluated, region), None, None

@@ -1,0 +1,41 @@
+"""The solver's NumPy fast paths give the same bits as the torch code they replace."""
+
+from __future__ import annotations
+
+import pytest
+import torch
+
+from torch_mapirl import envs
+from torch_mapirl.mdp import _csr as csr
+from torch_mapirl.mdp import _policies
+from torch_mapirl.mdp._linalg import PermutedFactorization, SparseLU
+from torch_mapirl.mdp._policies import tie_threshold, tie_threshold_value
+
+
+@pytest.fixture(scope="module")
+def grid():
+    return envs.gridworld_mdp(12, 1)
+
+
+def test_tie_threshold_value_is_the_tie_threshold(generator):
+    for _ in range(300):
+        scale = 10.0 ** float(torch.randint(-6, 9, (1,), generator=generator))
+        q = torch.randn(20, 4, generator=generator) * scale + torch.randn((), generator=generator) * 1e3
+        assert tie_threshold_value(q) == float(tie_threshold(q))
+    q32 = torch.randn(5, 3, generator=generator, dtype=torch.float32)
+    assert tie_threshold_value(q32) == float(tie_threshold(q32))
+
+
+def test_policy_rows_gathered_in_numpy_factor_the_same_system(grid, generator):
+    permuted, order, position = _policies._shared_ordering(grid)
+    S = grid.num_states
+    for _ in range(5):
+        policy = torch.randint(0, grid.num_actions, (S,), generator=generator)
+        rows = csr.gather_rows_csr(permuted, policy[order] * S + torch.arange(S))
+        reference = PermutedFactorization(SparseLU(rows, ordering="natural"), order, position)
+        fast = PermutedFactorization(_policies._gathered_lu(grid, permuted, order, policy), order, position)
+        for rhs in (torch.randn(S, generator=generator), torch.randn(S, 3, generator=generator)):
+            for transpose in (False, True):
+                slow = reference.inner.solve(rhs[order], transpose=transpose)[position]  # the torch gathers
+                assert torch.equal(fast.solve(rhs, transpose=transpose), slow)
+                assert torch.equal(reference.solve(rhs, transpose=transpose), slow)
