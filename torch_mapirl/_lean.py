@@ -27,7 +27,7 @@ from torch_mapirl._posterior import LogPosterior
 from torch_mapirl._rewards import LinearReward, TabularReward
 from torch_mapirl.errors import NonFiniteError
 from torch_mapirl.likelihoods import BoltzmannLikelihood
-from torch_mapirl.mdp import without_offset
+from torch_mapirl.mdp import csr, without_offset
 from torch_mapirl.priors import GaussianPrior, LaplacePrior, UniformPrior
 from torch_mapirl.qstar import adjoint_of
 
@@ -58,10 +58,12 @@ class LeanEvaluator:
         return plain_model and plain_prior and type(likelihood) is BoltzmannLikelihood
 
     def reward(self, theta: Tensor) -> Tensor:
-        """``R(θ)``, without a graph."""
+        """``R(θ)``, without a graph (the kernels of the reward models' own forward)."""
         if type(self.model) is TabularReward:
             return theta.view(self.model.weight.shape)
-        return self.model.reward_at(theta)
+        features = self.model.features
+        theta = theta if theta.dtype == features.dtype else theta.to(features.dtype)
+        return csr.multiply(features, theta) if features.layout == torch.sparse_csr else features @ theta
 
     def pull_back(self, grad_reward: Tensor) -> Tensor:
         """``(∂R/∂θ)ᵀ g``: ``Φᵀ g`` for a linear reward, ``g`` flattened for a tabular one."""

@@ -39,3 +39,12 @@ def test_policy_rows_gathered_in_numpy_factor_the_same_system(grid, generator):
                 slow = reference.inner.solve(rhs[order], transpose=transpose)[position]  # the torch gathers
                 assert torch.equal(fast.solve(rhs, transpose=transpose), slow)
                 assert torch.equal(reference.solve(rhs, transpose=transpose), slow)
+
+
+def test_near_best_of_one_table_is_the_tie_threshold_rule(generator):
+    for _ in range(200):
+        q = torch.randn(30, 4, generator=generator) * 10.0 ** float(torch.randint(-4, 6, (1,), generator=generator))
+        q[::3, 1] = q[::3, 0]  # exact ties
+        q[1::3, 2] = q[1::3, 0] - 1e-14 * q.abs().max()  # ties within the threshold
+        expected = q >= q.amax(-1, keepdim=True) - tie_threshold(q)
+        assert torch.equal(_policies.near_best(q), expected)

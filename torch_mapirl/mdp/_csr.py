@@ -154,7 +154,8 @@ class _Pair:
         return _Pair(transpose(self.matrix) if self.matrix_t is None else self.matrix_t, self.matrix)
 
 
-def _multiply(matrix: Tensor, dense: Tensor) -> Tensor:
+def multiply(matrix: Tensor, dense: Tensor) -> Tensor:
+    """``matrix @ dense`` for a CSR ``matrix``, without autograd (the kernel of [`product`][])."""
     if dense.dim() == 1:
         return (matrix @ dense[:, None])[:, 0]
     columns = dense.reshape(dense.shape[0], -1)
@@ -167,7 +168,7 @@ class _Product(torch.autograd.Function):
     @staticmethod
     def forward(dense: Tensor, pair: _Pair) -> Tensor:
         """The product."""
-        return _multiply(pair.matrix, dense)
+        return multiply(pair.matrix, dense)
 
     @staticmethod
     def setup_context(ctx, inputs, output) -> None:

@@ -368,6 +368,8 @@ def near_best(q: Tensor, rtol: float | None = None) -> Tensor:
     Returns:
         ``(..., S, A)`` boolean mask.
     """
+    if rtol is None and q.dim() == 2:  # one table, the solvers' case: the threshold as a float
+        return q >= q.amax(-1, keepdim=True) - tie_threshold_value(q)
     return q >= q.amax(-1, keepdim=True) - tie_threshold(q, rtol)
 
 
