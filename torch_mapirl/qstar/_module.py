@@ -30,6 +30,8 @@ from torch_mapirl.qstar._region_cache import CACHE_COUNTERS, CacheInfo, Region, 
 __all__ = ["OptimalQ", "optimal_q", "CACHE_MODES"]
 
 CACHE_MODES = ("cached", "warm", "cold")
+#: Policy-iteration improvement steps on a miss before it gives up with a warning.
+MAX_IMPROVEMENTS = 1000
 #: Default memory budget of a region cache's factorizations (2 GiB).
 DEFAULT_CACHE_BYTES = 2 * 2**30
 #: ``presweeps="auto"``: sweeps before policy iteration on a miss from this many states on.
@@ -208,11 +210,12 @@ class OptimalQ(nn.Module):
             start = torch.zeros(self.mdp.num_states, dtype=torch.int64, device=self.mdp.device)
         # the reward was checked and centred once above: the loop runs on it as it is
         evaluated, policy, factorization, iterations, converged = improve_policy(
-            self.mdp, centered, start, self.backend
+            self.mdp, centered, start, self.backend, MAX_IMPROVEMENTS
         )
         if not converged:
             warn_at_caller(
-                "OptimalQ: policy iteration stopped at 1000 improvement steps with the policy still changing",
+                f"OptimalQ: policy iteration stopped at {MAX_IMPROVEMENTS} improvement steps with the policy "
+                "still changing",
                 ConvergenceWarning,
             )
         self._counts["factorizations"] += iterations
@@ -320,17 +323,7 @@ class _OptimalQ(torch.autograd.Function):
     def setup_context(ctx, inputs, output) -> None:
         """Keep the regions of the solve as the linearization ``J``."""
         reward, solver = inputs
-        solution = output[2]
-        ctx.linearization = Linearization(
-            mdp=solver.mdp,
-            policies=solution.policies.reshape(-1, solver.mdp.num_states),
-            factorizations=[region.factorization for region in solution.regions],
-            batch=solution.policies.shape[:-1],
-            state_only=solution.state_only,
-            reward_dtype=reward.dtype,
-            # the list itself: the vmap rules of outer levels append to it after this call
-            vmap_levels=solution.vmap_levels,
-        )
+        ctx.linearization = _linearization(solver, output[2], reward.dtype)
 
     @staticmethod
     def backward(ctx, grad_q: Tensor | None, grad_values: Tensor | None, _solution=None):
@@ -367,15 +360,21 @@ def adjoint_of(solver: OptimalQ, solution: _BatchSolution, reward_dtype: torch.d
     Returns:
         ``∂L/∂R`` shaped like the rewards.
     """
-    linearization = Linearization(
+    return _linearization(solver, solution, reward_dtype).adjoint(grad_q, None)
+
+
+def _linearization(solver: OptimalQ, solution: _BatchSolution, reward_dtype: torch.dtype) -> Linearization:
+    """The linear map ``J`` of a solution's regions."""
+    return Linearization(
         mdp=solver.mdp,
         policies=solution.policies.reshape(-1, solver.mdp.num_states),
         factorizations=[region.factorization for region in solution.regions],
         batch=solution.policies.shape[:-1],
         state_only=solution.state_only,
         reward_dtype=reward_dtype,
+        # the list itself: the vmap rules of outer levels append to it after setup_context ran
+        vmap_levels=solution.vmap_levels,
     )
-    return linearization.adjoint(grad_q, None)
 
 
 def optimal_q(mdp: TabularMDP, reward: Tensor, *, return_values: bool = False, mode: str = "cold"):
