@@ -27,8 +27,8 @@ from __future__ import annotations
 import argparse
 import time
 
-import scipy.sparse.linalg as sla
 import torch
+from scipy.sparse.linalg._dsolve import _superlu
 
 import torch_mapirl as mi
 from torch_mapirl import envs
@@ -36,11 +36,15 @@ from torch_mapirl.inference import lean_log_posterior, log_posterior_function
 
 
 class SuperLUClock:
-    """Times SuperLU's own work: ``splu`` (symbolic + numeric factorization) and every ``solve``."""
+    """Times SuperLU's own work: ``gstrf`` (symbolic + numeric factorization) and every ``solve``.
+
+    ``gstrf`` is SuperLU's entry point in scipy, which both ``splu`` and the library's NumPy
+    policy loop call (the loop skips ``splu``'s Python checks), so the clock wraps it there.
+    """
 
     def __init__(self) -> None:
         self.seconds, self.factorizations, self.solves = 0.0, 0, 0
-        self._splu = sla.splu
+        self._gstrf = _superlu.gstrf
 
     def __enter__(self):
         clock = self
@@ -60,19 +64,19 @@ class SuperLUClock:
             def __getattr__(self, name):
                 return getattr(self._lu, name)
 
-        def splu(*args, **kwargs):
+        def gstrf(*args, **kwargs):
             started = time.perf_counter()
             try:
-                return Timed(self._splu(*args, **kwargs))
+                return Timed(self._gstrf(*args, **kwargs))
             finally:
                 clock.seconds += time.perf_counter() - started
                 clock.factorizations += 1
 
-        sla.splu = splu
+        _superlu.gstrf = gstrf
         return self
 
     def __exit__(self, *exc) -> None:
-        sla.splu = self._splu
+        _superlu.gstrf = self._gstrf
 
     def reset(self) -> None:
         """Zero the counters."""

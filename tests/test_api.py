@@ -112,7 +112,7 @@ CONFINED = {
     "tensorboard": ("fitting/_logger.py",),
     "pyro": ("inference",),
     # scipy's well-kept routines: sparse LU, HiGHS, and SLSQP for the certificate's min-norm QP
-    "scipy": ("mdp/_linalg.py", "baselines/_lp_irl.py", "fitting/_hull.py"),
+    "scipy": ("mdp/_sparse_lu.py", "baselines/_lp_irl.py", "fitting/_hull.py"),
     "pebble": ("studies/_backends/processes.py",),
     "ray": ("studies/_backends/ray_cluster.py",),
     "arviz_base": ("inference/_samples.py",),

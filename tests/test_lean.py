@@ -42,10 +42,13 @@ def _models(mdp, generator):
 @pytest.mark.parametrize(
     "model", ["linear_dense", "linear_csr", "linear_state_action", "tabular_state", "tabular_state_action"]
 )
-@pytest.mark.parametrize("sparse", [False, True], ids=["dense_mdp", "sparse_mdp"])
-def test_lean_value_and_gradient_equal_the_generic_path(model, prior, aggregate, sparse):
+@pytest.mark.parametrize("kind", ["dense_mdp", "sparse_mdp", "gridworld"])
+def test_lean_value_and_gradient_equal_the_generic_path(model, prior, aggregate, kind):
     generator = torch.Generator().manual_seed(3)
-    mdp = random_mdp(6, 3, discount=0.9, generator=generator, sparse=sparse, density=0.6)
+    if kind == "gridworld":  # the policies share one pattern: the solver's NumPy loop runs
+        mdp = envs.gridworld_mdp(4, 2)
+    else:
+        mdp = random_mdp(6, 3, discount=0.9, generator=generator, sparse=kind == "sparse_mdp", density=0.6)
     reward_model = _models(mdp, generator)[model]
     likelihood = mi.BoltzmannLikelihood(mdp, _demos(mdp, generator), beta=2.5, aggregate=aggregate)
     dimension = sum(p.numel() for p in reward_model.parameters())

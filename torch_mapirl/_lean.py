@@ -20,6 +20,8 @@ uniform prior, or none). The checks of the pieces were made when they were built
 
 from __future__ import annotations
 
+import math
+
 import torch
 from torch import Tensor
 
@@ -27,7 +29,7 @@ from torch_mapirl._posterior import LogPosterior
 from torch_mapirl._rewards import LinearReward, TabularReward
 from torch_mapirl.errors import NonFiniteError
 from torch_mapirl.likelihoods import BoltzmannLikelihood
-from torch_mapirl.mdp import csr, without_offset
+from torch_mapirl.mdp import csr
 from torch_mapirl.priors import GaussianPrior, LaplacePrior, UniformPrior
 from torch_mapirl.qstar import adjoint_of
 
@@ -47,6 +49,7 @@ class LeanEvaluator:
         counts = self.likelihood.counts
         self.scaled_counts = self.likelihood.data_scale * counts
         self.state_totals = self.scaled_counts.sum(-1, keepdim=True)
+        self.prior_constant = self._prior_constant(posterior)
 
     @staticmethod
     def supports(posterior: LogPosterior) -> bool:
@@ -77,17 +80,37 @@ class LeanEvaluator:
             return model._features_t @ grad_reward
         return features.t() @ grad_reward
 
+    def _prior_constant(self, posterior: LogPosterior) -> Tensor | None:
+        """The prior's log density less its θ-dependent part, which is a constant (``None``: no prior).
+
+        Taken once from the prior module at θ = 0 (the normalizer of a truncation included),
+        so that a call computes only ``−½‖(θ − μ)/σ‖²`` or ``−‖θ − μ‖₁/b``.
+        """
+        if self.prior is None:
+            return None
+        theta = torch.zeros_like(posterior.theta().detach())
+        with torch.no_grad():
+            return self.prior(theta, enforce_support=False) - self._prior_shape(theta)[0]
+
+    def _prior_shape(self, theta: Tensor) -> tuple[Tensor, Tensor]:
+        """The θ-dependent part of the log prior, and its gradient."""
+        prior = self.prior
+        if isinstance(prior, GaussianPrior):
+            z = (theta - prior.loc) / prior.scale
+            return -0.5 * (z * z).sum(), -z / prior.scale
+        if isinstance(prior, LaplacePrior):
+            gap = theta - prior.loc
+            return -(gap.abs() / prior.scale).sum(), -torch.sign(
+                gap
+            ) / prior.scale  # subgradient 0 at 0, as torch's abs
+        return theta.new_zeros(()), torch.zeros_like(theta)
+
     def prior_value_and_grad(self, theta: Tensor) -> tuple[Tensor, Tensor]:
         """The smooth log prior (the generic path's ``enforce_support=False``) and its gradient."""
-        prior = self.prior
-        if prior is None:
+        if self.prior is None:
             return theta.new_zeros(()), torch.zeros_like(theta)
-        value = prior(theta, enforce_support=False)
-        if isinstance(prior, GaussianPrior):
-            return value, -(theta - prior.loc) / (prior.scale * prior.scale)
-        if isinstance(prior, LaplacePrior):
-            return value, -torch.sign(theta - prior.loc) / prior.scale  # torch's abs: subgradient 0 at 0
-        return value, torch.zeros_like(theta)
+        value, grad = self._prior_shape(theta)
+        return value + self.prior_constant, grad
 
     def __call__(self, theta: Tensor) -> tuple[Tensor, Tensor, Tensor, Tensor]:
         """``(log P, ∇ log P, log-likelihood, log prior)`` at a flat θ.
@@ -95,11 +118,13 @@ class LeanEvaluator:
         Raises:
             NonFiniteError: θ is not finite (the one per-call check).
         """
-        if not bool(torch.isfinite(theta).all()):
+        if not math.isfinite(float(theta.sum())) and not bool(torch.isfinite(theta).all()):
             raise NonFiniteError(f"theta is not finite: {int((~torch.isfinite(theta)).sum())} of its entries")
         solver, beta = self.solver, self.likelihood.beta
-        reward = without_offset(solver.mdp, self.reward(theta))  # shift-invariant: solve without it
-        solution = solver._solve_all(reward)
+        # θ is finite and R = Φθ has the MDP's shape by construction: no per-call check. The
+        # solver centres the reward itself, and the log-softmax is shift-invariant per state.
+        reward = self.reward(theta)
+        solution = solver._solve_all(reward, trusted=True)
         log_policy = torch.log_softmax(beta * solution.q, dim=-1)
         log_likelihood = (self.scaled_counts * log_policy).sum()
         grad_q = beta * (self.scaled_counts - self.state_totals * log_policy.exp())

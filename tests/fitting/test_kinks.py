@@ -322,6 +322,7 @@ def test_a_time_limit_is_the_calls_across_restarts():
         timeout_sec=0.3,
         rtol=None,
         gtol=None,
+        max_steps=10**6,  # no fit ends by itself before the limit, however fast the machine
     )
     elapsed = time.perf_counter() - started
     assert len(result.restarts) < 40  # restarts past the limit were not run

@@ -126,16 +126,17 @@ def test_bad_inputs_are_named(generator):
     flat = mi.LogPosterior(posterior.reward_model, None, posterior.likelihood)
     with pytest.raises(mi.errors.ArgumentError, match="needs a proper prior"):
         mi.sample_posterior(flat, 10, warmup_steps=10)
-    # (a likelihood that turns NaN is refused by the likelihood itself; poison the prior here)
-    original = posterior.prior.forward
+    # (a likelihood that turns NaN is refused by the likelihood itself; poison the prior here, in
+    # a subclass, which the generic path evaluates: the lean path writes a Gaussian prior out)
     calls = {"n": 0}
 
-    def poisoned(theta, **options):
-        calls["n"] += 1
-        value = original(theta, **options)
-        return value * float("nan") if calls["n"] > 40 else value
+    class PoisonedPrior(mi.GaussianPrior):
+        def forward(self, theta, **options):
+            calls["n"] += 1
+            value = super().forward(theta, **options)
+            return value * float("nan") if calls["n"] > 40 else value
 
-    posterior.prior.forward = poisoned
+    posterior = mi.LogPosterior(posterior.reward_model, PoisonedPrior(loc=0.0, scale=1.0), posterior.likelihood)
     with pytest.raises(mi.errors.NonFiniteError, match="the log posterior is nan at potential call"):
         _sample(posterior, num_samples=20, warmup_steps=10, whiten=False)
 

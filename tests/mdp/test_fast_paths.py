@@ -27,13 +27,13 @@ def test_tie_threshold_value_is_the_tie_threshold(generator):
 
 
 def test_policy_rows_gathered_in_numpy_factor_the_same_system(grid, generator):
-    permuted, order, position = _policies._shared_ordering(grid)
+    permuted, order, position = _policies.shared_ordering(grid)
     S = grid.num_states
     for _ in range(5):
         policy = torch.randint(0, grid.num_actions, (S,), generator=generator)
         rows = csr.gather_rows_csr(permuted, policy[order] * S + torch.arange(S))
         reference = PermutedFactorization(SparseLU(rows, ordering="natural"), order, position)
-        fast = PermutedFactorization(_policies._gathered_lu(grid, permuted, order, policy), order, position)
+        fast = _policies.factorize_policy(grid, policy, validate=False)
         for rhs in (torch.randn(S, generator=generator), torch.randn(S, 3, generator=generator)):
             for transpose in (False, True):
                 slow = reference.inner.solve(rhs[order], transpose=transpose)[position]  # the torch gathers

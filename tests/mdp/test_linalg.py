@@ -94,7 +94,7 @@ def test_shared_ordering_is_skipped_when_patterns_differ(generator):
     transitions[:, 0] = torch.eye(S)
     transitions[:, 1] = 1.0 / S
     mdp = mi.TabularMDP(transitions.to_sparse(), 0.9)
-    assert systems._shared_ordering(mdp) is None
+    assert systems.shared_ordering(mdp) is None
     assert isinstance(mi.mdp.factorize_policy(mdp, torch.zeros(S, dtype=torch.int64)), mi.mdp.SparseLU)
 
 

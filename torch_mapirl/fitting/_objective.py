@@ -1,7 +1,9 @@
 r"""The objective of a [`fit_map`][torch_mapirl.fit_map] fit and the evaluation of each point.
 
 [`Objective`][] is ``−log posterior`` with its gradient, memoized on the exact parameter
-values: ``fit_map`` evaluates each new point for its stopping rules and callbacks, and the
+values, computed on the lean path (``torch_mapirl._lean``: one pass, no autograd graph) when the
+posterior is made of the library's own reward, prior and likelihood, else through autograd:
+``fit_map`` evaluates each new point for its stopping rules and callbacks, and the
 optimizer's first closure call of the next step then costs nothing. [`evaluate`][] turns one
 evaluation into a [`StepInfo`][], checking that it is finite; errors raised while evaluating
 or stepping keep their type and get a note naming the step.
@@ -14,6 +16,7 @@ import math
 import torch
 from torch import Tensor
 
+from torch_mapirl._lean import LeanEvaluator
 from torch_mapirl._posterior import LogPosterior, flat_parameters
 from torch_mapirl.errors import NonFiniteError
 from torch_mapirl.fitting._optimizers import feasible_ascent
@@ -32,6 +35,7 @@ class Objective:
 
     def __init__(self, posterior: LogPosterior, parameters: list[Tensor]) -> None:
         self.posterior, self.parameters = posterior, parameters
+        self._lean = _lean_evaluator(posterior, parameters)
         self._key: list[Tensor] | None = None
         self._loss: Tensor | None = None
         self._grads: list[Tensor | None] = []
@@ -59,12 +63,33 @@ class Objective:
         for p in self.parameters:
             p.grad = None
         self.evaluations += 1
-        loss = -self.posterior()
-        loss.backward()
+        if self._lean is not None:
+            loss = self._lean_loss()
+        else:
+            loss = -self.posterior()
+            loss.backward()
         self._key = [p.detach().clone() for p in self.parameters]
         self._grads = [None if p.grad is None else p.grad.detach().clone() for p in self.parameters]
         self._loss = loss.detach()
         return self._loss
+
+    def _lean_loss(self) -> Tensor:
+        """``−log P`` and ``.grad`` from the lean path (value and gradient in one pass, no graph)."""
+        (parameter,) = self.parameters
+        value, grad, log_likelihood, log_prior = self._lean(parameter.detach().reshape(-1))
+        parameter.grad = grad.neg().reshape(parameter.shape).to(parameter.dtype)  # of the loss −log P
+        self.posterior.last_log_likelihood, self.posterior.last_log_prior = log_likelihood, log_prior
+        return -value
+
+
+def _lean_evaluator(posterior: LogPosterior, parameters: list[Tensor]) -> LeanEvaluator | None:
+    """The lean path when the posterior is made of the library's pieces and θ is its reward's one weight."""
+    if not LeanEvaluator.supports(posterior):
+        return None
+    weights = [p for p in posterior.parameters() if p.requires_grad]
+    if len(parameters) != 1 or len(weights) != 1 or parameters[0] is not posterior.reward_model.weight:
+        return None  # a learnable prior or likelihood parameter: autograd sees them all
+    return LeanEvaluator(posterior)
 
 
 def add_note(error: BaseException, note: str) -> None:

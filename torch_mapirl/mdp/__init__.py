@@ -37,6 +37,7 @@ from torch_mapirl.mdp._linalg import (
     SparseLU,
     factorize,
 )
+from torch_mapirl.mdp._loops import made_numpy_loop, policy_loop
 from torch_mapirl.mdp._occupancy import (
     forward_visitation,
     state_action_occupancy,

@@ -17,16 +17,15 @@ A dense inverse is never formed.
 
 from __future__ import annotations
 
-import abc
-import math
 import warnings
 
-import numpy as np
 import torch
 from torch import Tensor
 
 from torch_mapirl.errors import ArgumentError, ConvergenceWarning, SolverError
 from torch_mapirl.mdp import _csr as csr
+from torch_mapirl.mdp._factorization import Factorization, _finite
+from torch_mapirl.mdp._sparse_lu import PermutedFactorization, SparseLU
 
 __all__ = [
     "Factorization",
@@ -42,49 +41,6 @@ BACKENDS = ("auto", "dense", "sparse_lu", "iterative")
 
 # Largest system that ``auto`` densifies on an accelerator rather than iterate.
 _DENSE_ON_DEVICE_LIMIT = 8192
-
-
-class Factorization(abc.ABC):
-    """A reusable solver for one square system ``A x = b`` (and ``Aᵀ x = b``)."""
-
-    size: int
-    dtype: torch.dtype
-    device: torch.device
-
-    @abc.abstractmethod
-    def solve(self, rhs: Tensor, *, transpose: bool = False) -> Tensor:
-        """Solve ``A x = rhs`` (or ``Aᵀ x = rhs``).
-
-        Args:
-            rhs: ``(n,)`` or ``(n, k)`` right-hand side(s) on the factorization's device.
-            transpose: Solve with ``Aᵀ`` instead of ``A``.
-
-        Returns:
-            ``x`` with the shape, dtype and device of ``rhs``.
-
-        Raises:
-            SolverError: The solution is not finite (singular or ill-posed system).
-        """
-
-    @property
-    def nbytes(self) -> int:
-        """Memory held by the factors (bytes), what a cache of factorizations budgets with."""
-        return 0
-
-    def _check_rhs(self, rhs: Tensor) -> None:
-        if rhs.shape[0] != self.size or rhs.dim() not in (1, 2):
-            raise ArgumentError(f"rhs must have shape ({self.size},) or ({self.size}, k); got {tuple(rhs.shape)}")
-
-
-def _finite(x: Tensor, backend: str) -> Tensor:
-    # One reduction on the hot path: NaN and ±inf propagate through a sum, cheaper than
-    # isfinite().all(). A sum of large finite entries may overflow alone, so confirm first.
-    if not math.isfinite(float(x.sum())) and not bool(torch.isfinite(x).all()):
-        raise SolverError(
-            f"{backend} solve produced non-finite values: the system is singular, or its solution "
-            "overflows the dtype (values grow to about max|rhs|/(1−γ))"
-        )
-    return x
 
 
 class DenseLU(Factorization):
@@ -108,130 +64,6 @@ class DenseLU(Factorization):
         column = rhs.dim() == 1
         x = torch.linalg.lu_solve(self._lu, self._pivots, rhs[:, None] if column else rhs, adjoint=transpose)
         return _finite(x[:, 0] if column else x, "dense LU")
-
-
-_TORCH_DTYPES = {np.dtype(np.float64): torch.float64, np.dtype(np.float32): torch.float32}
-
-
-class SparseLU(Factorization):
-    """SuperLU factorization (scipy) of a sparse CPU matrix.
-
-    Args:
-        matrix: Square CSR tensor on the CPU.
-        pivot: Use threshold partial pivoting. ``False`` (no pivoting, symmetric mode) is safe
-            and fastest for diagonally dominant matrices such as ``I − γT^π``.
-        ordering: ``"mmd"`` (minimum degree on ``Aᵀ + A``, computed by SuperLU) or
-            ``"natural"`` (the matrix is already in a fill-reducing order, see
-            `PermutedFactorization`).
-    """
-
-    def __init__(self, matrix: Tensor, *, pivot: bool = False, ordering: str = "mmd") -> None:
-        if matrix.device.type != "cpu":
-            raise ArgumentError("SparseLU runs on the CPU only; use backend='iterative' on other devices")
-        self.size = int(matrix.shape[0])
-        self.dtype, self.device = matrix.dtype, matrix.device
-        arrays = (matrix.crow_indices().numpy(), matrix.col_indices().numpy(), matrix.values().numpy())
-        self._factor(*arrays, pivot=pivot, ordering=ordering)
-
-    @classmethod
-    def from_arrays(cls, crow: np.ndarray, col: np.ndarray, values: np.ndarray, *, ordering: str = "mmd") -> SparseLU:
-        """Factor the CSR matrix ``(crow, col, values)`` given as NumPy arrays (no torch round trip).
-
-        The seam of [`factorize_policy`][torch_mapirl.mdp.factorize_policy], which gathers a
-        policy's rows in NumPy: on small systems torch's per-op dispatch cost more than the gather.
-        """
-        self = cls.__new__(cls)
-        self.size = int(crow.shape[0]) - 1
-        self.dtype, self.device = _TORCH_DTYPES[values.dtype], torch.device("cpu")
-        self._factor(crow, col, values, pivot=False, ordering=ordering)
-        return self
-
-    def _factor(self, crow: np.ndarray, col: np.ndarray, values: np.ndarray, *, pivot: bool, ordering: str) -> None:
-        import scipy.sparse as sp
-        import scipy.sparse.linalg as sla
-
-        # A CSR matrix read as CSC is its transpose: factor Aᵀ without a format conversion and
-        # swap the meaning of `transpose` in solve().
-        a_t = sp.csc_matrix((values, col, crow), shape=(self.size, self.size))
-        # Equilibration is pointless for these well-scaled systems, and single-column panels
-        # without supernode relaxation measured 25-35% faster on gridworld systems (10² to 10⁵
-        # states): their factors are too thin for BLAS-3 panels to pay off.
-        options = {"Equil": False} if pivot else {"SymmetricMode": True, "Equil": False}
-        try:
-            self._lu = sla.splu(
-                a_t,
-                permc_spec="COLAMD" if pivot else ("NATURAL" if ordering == "natural" else "MMD_AT_PLUS_A"),
-                diag_pivot_thresh=1.0 if pivot else 0.0,
-                relax=1,
-                panel_size=1,
-                options=options,
-            )
-        except RuntimeError as error:
-            raise SolverError(f"sparse LU failed: {error}") from error
-
-    @property
-    def nbytes(self) -> int:
-        """``L`` and ``U`` (values and row indices) and the two permutations."""
-        return int(self._lu.nnz) * (self.dtype.itemsize + 4) + 2 * 4 * self.size
-
-    def solve(self, rhs: Tensor, *, transpose: bool = False) -> Tensor:
-        """Solve as [`Factorization.solve`][], with SuperLU on the CPU (the result keeps ``rhs``'s dtype)."""
-        self._check_rhs(rhs)
-        return self.solve_reordered(rhs, None, None, transpose=transpose)
-
-    def solve_reordered(self, rhs: Tensor, order, position, *, transpose: bool = False) -> Tensor:
-        """``x[position]`` for ``B x = rhs[order]``, the reordering done in NumPy around SuperLU.
-
-        `PermutedFactorization`'s solve: two NumPy
-        gathers on the arrays SuperLU reads and writes cost less than two torch gathers beside them.
-
-        Args:
-            rhs: ``(n,)`` or ``(n, k)`` on the CPU.
-            order (np.ndarray | None): Rows of ``rhs`` in ``B``'s order, or ``None``.
-            position (np.ndarray | None): Rows of the solution in the original order, or ``None``.
-            transpose: Solve with ``Bᵀ``.
-        """
-        b = rhs.detach().cpu().numpy()
-        b = np.ascontiguousarray(b) if order is None else b[order]
-        x = self._lu.solve(b, trans="N" if transpose else "T")
-        x = torch.from_numpy(x if position is None else x[position])
-        return _finite(x if x.dtype == rhs.dtype else x.to(rhs.dtype), "sparse LU")
-
-    @property
-    def column_permutation(self) -> np.ndarray:
-        """SuperLU's column permutation ``perm_c`` of the factored matrix."""
-        return self._lu.perm_c
-
-
-class PermutedFactorization(Factorization):
-    r"""Solve ``A x = b`` through a factorization of ``B = P A Pᵀ`` (``(P v)[i] = v[order[i]]``).
-
-    Policy-evaluation systems of one MDP often share a sparsity pattern, so a fill-reducing
-    order computed once can be reused by every policy; SuperLU then skips its own ordering.
-
-    Args:
-        inner: Factorization of ``B``.
-        order: ``(n,)`` int64, the original index of each row of ``B``.
-        position: ``(n,)`` int64 inverse of ``order``.
-    """
-
-    def __init__(self, inner: Factorization, order: Tensor, position: Tensor) -> None:
-        self.inner, self.order, self.position = inner, order, position
-        self.size, self.dtype, self.device = inner.size, inner.dtype, inner.device
-        on_numpy = isinstance(inner, SparseLU) and order.device.type == "cpu"
-        self._numpy = (order.numpy(), position.numpy()) if on_numpy else None
-
-    @property
-    def nbytes(self) -> int:
-        """The inner factors and the two index vectors."""
-        return self.inner.nbytes + 2 * 8 * self.size
-
-    def solve(self, rhs: Tensor, *, transpose: bool = False) -> Tensor:
-        """Solve as [`Factorization.solve`][], permuting ``rhs`` into ``B``'s order and back."""
-        self._check_rhs(rhs)
-        if self._numpy is not None and rhs.device.type == "cpu":
-            return self.inner.solve_reordered(rhs, *self._numpy, transpose=transpose)
-        return self.inner.solve(rhs[self.order], transpose=transpose)[self.position]
 
 
 class IterativeSolver(Factorization):

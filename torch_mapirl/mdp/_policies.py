@@ -34,14 +34,14 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-import numpy as np
 import torch
 from torch import Tensor
 
 from torch_mapirl.errors import ArgumentError
 from torch_mapirl.mdp import _csr as csr
 from torch_mapirl.mdp._checks import CheckedReward, check_policy, check_reward, tie_tolerance
-from torch_mapirl.mdp._linalg import DenseLU, Factorization, PermutedFactorization, SparseLU, factorize
+from torch_mapirl.mdp._linalg import DenseLU, Factorization, SparseLU, factorize
+from torch_mapirl.mdp._numpy_loop import NumpyLoop
 from torch_mapirl.mdp._tabular import TabularMDP
 
 __all__ = [
@@ -176,7 +176,6 @@ def policy_evaluation(mdp: TabularMDP, reward: Tensor, policy: Tensor, *, backen
 # of one policy's system; beyond that the per-policy minimum-degree ordering is kept.
 _SHARED_PATTERN_RATIO = 1.25
 _PLAN_KEY = "sparse_lu_plan"
-_NUMPY_ROWS_KEY = "sparse_lu_plan_numpy"
 # A stochastic policy's system with more than S²/10 entries is built and factored dense.
 _DENSE_FILL_DIVISOR = 10
 
@@ -241,37 +240,10 @@ def factorize_policy(mdp: TabularMDP, policy: Tensor, backend: str = "auto", *, 
             return DenseLU(dense)
     on_cpu_lu = backend == "sparse_lu" or (backend == "auto" and mdp.device.type == "cpu")
     if on_cpu_lu and policy.dtype == torch.int64:
-        plan = _shared_ordering(mdp)
+        plan = shared_ordering(mdp)
         if plan is not None:
-            permuted_rows, order, position = plan
-            return PermutedFactorization(_gathered_lu(mdp, permuted_rows, order, policy), order, position)
+            return NumpyLoop.of(mdp, plan).factorize(policy.numpy())
     return factorize(_policy_system(mdp, policy), backend)
-
-
-def _gathered_lu(mdp: TabularMDP, permuted_rows: Tensor, order: Tensor, policy: Tensor) -> SparseLU:
-    """SuperLU of the policy's rows of the permuted system, gathered in NumPy.
-
-    Row ``i`` of the result is row ``π(order[i])·S + i`` of ``permuted_rows``. The gather is the
-    one of ``csr.gather_rows_csr``, on NumPy arrays kept with the plan: on the paper's grids a
-    dozen small torch ops cost several times the gather itself.
-    """
-    key = (_NUMPY_ROWS_KEY, permuted_rows.values().data_ptr())
-    if key not in mdp.cache:
-        mdp.cache[key] = (
-            permuted_rows.crow_indices().numpy().astype(np.int64),
-            permuted_rows.col_indices().numpy(),
-            permuted_rows.values().numpy(),
-            order.numpy(),
-        )
-    crow, col, values, order_np = mdp.cache[key]
-    S = mdp.num_states
-    rows = policy.numpy()[order_np] * S + np.arange(S)
-    starts = crow[rows]
-    counts = crow[rows + 1] - starts
-    out_crow = np.zeros(S + 1, dtype=np.int64)
-    np.cumsum(counts, out=out_crow[1:])
-    position = np.arange(int(out_crow[-1])) + np.repeat(starts - out_crow[:-1], counts)
-    return SparseLU.from_arrays(out_crow.astype(col.dtype), col[position], values[position], ordering="natural")
 
 
 def _dense_stochastic_system(mdp: TabularMDP, policy: Tensor, *, force: bool) -> Tensor | None:
@@ -291,7 +263,7 @@ def _dense_stochastic_system(mdp: TabularMDP, policy: Tensor, *, force: bool) ->
     return system
 
 
-def _shared_ordering(mdp: TabularMDP) -> tuple[Tensor, Tensor, Tensor] | None:
+def shared_ordering(mdp: TabularMDP) -> tuple[Tensor, Tensor, Tensor] | None:
     """The reusable ordering of a sparse MDP, computed once and kept in ``mdp.cache``.
 
     Returns:

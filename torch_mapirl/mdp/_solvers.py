@@ -35,7 +35,12 @@ from torch_mapirl.mdp._checks import (
     reward_columns,
 )
 from torch_mapirl.mdp._linalg import Factorization
-from torch_mapirl.mdp._policies import PolicyValues, evaluate_policy, factorize_policy, greedy_policy, q_values
+from torch_mapirl.mdp._loops import policy_loop
+from torch_mapirl.mdp._policies import (
+    PolicyValues,
+    greedy_policy,
+    q_values,
+)
 from torch_mapirl.mdp._tabular import TabularMDP
 
 __all__ = ["SolveResult", "SoftSolveResult", "value_iteration", "SWEEP_RTOL", "policy_iteration", "improve_policy"]
@@ -281,14 +286,7 @@ def improve_policy(
         ``(evaluated, policy, factorization, iterations, converged)``, the values those of the
         centred reward.
     """
-    for iteration in range(1, max_iterations + 1):
-        factorization = factorize_policy(mdp, policy, backend, validate=False)
-        evaluated = evaluate_policy(mdp, centered.reward, policy, factorization)
-        improved = greedy_policy(evaluated.q, current=policy)
-        if torch.equal(improved, policy):
-            return evaluated, policy, factorization, iteration, True
-        policy = improved
-    return evaluated, policy, factorization, max_iterations, False
+    return policy_loop(mdp, backend).improve(centered.reward, policy, max_iterations)
 
 
 def _restored(centered: CenteredReward, evaluated, policy, factorization, iterations: int, converged: bool) -> _Run:

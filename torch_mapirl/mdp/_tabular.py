@@ -84,7 +84,9 @@ class TabularMDP:
         return mdp
 
     def to(self, device: torch.device | str | None = None, dtype: torch.dtype | None = None) -> TabularMDP:
-        """Return a copy on ``device`` and/or in ``dtype`` (float32 or float64)."""
+        """Return a copy on ``device`` and/or in ``dtype`` (float32 or float64); ``to(dtype)`` as for a tensor."""
+        if isinstance(device, torch.dtype) and dtype is None:
+            device, dtype = None, device
         if dtype is not None and dtype not in (torch.float32, torch.float64):
             raise MDPTypeError(f"dtype must be torch.float32 or torch.float64; got {dtype}")
         return TabularMDP._from_parts(

@@ -23,7 +23,7 @@ from dataclasses import dataclass
 import torch
 from torch import Tensor
 
-from torch_mapirl.mdp import Factorization, TabularMDP
+from torch_mapirl.mdp import Factorization, TabularMDP, made_numpy_loop
 
 __all__ = ["Linearization", "Tangent", "Adjoint"]
 
@@ -106,6 +106,9 @@ class Linearization:
         mdp = self.mdp
         S, A = mdp.num_states, mdp.num_actions
         count = len(self.factorizations)
+        fast = self._numpy_adjoint(grad_q, grad_values) if count == 1 else None
+        if fast is not None:
+            return fast
         if grad_q is not None:
             extra = self._extra(grad_q, 2)
             c_all = grad_q.to(mdp.dtype).reshape(-1, count, S, A).clone()
@@ -129,6 +132,33 @@ class Linearization:
             c[:, states, policy] += y
         grad = c_all.sum(-1) if self.state_only else c_all
         return grad.reshape(*extra, *self.batch, *self.reward_tail).to(self.reward_dtype)
+
+    def _numpy_adjoint(self, grad_q: Tensor | None, grad_values: Tensor | None) -> Tensor | None:
+        """[`adjoint`][] of one region and one cotangent on NumPy arrays (``mdp._numpy_loop``), when it applies."""
+        loop = made_numpy_loop(self.mdp)
+        if loop is None or not loop.owns(self.factorizations[0]) or grad_q is None:
+            return None
+        S, A = self.mdp.num_states, self.mdp.num_actions
+        cotangents = (grad_q,) if grad_values is None else (grad_q, grad_values)
+        if grad_q.numel() != S * A or any(_traced(t) for t in cotangents):
+            return None  # several cotangents, a functorch transform or a double backward: the torch path
+        values = None if grad_values is None else grad_values.detach().to(torch.float64).reshape(S).numpy()
+        grad = loop.adjoint(
+            grad_q.detach().to(torch.float64).reshape(S, A).numpy(),
+            values,
+            self.policies[0].numpy(),
+            self.factorizations[0],
+            self.state_only,
+        )
+        extra = self._extra(grad_q, 2)
+        return torch.from_numpy(grad).reshape(*extra, *self.batch, *self.reward_tail).to(self.reward_dtype)
+
+
+def _traced(tensor: Tensor) -> bool:
+    """Whether ``tensor`` is seen by autograd or a ``torch.func`` transform (it has no plain NumPy view)."""
+    return (
+        tensor.requires_grad or tensor.device.type != "cpu" or torch._C._functorch.is_functorch_wrapped_tensor(tensor)
+    )
 
 
 class Tangent(torch.autograd.Function):

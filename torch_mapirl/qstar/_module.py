@@ -19,9 +19,8 @@ from torch_mapirl.mdp import (
     center_reward,
     check_reward,
     evaluate_policy,
-    greedy_policy,
     improve_policy,
-    tie_threshold_value,
+    policy_loop,
 )
 from torch_mapirl.qstar._adjoint import Adjoint, Linearization, Tangent, vmap_level
 from torch_mapirl.qstar._presweep import presweep_policy
@@ -175,9 +174,16 @@ class OptimalQ(nn.Module):
         )
 
     # ------------------------------------------------------------------ the solve
-    def _solve_all(self, reward: Tensor) -> _BatchSolution:
-        """Solve every batch element of ``reward``."""
-        checked = check_reward(self.mdp, reward)
+    def _solve_all(self, reward: Tensor, *, trusted: bool = False) -> _BatchSolution:
+        """Solve every batch element of ``reward``.
+
+        ``trusted``: the caller built ``reward`` as one finite ``(S,)`` or ``(S, A)`` tensor of
+        the MDP's dtype (the lean path), so it is not checked again.
+        """
+        if trusted:
+            checked = CheckedReward(reward.detach().to(self.mdp.dtype), reward.dim() == 1, torch.Size())
+        else:
+            checked = check_reward(self.mdp, reward)
         if checked.tensor.requires_grad:
             checked = CheckedReward(checked.tensor.detach(), checked.state_only, checked.batch)
         outputs = [self._solve_one(r) for r in checked.unbatched()]
@@ -237,16 +243,16 @@ class OptimalQ(nn.Module):
             tested (the first policy-iteration step, already paid for) with that region's values.
         """
         best_violation = start = start_values = None
+        loop = policy_loop(self.mdp, self.backend)
         for region in self.cache.most_recent(self.scan_limit):
             self._counts["tests"] += 1
-            evaluated = evaluate_policy(self.mdp, centered.reward, region.policy, region.factorization)
-            violation = float((evaluated.q - evaluated.values[:, None]).max())
-            if violation <= tie_threshold_value(evaluated.q):
+            evaluated, violation, threshold = loop.test(centered.reward, region.policy, region.factorization)
+            if violation <= threshold:
                 self._counts["hits"] += 1
                 self.cache.touch(region)
                 return _Solved.of(centered, evaluated, region), None, None
             if best_violation is None or violation < best_violation:
-                best_violation, start = violation, greedy_policy(evaluated.q, current=region.policy)
+                best_violation, start = violation, loop.greedy(evaluated.q, region.policy)
                 start_values = evaluated.values
         return None, start, start_values
 
