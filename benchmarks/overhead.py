@@ -32,7 +32,7 @@ from scipy.sparse.linalg._dsolve import _superlu
 
 import torch_mapirl as mi
 from torch_mapirl import envs
-from torch_mapirl.inference import lean_log_posterior, log_posterior_function
+from torch_mapirl.inference import lean_hessian_vector_product, lean_log_posterior, log_posterior_function
 
 
 class SuperLUClock:
@@ -101,42 +101,66 @@ def problem(size: int, block: int):
     return mdp, posterior, result.weight, scale
 
 
-def time_potential(posterior, center, scale, calls: int, clock: SuperLUClock, *, lean: bool = False) -> dict:
+def time_potential(
+    posterior, center, scale, calls: int, clock: SuperLUClock, *, lean: bool = False, passes: int = 3
+) -> dict:
     """Per-call seconds of value + gradient at ``calls`` points ``θ̂ + 0.5·σ ⊙ z``, and SuperLU's share.
 
     ``lean``: through the lean path (one autograd node, what NUTS's potential uses), else the
-    generic one (the modules and autograd's graph, what Laplace's Hessians use).
+    generic one (the modules and autograd's graph, what Laplace's Hessians use). Each of the
+    ``passes`` starts from an empty region cache and warms it on three points; the fastest
+    pass is reported (these shared machines drift by ±20% between passes).
     """
     function = lean_log_posterior(posterior) if lean else log_posterior_function(posterior)
     generator = torch.Generator().manual_seed(1)
     points = [
         center + 0.5 * scale * torch.randn(center.shape, generator=generator, dtype=center.dtype) for _ in range(calls)
     ]
-    for theta in points[:3]:  # warm the allocator and the first regions
-        theta = theta.clone().requires_grad_()
-        torch.autograd.grad(function(theta), theta)
-    clock.reset()
-    started = time.perf_counter()
-    for theta in points:
-        theta = theta.clone().requires_grad_()
-        torch.autograd.grad(function(theta), theta)
-    total = (time.perf_counter() - started) / calls
-    return _row(total, clock, calls)
+    best = None
+    for _ in range(passes):
+        posterior.likelihood.optimal_q.cache_clear()
+        for theta in points[:3]:  # warm the allocator and the first regions
+            theta = theta.clone().requires_grad_()
+            torch.autograd.grad(function(theta), theta)
+        clock.reset()
+        started = time.perf_counter()
+        for theta in points:
+            theta = theta.clone().requires_grad_()
+            torch.autograd.grad(function(theta), theta)
+        row = _row((time.perf_counter() - started) / calls, clock, calls)
+        best = row if best is None or row["ms_per_call"] < best["ms_per_call"] else best
+    return best
 
 
-def time_hvp(posterior, center, calls: int, clock: SuperLUClock) -> dict:
-    """Per-call seconds of a Hessian-vector product at the MAP, and SuperLU's share."""
-    function = log_posterior_function(posterior)
+def time_hvp(posterior, center, calls: int, clock: SuperLUClock, *, lean: bool = False, passes: int = 3) -> dict:
+    """Per-call seconds of a Hessian-vector product at the MAP, and SuperLU's share (fastest of ``passes``).
+
+    ``lean``: the closed form (one plain and one transposed solve, ``lean_hessian_vector_product``),
+    else forward-over-reverse through the generic path (``torch.func.jvp`` of ``torch.func.grad``).
+    """
     generator = torch.Generator().manual_seed(2)
     directions = [torch.randn(center.shape, generator=generator, dtype=center.dtype) for _ in range(calls)]
-    gradient = torch.func.grad(function)
-    torch.func.jvp(gradient, (center,), (directions[0],))  # the region is cached from here on
-    clock.reset()
-    started = time.perf_counter()
-    for direction in directions:
-        torch.func.jvp(gradient, (center,), (direction,))
-    total = (time.perf_counter() - started) / calls
-    return _row(total, clock, calls)
+    if lean:
+        product = lean_hessian_vector_product(posterior)
+
+        def hvp(direction):
+            return product(center, direction)
+    else:
+        gradient = torch.func.grad(log_posterior_function(posterior))
+
+        def hvp(direction):
+            return torch.func.jvp(gradient, (center,), (direction,))[1]
+
+    hvp(directions[0])  # the region is cached from here on
+    best = None
+    for _ in range(passes):
+        clock.reset()
+        started = time.perf_counter()
+        for direction in directions:
+            hvp(direction)
+        row = _row((time.perf_counter() - started) / calls, clock, calls)
+        best = row if best is None or row["ms_per_call"] < best["ms_per_call"] else best
+    return best
 
 
 def _row(total: float, clock: SuperLUClock, calls: int) -> dict:
@@ -166,13 +190,13 @@ def main(argv=None) -> list[dict]:
     with SuperLUClock() as clock:
         cells = [(f"potential + gradient, {path}", size, 1) for size in args.sizes for path in ("generic", "lean")]
         if args.hvp_size:
-            cells.append(("Hessian-vector product", args.hvp_size, 4))
+            cells += [(f"Hessian-vector product, {path}", args.hvp_size, 4) for path in ("generic", "lean")]
         for call, size, block in cells:
             mdp, posterior, center, scale = problem(size, block)
             if call.startswith("potential"):
                 row = time_potential(posterior, center, scale, args.calls, clock, lean=call.endswith("lean"))
             else:
-                row = time_hvp(posterior, center, max(10, args.calls // 5), clock)
+                row = time_hvp(posterior, center, max(10, args.calls // 5), clock, lean=call.endswith("lean"))
             row.update(call=call, states=mdp.num_states, d=mdp.num_features)
             rows.append(row)
             print(

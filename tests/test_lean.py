@@ -114,3 +114,24 @@ def test_nuts_draws_through_the_lean_path_match_the_generic_path(monkeypatch):
         return samples.samples
 
     torch.testing.assert_close(draws(True), draws(False), rtol=1e-9, atol=1e-9)
+
+
+@pytest.mark.parametrize("prior", ["none", "gaussian_box", "laplace_box", "uniform"])
+@pytest.mark.parametrize("model", ["linear_dense", "linear_csr", "linear_state_action", "tabular_state_action"])
+@pytest.mark.parametrize("kind", ["dense_mdp", "gridworld"])
+def test_lean_hessian_and_its_products_equal_the_generic_paths(model, prior, kind):
+    generator = torch.Generator().manual_seed(5)
+    mdp = envs.gridworld_mdp(4, 2) if kind == "gridworld" else random_mdp(6, 3, discount=0.9, generator=generator)
+    reward_model = _models(mdp, generator)[model]
+    likelihood = mi.BoltzmannLikelihood(mdp, _demos(mdp, generator), beta=2.5)
+    dimension = sum(p.numel() for p in reward_model.parameters())
+    posterior = mi.LogPosterior(reward_model, PRIORS[prior](dimension), likelihood)
+    evaluator = LeanEvaluator(posterior)
+    for _ in range(3):
+        theta = torch.rand(dimension, generator=generator) * 3 - 1.5
+        expected = torch.autograd.functional.hessian(log_posterior_function(posterior), theta)
+        scale = float(expected.abs().max())
+        torch.testing.assert_close(evaluator.hessian(theta), expected, rtol=1e-10, atol=1e-11 * scale)
+        vector = torch.randn(dimension, generator=generator)
+        product = evaluator.hessian_vector_product(theta, vector)
+        torch.testing.assert_close(product, expected @ vector, rtol=1e-10, atol=1e-10 * scale * float(vector.norm()))

@@ -15,7 +15,9 @@ closed form around the one solve that matters, so this module computes both at o
 [`LeanEvaluator.supports`][] says whether a posterior is made of those pieces
 (``BoltzmannLikelihood`` on ``LinearReward`` or ``TabularReward``, with a Gaussian, Laplace or
 uniform prior, or none). The checks of the pieces were made when they were built; per call only
-θ's finiteness is checked. The node is once differentiable: Hessians go through the generic path.
+θ's finiteness is checked. The node is once differentiable; the Hessian and its products have
+their own closed forms ([`LeanEvaluator.hessian`][], [`LeanEvaluator.hessian_vector_product`][]):
+inside a region ``Q*`` is linear in the reward, so only the log-softmax curves.
 """
 
 from __future__ import annotations
@@ -31,9 +33,9 @@ from torch_mapirl.errors import NonFiniteError
 from torch_mapirl.likelihoods import BoltzmannLikelihood
 from torch_mapirl.mdp import csr
 from torch_mapirl.priors import GaussianPrior, LaplacePrior, UniformPrior
-from torch_mapirl.qstar import adjoint_of
+from torch_mapirl.qstar import adjoint_of, linearization_of
 
-__all__ = ["LeanEvaluator", "lean_log_posterior"]
+__all__ = ["LeanEvaluator", "lean_log_posterior", "lean_hessian", "lean_hessian_vector_product"]
 
 
 class LeanEvaluator:
@@ -50,6 +52,7 @@ class LeanEvaluator:
         self.scaled_counts = self.likelihood.data_scale * counts
         self.state_totals = self.scaled_counts.sum(-1, keepdim=True)
         self.prior_constant = self._prior_constant(posterior)
+        self._second_order: tuple | None = None  # (θ, policy, J) of the last Hessian call
 
     @staticmethod
     def supports(posterior: LogPosterior) -> bool:
@@ -67,6 +70,15 @@ class LeanEvaluator:
         features = self.model.features
         theta = theta if theta.dtype == features.dtype else theta.to(features.dtype)
         return csr.multiply(features, theta) if features.layout == torch.sparse_csr else features @ theta
+
+    def _reward_basis(self, d: int) -> Tensor:
+        """``∂R/∂θ_k`` for every k, stacked: ``(d, S)`` or ``(d, S, A)``, dense."""
+        if type(self.model) is TabularReward:
+            weight = self.model.weight
+            return torch.eye(d, dtype=self.solver.mdp.dtype).view(d, *weight.shape)
+        features = self.model.features
+        dense = features.to_dense() if features.layout == torch.sparse_csr else features
+        return dense.movedim(-1, 0)
 
     def pull_back(self, grad_reward: Tensor) -> Tensor:
         """``(∂R/∂θ)ᵀ g``: ``Φᵀ g`` for a linear reward, ``g`` flattened for a tabular one."""
@@ -132,6 +144,67 @@ class LeanEvaluator:
         log_prior, grad_prior = self.prior_value_and_grad(theta)
         return log_likelihood + log_prior, self.pull_back(grad_reward) + grad_prior, log_likelihood, log_prior
 
+    # ------------------------------------------------------------------ second order
+    def _at(self, theta: Tensor):
+        """The Boltzmann policy at θ and the linear map ``J`` of θ's region, kept for the next call.
+
+        Hessian-vector products come in runs at one θ (conjugate gradients, Lanczos): the
+        solve and the softmax are then made once.
+        """
+        if self._second_order is not None and torch.equal(self._second_order[0], theta):
+            return self._second_order[1:]
+        solution = self.solver._solve_all(self.reward(theta), trusted=True)
+        probabilities = torch.softmax(self.likelihood.beta * solution.q, dim=-1)
+        linearization = linearization_of(self.solver, solution, self.solver.mdp.dtype)
+        self._second_order = (theta.detach().clone(), probabilities, linearization)
+        return probabilities, linearization
+
+    def _prior_curvature(self, theta: Tensor) -> Tensor | None:
+        """The diagonal of the smooth log prior's Hessian (``None``: zero, as for Laplace and uniform)."""
+        if isinstance(self.prior, GaussianPrior):
+            return (-1.0 / (self.prior.scale * self.prior.scale)).expand(theta.shape)
+        return None
+
+    def _curvature_of_q(self, probabilities: Tensor, dq: Tensor) -> Tensor:
+        """``∂²L/∂Q² · dQ`` of ``L = Σ n log softmax(βQ)``: ``−β² N_s (π ⊙ dQ − π (π·dQ)_s)``, batched."""
+        beta = self.likelihood.beta
+        mean = (probabilities * dq).sum(-1, keepdim=True)
+        return -(beta * beta) * self.state_totals * probabilities * (dq - mean)
+
+    def hessian_vector_product(self, theta: Tensor, vector: Tensor) -> Tensor:
+        """``∇² log P(θ) · v``: one plain and one transposed solve with θ's region (``J``, then ``Jᵀ``).
+
+        Inside an optimality region ``Q*`` is linear in the reward, so the Hessian is
+        ``(∂R/∂θ)ᵀ Jᵀ (∂²L/∂Q²) J (∂R/∂θ)`` plus the prior's.
+        """
+        probabilities, linearization = self._at(theta)
+        dq, _ = linearization.tangent(self.reward(vector))
+        grad_reward = linearization.adjoint(self._curvature_of_q(probabilities, dq), None)
+        product = self.pull_back(grad_reward)
+        curvature = self._prior_curvature(theta)
+        return product if curvature is None else product + curvature * vector
+
+    def hessian(self, theta: Tensor) -> Tensor:
+        """``∇² log P(θ)`` ``(d, d)``: ``J`` along every coordinate (one multi-column solve), then a product.
+
+        With ``G = J ∂R/∂θ`` (``(d, S, A)``), its per-state mean ``m_s = Σ_a π(a|s) G_sa`` and
+        ``w = β² N_s π``, the likelihood's Hessian is ``−Σ_{s,a} w_sa (G_sa − m_s)(G_sa − m_s)ᵀ``.
+        Memory: ``d·S·A`` numbers.
+        """
+        probabilities, linearization = self._at(theta)
+        d = theta.numel()
+        g, _ = linearization.tangent(self._reward_basis(d))  # (d, S, A)
+        beta = self.likelihood.beta
+        weights = (beta * beta) * self.state_totals * probabilities  # (S, A)
+        # centred per state first: the actions of a state share most of their J (the values they
+        # lead to), and Σπg² − (Σπg)² would cancel those digits away
+        centred = (g - (probabilities * g).sum(-1, keepdim=True)).reshape(d, -1)
+        hessian = -(centred * weights.reshape(-1)) @ centred.t()
+        curvature = self._prior_curvature(theta)
+        if curvature is not None:
+            hessian = hessian + torch.diag(curvature)
+        return (hessian + hessian.t()) / 2
+
 
 class _OneNode(torch.autograd.Function):
     """``θ ↦ log P(θ)`` whose backward is the gradient computed with the value."""
@@ -167,3 +240,22 @@ def lean_log_posterior(posterior: LogPosterior):
         return None
     evaluator = LeanEvaluator(posterior)
     return lambda theta: _OneNode.apply(theta, evaluator)
+
+
+def lean_hessian(posterior: LogPosterior, theta: Tensor) -> Tensor | None:
+    """``∇² log P(θ | X)`` ``(d, d)`` by [`LeanEvaluator.hessian`][], or ``None`` for other pieces.
+
+    Args:
+        posterior: The posterior.
+        theta: ``(d,)`` flat θ.
+    """
+    return LeanEvaluator(posterior).hessian(theta) if LeanEvaluator.supports(posterior) else None
+
+
+def lean_hessian_vector_product(posterior: LogPosterior):
+    """``(θ, v) ↦ ∇² log P(θ | X) v`` ([`LeanEvaluator.hessian_vector_product`][]), or ``None`` for other pieces.
+
+    Args:
+        posterior: The posterior.
+    """
+    return LeanEvaluator(posterior).hessian_vector_product if LeanEvaluator.supports(posterior) else None

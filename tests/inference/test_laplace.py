@@ -114,3 +114,24 @@ def test_bad_arguments_are_named(generator):
         approximation.credible_interval(1.5)
     with pytest.raises(mi.errors.ArgumentError, match="num_samples must be an int >= 1; got 0"):
         approximation.sample(0)
+
+
+def test_the_closed_form_hessian_gives_the_autograd_precision(generator, monkeypatch):
+    from torch_mapirl import envs
+    from torch_mapirl.inference import _laplace
+
+    mdp = envs.gridworld_mdp(6, 2)
+    weight = envs.sample_gridworld_weights(mdp.num_features, generator)
+    demos = mi.Demonstrations.sample(mdp, mi.policy_iteration(mdp, mdp.linear_reward(weight)).policy, 6, 20, generator)
+    posterior = mi.LogPosterior(
+        mi.LinearReward(mdp, torch.zeros(mdp.num_features)),
+        mi.GaussianPrior(0.0, 0.5, -2.0, 2.0),
+        mi.BoltzmannLikelihood(mdp, demos, beta=10.0),
+    )
+    result = mi.fit_map(posterior)
+    lean = mi.laplace(posterior, result)
+    monkeypatch.setattr(_laplace, "lean_hessian", lambda posterior, theta: None)  # autograd's Hessian
+    generic = mi.laplace(posterior, result)
+    assert torch.equal(lean.free, generic.free)
+    scale = float(generic.precision.abs().max())
+    torch.testing.assert_close(lean.precision, generic.precision, rtol=1e-10, atol=1e-11 * scale)

@@ -4,7 +4,7 @@ Pyro is imported only when a chain runs or a diagnostic is computed, so ``import
 does not load it.
 """
 
-from torch_mapirl._lean import lean_log_posterior
+from torch_mapirl._lean import lean_hessian, lean_hessian_vector_product, lean_log_posterior  # noqa: F401 (seams)
 from torch_mapirl.inference._estimates import Estimates, estimate
 from torch_mapirl.inference._laplace import LaplacePosterior, laplace
 from torch_mapirl.inference._mcmc import sample_posterior, whitened_potential

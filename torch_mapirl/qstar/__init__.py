@@ -34,6 +34,7 @@ from torch_mapirl.qstar._module import (
     DEFAULT_CACHE_BYTES,
     OptimalQ,
     adjoint_of,
+    linearization_of,
     optimal_q,
 )
 from torch_mapirl.qstar._region_cache import (

@@ -17,6 +17,7 @@ them as one multi-right-hand-side system per region.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 
@@ -75,6 +76,17 @@ class Linearization:
         """
         mdp = self.mdp
         S, A = mdp.num_states, mdp.num_actions
+        loop = self._numpy_loop((direction,))
+        if loop is not None and direction.numel() == math.prod(self.reward_tail):  # one region, one direction
+            dq, dv = loop.evaluate(
+                direction.detach().to(mdp.dtype).reshape(self.reward_tail).numpy(),
+                self.policies[0].numpy(),
+                self.factorizations[0],
+            )  # J u = Q^π(u)
+            extra = self._extra(direction, len(self.reward_tail))
+            return torch.from_numpy(dq).reshape(*extra, *self.batch, S, A), torch.from_numpy(dv).reshape(
+                *extra, *self.batch, S
+            )
         extra = self._extra(direction, len(self.reward_tail))
         u = direction.to(mdp.dtype).reshape(-1, len(self.factorizations), *self.reward_tail)
         u = u[..., None].expand(*u.shape, A) if self.state_only else u  # (k, count, S, A)
@@ -133,15 +145,24 @@ class Linearization:
         grad = c_all.sum(-1) if self.state_only else c_all
         return grad.reshape(*extra, *self.batch, *self.reward_tail).to(self.reward_dtype)
 
+    def _numpy_loop(self, tensors: tuple[Tensor, ...]):
+        """The NumPy loop of ``mdp._numpy_loop`` for one region and plain CPU ``tensors``, else ``None``.
+
+        Not under autograd (a derivative of this map is asked for) or a ``torch.func`` transform.
+        """
+        if len(self.factorizations) != 1 or any(_traced(t) for t in tensors):
+            return None
+        loop = made_numpy_loop(self.mdp)
+        return loop if loop is not None and loop.owns(self.factorizations[0]) else None
+
     def _numpy_adjoint(self, grad_q: Tensor | None, grad_values: Tensor | None) -> Tensor | None:
         """[`adjoint`][] of one region and one cotangent on NumPy arrays (``mdp._numpy_loop``), when it applies."""
-        loop = made_numpy_loop(self.mdp)
-        if loop is None or not loop.owns(self.factorizations[0]) or grad_q is None:
+        if grad_q is None:
             return None
+        loop = self._numpy_loop((grad_q,) if grad_values is None else (grad_q, grad_values))
         S, A = self.mdp.num_states, self.mdp.num_actions
-        cotangents = (grad_q,) if grad_values is None else (grad_q, grad_values)
-        if grad_q.numel() != S * A or any(_traced(t) for t in cotangents):
-            return None  # several cotangents, a functorch transform or a double backward: the torch path
+        if loop is None or grad_q.numel() != S * A:
+            return None  # several cotangents: the torch path
         values = None if grad_values is None else grad_values.detach().to(torch.float64).reshape(S).numpy()
         grad = loop.adjoint(
             grad_q.detach().to(torch.float64).reshape(S, A).numpy(),

@@ -329,7 +329,7 @@ class _OptimalQ(torch.autograd.Function):
     def setup_context(ctx, inputs, output) -> None:
         """Keep the regions of the solve as the linearization ``J``."""
         reward, solver = inputs
-        ctx.linearization = _linearization(solver, output[2], reward.dtype)
+        ctx.linearization = linearization_of(solver, output[2], reward.dtype)
 
     @staticmethod
     def backward(ctx, grad_q: Tensor | None, grad_values: Tensor | None, _solution=None):
@@ -366,10 +366,10 @@ def adjoint_of(solver: OptimalQ, solution: _BatchSolution, reward_dtype: torch.d
     Returns:
         ``∂L/∂R`` shaped like the rewards.
     """
-    return _linearization(solver, solution, reward_dtype).adjoint(grad_q, None)
+    return linearization_of(solver, solution, reward_dtype).adjoint(grad_q, None)
 
 
-def _linearization(solver: OptimalQ, solution: _BatchSolution, reward_dtype: torch.dtype) -> Linearization:
+def linearization_of(solver: OptimalQ, solution: _BatchSolution, reward_dtype: torch.dtype) -> Linearization:
     """The linear map ``J`` of a solution's regions."""
     return Linearization(
         mdp=solver.mdp,
