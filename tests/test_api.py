@@ -88,6 +88,7 @@ LAYERS = {
     "_optional": 0,
     "_caller": 0,
     "_arguments": 0,
+    "_checking": 0,
     "mdp": 0,
     "_atomic": 0,
     "_reading": 0,

@@ -28,6 +28,7 @@ lives in subpackages, one room each:
 """
 
 from torch_mapirl import data, errors, fitting, inference, likelihoods, mdp, metrics, priors, qstar  # noqa: F401
+from torch_mapirl._checking import validate_args
 from torch_mapirl._posterior import LogPosterior
 from torch_mapirl._rewards import LinearReward, TabularReward
 from torch_mapirl.data import Demonstrations
@@ -89,4 +90,5 @@ __all__ = [
     "estimate",
     "sample_posterior",
     "PosteriorSamples",
+    "validate_args",
 ]

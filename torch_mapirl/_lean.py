@@ -27,6 +27,7 @@ import math
 import torch
 from torch import Tensor
 
+from torch_mapirl._checking import validating
 from torch_mapirl._posterior import LogPosterior
 from torch_mapirl._rewards import LinearReward, TabularReward
 from torch_mapirl.errors import NonFiniteError
@@ -130,7 +131,7 @@ class LeanEvaluator:
         Raises:
             NonFiniteError: θ is not finite (the one per-call check).
         """
-        if not math.isfinite(float(theta.sum())) and not bool(torch.isfinite(theta).all()):
+        if validating() and not math.isfinite(float(theta.sum())) and not bool(torch.isfinite(theta).all()):
             raise NonFiniteError(f"theta is not finite: {int((~torch.isfinite(theta)).sum())} of its entries")
         solver, beta = self.solver, self.likelihood.beta
         # θ is finite and R = Φθ has the MDP's shape by construction: no per-call check. The

@@ -10,6 +10,7 @@ import torch
 from torch import Tensor, nn
 
 from torch_mapirl._arguments import as_tensor
+from torch_mapirl._checking import validating
 from torch_mapirl.data import Demonstrations
 from torch_mapirl.errors import ArgumentError, MDPTypeError, NonFiniteError
 from torch_mapirl.mdp import TabularMDP
@@ -155,6 +156,8 @@ def _refuse_overflow(module: Likelihood, args: tuple, output):
     β·Q* or a slack power overflowing, e.g. β = 1e308.) Skipped under ``torch.func``
     transforms, where a tensor's truth value cannot be read.
     """
+    if not validating():  # the per-call checks are off (torch_mapirl.validate_args)
+        return None
     try:
         finite = bool(torch.isfinite(output).all())
     except RuntimeError:  # a functorch-batched tensor: no data-dependent check possible

@@ -30,6 +30,7 @@ import torch
 from torch import Tensor
 
 from torch_mapirl._arguments import as_tensor
+from torch_mapirl._checking import validating
 from torch_mapirl.errors import ArgumentError, MDPTypeError, NonFiniteError
 from torch_mapirl.mdp._tabular import TabularMDP
 
@@ -133,7 +134,8 @@ def check_reward(mdp, reward: Tensor, name: str = "reward") -> CheckedReward:
     batch = reward.shape[:-1] if state_only else reward.shape[:-2]
     if reward.numel() == 0:
         raise ArgumentError(f"{name} is an empty batch (shape {shape}): give at least one reward")
-    _check_values(mdp, reward, name)
+    if validating():  # the per-call value checks (torch_mapirl.validate_args)
+        _check_values(mdp, reward, name)
     return CheckedReward(reward, state_only, batch)
 
 
