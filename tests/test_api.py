@@ -101,6 +101,7 @@ LAYERS = {
     "likelihoods": 2,
     "_posterior": 3,
     "_lean": 3,
+    "_lean_heads": 3,
     "fitting": 4,
     "metrics": 4,
     "baselines": 5,

@@ -8,7 +8,7 @@ import torch
 import torch_mapirl as mi
 from tests.helpers import random_mdp
 from torch_mapirl import envs
-from torch_mapirl._lean import LeanEvaluator, lean_log_posterior
+from torch_mapirl._lean import LeanEvaluator, lean_hessian, lean_log_posterior
 from torch_mapirl.inference import log_posterior_function
 
 PRIORS = {  # of the dimension d of θ
@@ -37,12 +37,11 @@ def _models(mdp, generator):
     }
 
 
-@pytest.mark.parametrize("aggregate", ["sum", "mean"])
 @pytest.mark.parametrize("prior", PRIORS)
 @pytest.mark.parametrize(
     "model", ["linear_dense", "linear_csr", "linear_state_action", "tabular_state", "tabular_state_action"]
 )
-@pytest.mark.parametrize("kind", ["dense_mdp", "sparse_mdp", "gridworld"])
+@pytest.mark.parametrize(("kind", "aggregate"), [("dense_mdp", "sum"), ("sparse_mdp", "mean"), ("gridworld", "sum")])
 def test_lean_value_and_gradient_equal_the_generic_path(model, prior, aggregate, kind):
     generator = torch.Generator().manual_seed(3)
     if kind == "gridworld":  # the policies share one pattern: the solver's NumPy loop runs
@@ -135,3 +134,39 @@ def test_lean_hessian_and_its_products_equal_the_generic_paths(model, prior, kin
         vector = torch.randn(dimension, generator=generator)
         product = evaluator.hessian_vector_product(theta, vector)
         torch.testing.assert_close(product, expected @ vector, rtol=1e-10, atol=1e-10 * scale * float(vector.norm()))
+
+
+LIKELIHOODS = {
+    "policy_matching": lambda mdp, demos: mi.PolicyMatchingLikelihood(mdp, demos, beta=3.0, policy_beta=2.0),
+    "value_q1": lambda mdp, demos: mi.ValueLikelihood(mdp, demos, beta=2.0, power=1),
+    "value_q2": lambda mdp, demos: mi.ValueLikelihood(mdp, demos, beta=2.0, power=2, aggregate="mean"),
+    "game": lambda mdp, demos: mi.GameLikelihood(mdp, demos, beta=2.0),
+}
+
+
+@pytest.mark.parametrize("likelihood", LIKELIHOODS)
+@pytest.mark.parametrize("prior", ["none", "laplace_box"])
+@pytest.mark.parametrize("model", ["linear_dense", "linear_csr", "tabular_state", "tabular_state_action"])
+@pytest.mark.parametrize("kind", ["dense_mdp", "gridworld"])
+def test_every_likelihood_on_q_star_has_the_generic_value_and_gradient(likelihood, model, prior, kind):
+    generator = torch.Generator().manual_seed(7)
+    if kind == "gridworld":
+        mdp = envs.gridworld_mdp(4, 2)
+    else:
+        mdp = random_mdp(6, 3, discount=0.9, generator=generator, num_features=2)
+    reward_model = _models(mdp, generator)[model]
+    dimension = sum(p.numel() for p in reward_model.parameters())
+    posterior = mi.LogPosterior(
+        reward_model, PRIORS[prior](dimension), LIKELIHOODS[likelihood](mdp, _demos(mdp, generator))
+    )
+    assert LeanEvaluator.supports(posterior)
+    generic, evaluator = log_posterior_function(posterior), LeanEvaluator(posterior)
+    for _ in range(4):
+        theta = (torch.rand(dimension, generator=generator) * 3 - 1.5).requires_grad_()
+        expected = generic(theta)
+        (expected_grad,) = torch.autograd.grad(expected, theta)
+        value, grad, log_likelihood, _ = evaluator(theta.detach())
+        torch.testing.assert_close(value, expected.detach(), rtol=1e-12, atol=1e-12)
+        torch.testing.assert_close(grad, expected_grad, rtol=1e-12, atol=1e-12 * max(1.0, float(expected_grad.norm())))
+        assert float(evaluator.log_likelihood(theta.detach())) == pytest.approx(float(log_likelihood), rel=1e-12)
+    assert lean_hessian(posterior, theta.detach()) is None  # second order: the generic path

@@ -1,21 +1,23 @@
 r"""The lean evaluation of a log posterior: value and gradient in one pass, one autograd node.
 
 The generic path evaluates ``log P(θ | X)`` through the modules: the reward model's forward, the
-likelihood's checks, ``OptimalQ``'s autograd Function, ``log_softmax``, the prior, and then
-autograd's engine walks the graph back. For the library's own pieces, the gradient has a
+likelihood's checks, ``OptimalQ``'s autograd Function, the likelihood's formula, the prior, and
+then autograd's engine walks the graph back. For the library's own pieces, the gradient has a
 closed form around the one solve that matters, so this module computes both at once:
 
 * ``R = Φθ`` (dense or CSR features) or ``R = θ`` (a tabular reward), without a graph;
-* ``Q* = Q^π(R)`` from ``OptimalQ``'s solver (the region cache as usual), on the reward without
-  its offset, as the likelihood does;
-* ``L = Σ n(s, a) log softmax_a(βQ*)(s, a)`` and ``∂L/∂Q = β (n − N_s π)`` with ``N_s = Σ_a n(s, a)``;
-* ``∂L/∂R = Jᵀ ∂L/∂Q``: the adjoint of Theorem 3, one transposed solve with the region's factors;
+* the likelihood and ``∂L/∂R`` from one solve (``_lean_heads``: Boltzmann, policy matching,
+  value gap, game value), the cotangents of ``Q*`` and ``V*`` going back through the adjoint
+  of Theorem 3 (one transposed solve with the region's factors);
 * ``∂L/∂θ = Φᵀ ∂L/∂R``, and the prior's value and gradient in closed form.
 
-[`LeanEvaluator.supports`][] says whether a posterior is made of those pieces
-(``BoltzmannLikelihood`` on ``LinearReward`` or ``TabularReward``, with a Gaussian, Laplace or
-uniform prior, or none). The checks of the pieces were made when they were built; per call only
-θ's finiteness is checked. The node is once differentiable; the Hessian and its products have
+[`LeanEvaluator.supports`][] says whether a posterior is made of those pieces (one of those
+four likelihoods, not a subclass, on ``LinearReward`` or ``TabularReward``, with a Gaussian,
+Laplace or uniform prior, or none). The pieces were checked when they were built; per call only
+θ's finiteness is checked. ``fit_map``, ``laplace``, ``sample_posterior`` and PolicyWalk use
+it; a user's own reward module, prior or likelihood goes through autograd, unchanged.
+
+The node is once differentiable. For the Boltzmann likelihood the Hessian and its products have
 their own closed forms ([`LeanEvaluator.hessian`][], [`LeanEvaluator.hessian_vector_product`][]):
 inside a region ``Q*`` is linear in the reward, so only the log-softmax curves.
 """
@@ -28,13 +30,13 @@ import torch
 from torch import Tensor
 
 from torch_mapirl._checking import validating
+from torch_mapirl._lean_heads import BoltzmannHead, has_head, head_of
 from torch_mapirl._posterior import LogPosterior
 from torch_mapirl._rewards import LinearReward, TabularReward
 from torch_mapirl.errors import NonFiniteError
-from torch_mapirl.likelihoods import BoltzmannLikelihood
 from torch_mapirl.mdp import csr
 from torch_mapirl.priors import GaussianPrior, LaplacePrior, UniformPrior
-from torch_mapirl.qstar import adjoint_of, linearization_of
+from torch_mapirl.qstar import linearization_of
 
 __all__ = ["LeanEvaluator", "lean_log_posterior", "lean_hessian", "lean_hessian_vector_product"]
 
@@ -48,21 +50,23 @@ class LeanEvaluator:
 
     def __init__(self, posterior: LogPosterior) -> None:
         self.model, self.prior, self.likelihood = posterior.reward_model, posterior.prior, posterior.likelihood
+        self.head = head_of(self.likelihood)
         self.solver = self.likelihood.optimal_q
-        counts = self.likelihood.counts
-        self.scaled_counts = self.likelihood.data_scale * counts
-        self.state_totals = self.scaled_counts.sum(-1, keepdim=True)
         self.prior_constant = self._prior_constant(posterior)
         self._second_order: tuple | None = None  # (θ, policy, J) of the last Hessian call
 
     @staticmethod
     def supports(posterior: LogPosterior) -> bool:
         """Whether the posterior is made only of pieces whose gradient this module writes out."""
-        model, likelihood = posterior.reward_model, posterior.likelihood
-        plain_model = type(model) in (LinearReward, TabularReward)
+        plain_model = type(posterior.reward_model) in (LinearReward, TabularReward)
         priors = (GaussianPrior, LaplacePrior, UniformPrior)
         plain_prior = posterior.prior is None or type(posterior.prior) in priors
-        return plain_model and plain_prior and type(likelihood) is BoltzmannLikelihood
+        return plain_model and plain_prior and has_head(posterior.likelihood)
+
+    @property
+    def second_order(self) -> bool:
+        """Whether [`hessian`][] and [`hessian_vector_product`][] have a closed form (the Boltzmann likelihood)."""
+        return isinstance(self.head, BoltzmannHead)
 
     def reward(self, theta: Tensor) -> Tensor:
         """``R(θ)``, without a graph (the kernels of the reward models' own forward)."""
@@ -133,17 +137,14 @@ class LeanEvaluator:
         """
         if validating() and not math.isfinite(float(theta.sum())) and not bool(torch.isfinite(theta).all()):
             raise NonFiniteError(f"theta is not finite: {int((~torch.isfinite(theta)).sum())} of its entries")
-        solver, beta = self.solver, self.likelihood.beta
-        # θ is finite and R = Φθ has the MDP's shape by construction: no per-call check. The
-        # solver centres the reward itself, and the log-softmax is shift-invariant per state.
-        reward = self.reward(theta)
-        solution = solver._solve_all(reward, trusted=True)
-        log_policy = torch.log_softmax(beta * solution.q, dim=-1)
-        log_likelihood = (self.scaled_counts * log_policy).sum()
-        grad_q = beta * (self.scaled_counts - self.state_totals * log_policy.exp())
-        grad_reward = adjoint_of(solver, solution, reward.dtype, grad_q)
+        # θ is finite and R = Φθ has the MDP's shape by construction: no per-call check
+        log_likelihood, grad_reward = self.head.value_and_gradient(self.reward(theta))
         log_prior, grad_prior = self.prior_value_and_grad(theta)
         return log_likelihood + log_prior, self.pull_back(grad_reward) + grad_prior, log_likelihood, log_prior
+
+    def log_likelihood(self, theta: Tensor) -> Tensor:
+        """``log P(X | R_θ)`` alone, without its gradient (what a Metropolis step needs)."""
+        return self.head.value(self.reward(theta))
 
     # ------------------------------------------------------------------ second order
     def _at(self, theta: Tensor):
@@ -154,8 +155,8 @@ class LeanEvaluator:
         """
         if self._second_order is not None and torch.equal(self._second_order[0], theta):
             return self._second_order[1:]
-        solution = self.solver._solve_all(self.reward(theta), trusted=True)
-        probabilities = torch.softmax(self.likelihood.beta * solution.q, dim=-1)
+        solution = self.head.solve(self.reward(theta))
+        probabilities = self.head.policy(solution.q)
         linearization = linearization_of(self.solver, solution, self.solver.mdp.dtype)
         self._second_order = (theta.detach().clone(), probabilities, linearization)
         return probabilities, linearization
@@ -166,12 +167,6 @@ class LeanEvaluator:
             return (-1.0 / (self.prior.scale * self.prior.scale)).expand(theta.shape)
         return None
 
-    def _curvature_of_q(self, probabilities: Tensor, dq: Tensor) -> Tensor:
-        """``∂²L/∂Q² · dQ`` of ``L = Σ n log softmax(βQ)``: ``−β² N_s (π ⊙ dQ − π (π·dQ)_s)``, batched."""
-        beta = self.likelihood.beta
-        mean = (probabilities * dq).sum(-1, keepdim=True)
-        return -(beta * beta) * self.state_totals * probabilities * (dq - mean)
-
     def hessian_vector_product(self, theta: Tensor, vector: Tensor) -> Tensor:
         """``∇² log P(θ) · v``: one plain and one transposed solve with θ's region (``J``, then ``Jᵀ``).
 
@@ -180,7 +175,7 @@ class LeanEvaluator:
         """
         probabilities, linearization = self._at(theta)
         dq, _ = linearization.tangent(self.reward(vector))
-        grad_reward = linearization.adjoint(self._curvature_of_q(probabilities, dq), None)
+        grad_reward = linearization.adjoint(self.head.curvature_of_q(probabilities, dq), None)
         product = self.pull_back(grad_reward)
         curvature = self._prior_curvature(theta)
         return product if curvature is None else product + curvature * vector
@@ -195,8 +190,7 @@ class LeanEvaluator:
         probabilities, linearization = self._at(theta)
         d = theta.numel()
         g, _ = linearization.tangent(self._reward_basis(d))  # (d, S, A)
-        beta = self.likelihood.beta
-        weights = (beta * beta) * self.state_totals * probabilities  # (S, A)
+        weights = self.head.curvature_weights(probabilities)  # (S, A)
         # centred per state first: the actions of a state share most of their J (the values they
         # lead to), and Σπg² − (Σπg)² would cancel those digits away
         centred = (g - (probabilities * g).sum(-1, keepdim=True)).reshape(d, -1)
@@ -250,7 +244,8 @@ def lean_hessian(posterior: LogPosterior, theta: Tensor) -> Tensor | None:
         posterior: The posterior.
         theta: ``(d,)`` flat θ.
     """
-    return LeanEvaluator(posterior).hessian(theta) if LeanEvaluator.supports(posterior) else None
+    evaluator = _second_order_evaluator(posterior)
+    return None if evaluator is None else evaluator.hessian(theta)
 
 
 def lean_hessian_vector_product(posterior: LogPosterior):
@@ -259,4 +254,12 @@ def lean_hessian_vector_product(posterior: LogPosterior):
     Args:
         posterior: The posterior.
     """
-    return LeanEvaluator(posterior).hessian_vector_product if LeanEvaluator.supports(posterior) else None
+    evaluator = _second_order_evaluator(posterior)
+    return None if evaluator is None else evaluator.hessian_vector_product
+
+
+def _second_order_evaluator(posterior: LogPosterior) -> LeanEvaluator | None:
+    if not LeanEvaluator.supports(posterior):
+        return None
+    evaluator = LeanEvaluator(posterior)
+    return evaluator if evaluator.second_order else None

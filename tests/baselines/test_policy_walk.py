@@ -77,3 +77,13 @@ def test_bad_arguments():
     with pytest.raises(mi.errors.ArgumentError, match="initial must have 2 entries"):
         PolicyWalk(posterior, initial=torch.zeros(3)).run()
     assert PolicyWalk(posterior).log_posterior(torch.tensor([2.0, 0.5])) == -math.inf
+
+
+def test_the_lean_likelihood_walks_the_chain_of_the_modules():
+    lean = PolicyWalk(_chain_posterior(), num_samples=400, generator=5)
+    assert lean._lean is not None  # the library's own pieces: the lean path
+    generic = PolicyWalk(_chain_posterior(), num_samples=400, generator=5)
+    generic._lean = None  # the modules' forward, the reference
+    a, b = lean.run(warn=False), generic.run(warn=False)
+    assert torch.equal(a.trace, b.trace)
+    torch.testing.assert_close(a.log_posterior, b.log_posterior, rtol=1e-12, atol=1e-12)

@@ -22,6 +22,7 @@ import torch
 from torch import Tensor
 
 from torch_mapirl._arguments import as_generator, check_int
+from torch_mapirl._lean import LeanEvaluator
 from torch_mapirl._posterior import LogPosterior
 from torch_mapirl.errors import ArgumentError
 from torch_mapirl.inference import PosteriorSamples
@@ -108,6 +109,8 @@ class PolicyWalk:
             raise ArgumentError("PolicyWalk needs a reward model with reward_at(weight), e.g. LinearReward")
         check_int(num_samples, "num_samples")
         self.posterior = posterior
+        # the library's own pieces: the likelihood from one solve, without the modules (torch_mapirl._lean)
+        self._lean = LeanEvaluator(posterior) if LeanEvaluator.supports(posterior) else None
         theta = posterior.theta().detach()
         self.dimension, self.dtype = theta.numel(), theta.dtype
         low, high = (b.to(self.dtype).expand(self.dimension).clone() for b in posterior.prior.bounds)
@@ -133,6 +136,8 @@ class PolicyWalk:
         log_prior = float(self.posterior.prior(weight))
         if log_prior == -math.inf:
             return log_prior
+        if self._lean is not None:
+            return log_prior + float(self._lean.log_likelihood(weight.reshape(-1)))
         reward = self.posterior.reward_model.reward_at(weight)
         return log_prior + float(self.posterior.likelihood(reward))
 
