@@ -65,10 +65,14 @@ def test_lean_value_and_gradient_equal_the_generic_path(model, prior, aggregate,
 
 def test_other_pieces_keep_the_generic_path(small_mdp, generator):
     demos = _demos(small_mdp, generator)
-    maxent = mi.LogPosterior(mi.TabularReward(6), mi.GaussianPrior(0.0, 1.0), mi.MaxEntLikelihood(small_mdp, demos))
+
+    class Tempered(mi.BoltzmannLikelihood):  # a user's subclass: its forward may differ
+        pass
+
+    subclass = mi.LogPosterior(mi.TabularReward(6), mi.GaussianPrior(0.0, 1.0), Tempered(small_mdp, demos))
     network = mi.LogPosterior(_Net(), None, mi.BoltzmannLikelihood(small_mdp, demos))
-    assert lean_log_posterior(maxent) is None and lean_log_posterior(network) is None
-    assert not LeanEvaluator.supports(maxent)
+    assert lean_log_posterior(subclass) is None and lean_log_posterior(network) is None
+    assert not LeanEvaluator.supports(subclass)
 
 
 class _Net(torch.nn.Module):
@@ -141,6 +145,8 @@ LIKELIHOODS = {
     "value_q1": lambda mdp, demos: mi.ValueLikelihood(mdp, demos, beta=2.0, power=1),
     "value_q2": lambda mdp, demos: mi.ValueLikelihood(mdp, demos, beta=2.0, power=2, aggregate="mean"),
     "game": lambda mdp, demos: mi.GameLikelihood(mdp, demos, beta=2.0),
+    "maxent": lambda mdp, demos: mi.MaxEntLikelihood(mdp, demos, beta=2.0),
+    "maxent_infinite": lambda mdp, demos: mi.MaxEntLikelihood(mdp, demos, beta=2.0, horizon="infinite"),
 }
 
 
@@ -148,7 +154,7 @@ LIKELIHOODS = {
 @pytest.mark.parametrize("prior", ["none", "laplace_box"])
 @pytest.mark.parametrize("model", ["linear_dense", "linear_csr", "tabular_state", "tabular_state_action"])
 @pytest.mark.parametrize("kind", ["dense_mdp", "gridworld"])
-def test_every_likelihood_on_q_star_has_the_generic_value_and_gradient(likelihood, model, prior, kind):
+def test_every_other_likelihood_has_the_generic_value_and_gradient(likelihood, model, prior, kind):
     generator = torch.Generator().manual_seed(7)
     if kind == "gridworld":
         mdp = envs.gridworld_mdp(4, 2)

@@ -80,7 +80,7 @@ class LeanEvaluator:
         """``∂R/∂θ_k`` for every k, stacked: ``(d, S)`` or ``(d, S, A)``, dense."""
         if type(self.model) is TabularReward:
             weight = self.model.weight
-            return torch.eye(d, dtype=self.solver.mdp.dtype).view(d, *weight.shape)
+            return torch.eye(d, dtype=self.likelihood.mdp.dtype).view(d, *weight.shape)
         features = self.model.features
         dense = features.to_dense() if features.layout == torch.sparse_csr else features
         return dense.movedim(-1, 0)

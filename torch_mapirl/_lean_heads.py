@@ -1,4 +1,4 @@
-r"""The likelihoods' own part of the lean evaluation: ``L`` and ``∂L/∂R`` from one solve.
+r"""The likelihoods' own part of the lean evaluation: ``L`` and ``∂L/∂R`` in one pass.
 
 Each head takes the reward ``R`` (built by the lean evaluator, so already of the MDP's shape and
 dtype), solves it with the likelihood's ``OptimalQ`` (the region cache as usual) and writes
@@ -10,7 +10,9 @@ formulas are those of the likelihood modules, which remain the reference (tests 
   ``Q``, for Hessians (the only head with one: inside a region only the log-softmax curves);
 * policy matching f_J: ``L = −β Σ μ̂(s)(J − π̂)²`` with ``J = softmax(β_J Q)``;
 * value gap f_V (MMP): ``L = −β ξ^q``, ``ξ = max(0, αᵀV* − Σρ̂R)``, solved on the centred reward;
-* game value f_G: piecewise constant, so its gradient is zero (the module's, too).
+* game value f_G: piecewise constant, so its gradient is zero (the module's, too);
+* MaxEnt f_E: no ``Q*``; the module's own one-pass value and gradient (soft backups, then the
+  forward visitation), without its autograd Function.
 """
 
 from __future__ import annotations
@@ -21,6 +23,7 @@ from torch import Tensor
 from torch_mapirl.likelihoods import (
     BoltzmannLikelihood,
     GameLikelihood,
+    MaxEntLikelihood,
     PolicyMatchingLikelihood,
     ValueLikelihood,
 )
@@ -150,11 +153,28 @@ class _GameHead(_Head):
         return self.scale * self.likelihood.game_value(reward).to(reward.dtype)
 
 
+class _MaxEntHead(_Head):
+    """MaxEnt's dual ``β(Σρ̂R − αᵀV_soft(R))``: soft backups and a forward pass, no ``Q*``."""
+
+    def __init__(self, likelihood: MaxEntLikelihood) -> None:
+        self.likelihood, self.solver = likelihood, None
+
+    def value_and_gradient(self, reward: Tensor) -> tuple[Tensor, Tensor]:
+        """``(L, ∂L/∂R = β(ρ̂_E − D_sa))`` from the module's one-pass method."""
+        return self.likelihood.value_and_gradient(reward)
+
+    def value(self, reward: Tensor) -> Tensor:
+        """``L`` (the forward pass is part of its gradient; the value alone skips it)."""
+        with torch.no_grad():
+            return self.likelihood(reward)
+
+
 _HEADS = {
     BoltzmannLikelihood: BoltzmannHead,
     PolicyMatchingLikelihood: _PolicyMatchingHead,
     ValueLikelihood: _ValueHead,
     GameLikelihood: _GameHead,
+    MaxEntLikelihood: _MaxEntHead,
 }
 
 

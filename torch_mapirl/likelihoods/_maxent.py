@@ -81,6 +81,29 @@ class MaxEntLikelihood(Likelihood):
         value = self.beta * (empirical - self.soft_value(centred) + offset * self.offset_slope())
         return self.data_scale * value  # the formula is per trajectory (mean feature counts)
 
+    def value_and_gradient(self, reward: Tensor) -> tuple[Tensor, Tensor]:
+        """``β f_E(R)`` of one reward and its gradient ``β(ρ̂_E − D_sa)``, in one pass without autograd.
+
+        What [`forward`][] and its backward compute (the same backups and forward pass), for
+        callers that need both at once: the lean evaluation of ``fit_map`` and the samplers.
+
+        Args:
+            reward: ``(S,)`` or ``(S, A)``, one reward.
+
+        Returns:
+            ``(value, gradient)``: 0-dim, and shaped like ``reward``.
+        """
+        checked = check_reward(self.mdp, reward.detach())
+        centred, offset = split_offset(self.mdp, checked.tensor)
+        start_values, log_policy = _soft_policy(self, CheckedReward(centred, checked.state_only, checked.batch))
+        sa_reward = state_action(centred, self.mdp.num_actions, checked.state_only)
+        empirical = (self.occupancy * sa_reward).sum(dim=(-2, -1))
+        soft = (start_values @ self.mdp.initial).reshape(checked.batch)
+        scale = self.data_scale * self.beta
+        value = scale * (empirical - soft + offset * self.offset_slope())
+        gradient = scale * (self.occupancy - _expected_occupancy(self, log_policy, checked.batch))
+        return value, gradient.sum(-1) if checked.state_only else gradient
+
     def offset_slope(self) -> float:
         """``k`` with ``f_E(R + c) = f_E(R) + k·c``: the data's discounted mass minus the model's.
 
