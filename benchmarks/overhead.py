@@ -2,7 +2,7 @@
 
 Every fit step, NUTS leapfrog, Laplace Hessian and PolicyWalk step is one evaluation. This
 benchmark times, per call, the sparse LU work (SuperLU's numeric factorizations and triangular
-solves, timed inside scipy's ``splu`` object) and the rest: our Python, torch's dispatch and
+solves, timed at scipy's ``gstrf`` and the SuperLU object it returns) and the rest: our Python, torch's dispatch and
 kernels, the autograd engine. Two calls are timed:
 
 * **potential + gradient**: ``θ ↦ (log P(θ | X), ∇ log P)`` as NUTS evaluates it
@@ -14,9 +14,10 @@ kernels, the autograd engine. Two calls are timed:
 
 Problem: the gridworld of Table 2 with one feature per state (ValueWalk's setting at 12²: d = S),
 10 × 50 expert demonstrations, ``BoltzmannLikelihood(beta=10)``, ``GaussianPrior(0, 0.1)`` on [−1, 1].
-The potential is timed on both paths in the same run: the generic one (modules, checks and
-autograd's graph) and the lean one (value and gradient in one pass, one autograd node), which
-``sample_posterior``'s potential uses. One thread::
+Both calls are timed on both paths, alternating pass after pass in one run (the fastest pass of
+each is kept): the generic one (modules, checks and autograd's graph) and the lean one (value
+and gradient in one pass, one autograd node; the HVP's closed form), which ``fit_map``,
+``laplace`` and ``sample_posterior`` use. One thread::
 
     python benchmarks/overhead.py                         # 144, 576 and 1024 states; HVP at 10^4
     python benchmarks/overhead.py --sizes 12 --calls 200
@@ -101,23 +102,22 @@ def problem(size: int, block: int):
     return mdp, posterior, result.weight, scale
 
 
-def time_potential(
-    posterior, center, scale, calls: int, clock: SuperLUClock, *, lean: bool = False, passes: int = 3
-) -> dict:
-    """Per-call seconds of value + gradient at ``calls`` points ``θ̂ + 0.5·σ ⊙ z``, and SuperLU's share.
+def potential_passes(posterior, center, scale, calls: int, clock: SuperLUClock, passes: int) -> dict:
+    """Per-call seconds of value + gradient at ``calls`` points ``θ̂ + 0.5·σ ⊙ z``, generic and lean.
 
-    ``lean``: through the lean path (one autograd node, what NUTS's potential uses), else the
-    generic one (the modules and autograd's graph, what Laplace's Hessians use). Each of the
-    ``passes`` starts from an empty region cache and warms it on three points; the fastest
-    pass is reported (these shared machines drift by ±20% between passes).
+    The generic path is the modules, their checks and autograd's graph (what a user's own reward
+    model takes); the lean one is value and gradient in one pass behind one autograd node (what
+    ``fit_map`` and NUTS's potential take). The two alternate, pass after pass, each pass from an
+    empty region cache warmed on three points; the fastest pass of each is reported, as these
+    shared machines drift by ±20% from one pass to the next.
     """
-    function = lean_log_posterior(posterior) if lean else log_posterior_function(posterior)
+    functions = {"generic": log_posterior_function(posterior), "lean": lean_log_posterior(posterior)}
     generator = torch.Generator().manual_seed(1)
     points = [
         center + 0.5 * scale * torch.randn(center.shape, generator=generator, dtype=center.dtype) for _ in range(calls)
     ]
-    best = None
-    for _ in range(passes):
+
+    def one_pass(function):
         posterior.likelihood.optimal_q.cache_clear()
         for theta in points[:3]:  # warm the allocator and the first regions
             theta = theta.clone().requires_grad_()
@@ -127,39 +127,44 @@ def time_potential(
         for theta in points:
             theta = theta.clone().requires_grad_()
             torch.autograd.grad(function(theta), theta)
-        row = _row((time.perf_counter() - started) / calls, clock, calls)
-        best = row if best is None or row["ms_per_call"] < best["ms_per_call"] else best
-    return best
+        return _row((time.perf_counter() - started) / calls, clock, calls)
+
+    return _fastest(functions, one_pass, passes)
 
 
-def time_hvp(posterior, center, calls: int, clock: SuperLUClock, *, lean: bool = False, passes: int = 3) -> dict:
-    """Per-call seconds of a Hessian-vector product at the MAP, and SuperLU's share (fastest of ``passes``).
+def hvp_passes(posterior, center, calls: int, clock: SuperLUClock, passes: int) -> dict:
+    """Per-call seconds of a Hessian-vector product at the MAP, generic and lean, alternating.
 
-    ``lean``: the closed form (one plain and one transposed solve, ``lean_hessian_vector_product``),
-    else forward-over-reverse through the generic path (``torch.func.jvp`` of ``torch.func.grad``).
+    Generic: forward-over-reverse through the modules (``torch.func.jvp`` of ``torch.func.grad``).
+    Lean: the closed form, one plain and one transposed solve with the region's factors.
     """
     generator = torch.Generator().manual_seed(2)
     directions = [torch.randn(center.shape, generator=generator, dtype=center.dtype) for _ in range(calls)]
-    if lean:
-        product = lean_hessian_vector_product(posterior)
+    gradient = torch.func.grad(log_posterior_function(posterior))
+    product = lean_hessian_vector_product(posterior)
+    functions = {
+        "generic": lambda direction: torch.func.jvp(gradient, (center,), (direction,))[1],
+        "lean": lambda direction: product(center, direction),
+    }
 
-        def hvp(direction):
-            return product(center, direction)
-    else:
-        gradient = torch.func.grad(log_posterior_function(posterior))
-
-        def hvp(direction):
-            return torch.func.jvp(gradient, (center,), (direction,))[1]
-
-    hvp(directions[0])  # the region is cached from here on
-    best = None
-    for _ in range(passes):
+    def one_pass(hvp):
+        hvp(directions[0])  # the region is cached from here on
         clock.reset()
         started = time.perf_counter()
         for direction in directions:
             hvp(direction)
-        row = _row((time.perf_counter() - started) / calls, clock, calls)
-        best = row if best is None or row["ms_per_call"] < best["ms_per_call"] else best
+        return _row((time.perf_counter() - started) / calls, clock, calls)
+
+    return _fastest(functions, one_pass, passes)
+
+
+def _fastest(functions: dict, one_pass, passes: int) -> dict:
+    best = {}
+    for _ in range(passes):
+        for path, function in functions.items():
+            row = one_pass(function)
+            if path not in best or row["ms_per_call"] < best[path]["ms_per_call"]:
+                best[path] = row
     return best
 
 
@@ -181,6 +186,7 @@ def main(argv=None) -> list[dict]:
     parser.add_argument("--sizes", type=int, nargs="+", default=[12, 24, 32], help="grid sides (S = side²)")
     parser.add_argument("--calls", type=int, default=100, help="timed calls per cell")
     parser.add_argument("--hvp-size", type=int, default=100, help="grid side of the HVP cell (0 skips it)")
+    parser.add_argument("--passes", type=int, default=5, help="alternating passes per path (the fastest is kept)")
     args = parser.parse_args(argv)
     torch.set_num_threads(1)
     torch.set_default_dtype(torch.float64)
@@ -188,23 +194,26 @@ def main(argv=None) -> list[dict]:
     print(header, "|---|---|---|---|---|---|---|---|---|", sep="\n")
     rows = []
     with SuperLUClock() as clock:
-        cells = [(f"potential + gradient, {path}", size, 1) for size in args.sizes for path in ("generic", "lean")]
+        cells = [("potential + gradient", size, 1) for size in args.sizes]
         if args.hvp_size:
-            cells += [(f"Hessian-vector product, {path}", args.hvp_size, 4) for path in ("generic", "lean")]
+            cells.append(("Hessian-vector product", args.hvp_size, 4))
         for call, size, block in cells:
             mdp, posterior, center, scale = problem(size, block)
             if call.startswith("potential"):
-                row = time_potential(posterior, center, scale, args.calls, clock, lean=call.endswith("lean"))
+                paths = potential_passes(posterior, center, scale, args.calls, clock, args.passes)
             else:
-                row = time_hvp(posterior, center, max(10, args.calls // 5), clock, lean=call.endswith("lean"))
-            row.update(call=call, states=mdp.num_states, d=mdp.num_features)
-            rows.append(row)
-            print(
-                f"| {call} | {row['states']} | {row['d']} | {row['ms_per_call']:.2f} | {row['superlu_ms']:.2f} | "
-                f"{row['other_ms']:.2f} | {row['other_over_superlu']:.1f}× | {row['factorizations_per_call']:.2f} | "
-                f"{row['solves_per_call']:.2f} |",
-                flush=True,
-            )
+                paths = hvp_passes(posterior, center, max(10, args.calls // 5), clock, args.passes)
+            for path, row in paths.items():
+                row.update(call=f"{call}, {path}", states=mdp.num_states, d=mdp.num_features)
+                rows.append(row)
+                print(
+                    f"| {row['call']} | {row['states']} | {row['d']} | {row['ms_per_call']:.2f} | "
+                    f"{row['superlu_ms']:.2f} | {row['other_ms']:.2f} | {row['other_over_superlu']:.1f}× | "
+                    f"{row['factorizations_per_call']:.2f} | {row['solves_per_call']:.2f} |",
+                    flush=True,
+                )
+            speedup = paths["generic"]["ms_per_call"] / paths["lean"]["ms_per_call"]
+            print(f"| {call}: lean {speedup:.2f}× faster than generic | | | | | | | | |", flush=True)
     return rows
 
 

@@ -28,10 +28,23 @@ _NATURAL_OPTIONS = {
     "Relax": 1,
 }
 
-try:  # SuperLU's entry point in scipy, under splu
-    from scipy.sparse.linalg._dsolve import _superlu
-except ImportError:  # pragma: no cover
-    _superlu = None
+_SUPERLU: list = []  # SuperLU's entry point in scipy (under splu), imported on the first factorization
+
+
+def _gstrf():
+    """The ``gstrf`` of scipy, or ``None`` in a scipy that moved it (then ``splu``, same factors, is used).
+
+    Imported on first use, as the rest of scipy in this module.
+    """
+    if not _SUPERLU:
+        try:
+            from scipy.sparse.linalg._dsolve import _superlu
+        except ImportError:  # pragma: no cover
+            _SUPERLU.append(None)
+        else:
+            _SUPERLU.append(_superlu)
+    module = _SUPERLU[0]
+    return None if module is None else module.gstrf
 
 
 def _csc(*args):
@@ -87,13 +100,14 @@ class SparseLU(Factorization):
             col: Column indices, C int, sorted and distinct within each row.
             values: The entries.
         """
-        if _superlu is None:  # pragma: no cover - a scipy that moved it: splu gives the same factors
+        gstrf = _gstrf()
+        if gstrf is None:  # pragma: no cover - a scipy that moved it: splu gives the same factors
             return cls.from_arrays(crow, col, values, ordering="natural")
         self = cls.__new__(cls)
         self.size = int(crow.shape[0]) - 1
         self.dtype, self.device = _TORCH_DTYPES[values.dtype], torch.device("cpu")
         try:
-            self._lu = _superlu.gstrf(
+            self._lu = gstrf(
                 self.size, len(values), values, col, crow, csc_construct_func=_csc, ilu=False, options=_NATURAL_OPTIONS
             )
         except RuntimeError as error:
