@@ -74,6 +74,23 @@ def test_other_pieces_keep_the_generic_path(small_mdp, generator):
     assert lean_log_posterior(subclass) is None and lean_log_posterior(network) is None
     assert not LeanEvaluator.supports(subclass)
 
+    class Logged(mi.LogPosterior):  # a user's posterior: its forward is what runs
+        pass
+
+    likelihood = mi.BoltzmannLikelihood(small_mdp, demos)
+    plain = mi.LogPosterior(mi.TabularReward(6), mi.GaussianPrior(0.0, 1.0), likelihood)
+    assert LeanEvaluator.supports(plain)
+    assert not LeanEvaluator.supports(Logged(mi.TabularReward(6), mi.GaussianPrior(0.0, 1.0), likelihood))
+    handle = likelihood.register_forward_hook(lambda module, args, output: None)  # a user's hook
+    assert not LeanEvaluator.supports(plain)
+    handle.remove()
+    handle = torch.nn.modules.module.register_module_forward_pre_hook(lambda module, args: None)
+    try:
+        assert not LeanEvaluator.supports(plain)
+    finally:
+        handle.remove()
+    assert LeanEvaluator.supports(plain)
+
 
 class _Net(torch.nn.Module):
     def __init__(self) -> None:

@@ -34,6 +34,7 @@ from torch_mapirl._lean_heads import BoltzmannHead, has_head, head_of
 from torch_mapirl._posterior import LogPosterior
 from torch_mapirl._rewards import LinearReward, TabularReward
 from torch_mapirl.errors import NonFiniteError
+from torch_mapirl.likelihoods import LIBRARY_HOOKS
 from torch_mapirl.mdp import csr
 from torch_mapirl.priors import GaussianPrior, LaplacePrior, UniformPrior
 from torch_mapirl.qstar import linearization_of
@@ -57,11 +58,16 @@ class LeanEvaluator:
 
     @staticmethod
     def supports(posterior: LogPosterior) -> bool:
-        """Whether the posterior is made only of pieces whose gradient this module writes out."""
+        """Whether the posterior is made only of pieces whose gradient this module writes out.
+
+        Not when a module of it is a subclass or carries a forward hook of the user's (their
+        forward is what the user asked for, and only the generic path runs it).
+        """
         plain_model = type(posterior.reward_model) in (LinearReward, TabularReward)
         priors = (GaussianPrior, LaplacePrior, UniformPrior)
         plain_prior = posterior.prior is None or type(posterior.prior) in priors
-        return plain_model and plain_prior and has_head(posterior.likelihood)
+        pieces = plain_model and plain_prior and has_head(posterior.likelihood)
+        return pieces and type(posterior) is LogPosterior and not _hooked(posterior)
 
     @property
     def second_order(self) -> bool:
@@ -199,6 +205,19 @@ class LeanEvaluator:
         if curvature is not None:
             hessian = hessian + torch.diag(curvature)
         return (hessian + hessian.t()) / 2
+
+
+def _hooked(posterior: LogPosterior) -> bool:
+    """Whether a forward hook other than the likelihoods' own would run in the generic path."""
+    from torch.nn.modules import module as torch_module
+
+    if torch_module._global_forward_hooks or torch_module._global_forward_pre_hooks:
+        return True
+    for module in posterior.modules():
+        hooks = list(module._forward_hooks.values()) + list(module._forward_pre_hooks.values())
+        if any(hook not in LIBRARY_HOOKS for hook in hooks):
+            return True
+    return False
 
 
 class _OneNode(torch.autograd.Function):

@@ -174,6 +174,10 @@ def _refuse_overflow(module: Likelihood, args: tuple, output):
     return None
 
 
+#: The forward hooks every likelihood registers on itself (the lean path knows what they do).
+LIBRARY_HOOKS = (_tensors_from_numpy, _refuse_overflow)
+
+
 def state_action(reward: Tensor, num_actions: int, state_only: bool) -> Tensor:
     """Broadcast a state reward ``(..., S)`` to ``(..., S, A)``."""
     return reward[..., None].expand(*reward.shape, num_actions) if state_only else reward
