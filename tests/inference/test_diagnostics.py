@@ -130,12 +130,14 @@ def test_progress_lines_say_where_a_chain_is_and_how_long_it_has_left():
     lines = ProgressLines(1, 4, 100, 50, then=lambda *args: seen.append(args[-1]), interval=0.0, stream=stream)
     kernel = SimpleNamespace(step_size=0.03125)
     lines(kernel, {}, "Warmup", 59)
-    lines(kernel, {}, "Sample", 119)
-    assert seen == [59, 119]  # the user's hook still sees every iteration
+    lines(kernel, {}, "Sample [1]", 19)  # Pyro counts each stage from 0 (and names the chain)
+    assert seen == [59, 19]  # the user's hook still sees every iteration
     first, second = stream.getvalue().splitlines()
     assert first.startswith("sample_posterior: chain 2/4, warm-up 60/100, step size 0.0312, ")
     assert "sampling 20/50" in second and "s left in this chain" in second
-    assert lines.line("Sample", 74, 0.5, 30.0).endswith("30 s so far, about 30 s left in this chain")
+    # 100 warm-up and 25 draws of 150 iterations done in 30 s: 25 left, about 6 s
+    assert lines.line("Sample", 24, 0.5, 30.0).endswith("30 s so far, about 6 s left in this chain")
+    assert lines.line("Warmup", 49, 0.5, 10.0).endswith("10 s so far, about 20 s left in this chain")
 
 
 def test_progress_takes_lines_and_refuses_anything_else():

@@ -64,13 +64,12 @@ class ProgressLines:
         )
 
     def line(self, stage: str, iteration: int, step_size: float, elapsed: float) -> str:
-        """The progress line for ``iteration`` (counted over warm-up then sampling)."""
-        done = iteration + 1
-        total = self.warmup_steps + self.num_samples
+        """The progress line for ``iteration`` of ``stage`` (Pyro counts each stage from 0)."""
         phase = "warm-up" if stage.lower().startswith("warm") else "sampling"
-        count = done if phase == "warm-up" else done - self.warmup_steps
+        count = iteration + 1
         of = self.warmup_steps if phase == "warm-up" else self.num_samples
-        left = elapsed / done * (total - done)
+        done = count if phase == "warm-up" else self.warmup_steps + count  # iterations of the chain so far
+        left = elapsed / done * (self.warmup_steps + self.num_samples - done)
         return (
             f"sample_posterior: chain {self.chain + 1}/{self.num_chains}, {phase} {count}/{of}, "
             f"step size {step_size:.3g}, {elapsed:.0f} s so far, about {left:.0f} s left in this chain"
