@@ -90,6 +90,24 @@ def _rows(records: list[dict]) -> list[dict]:
     return rows
 
 
+def _kept_rows(csv_path: str, rows: list[dict]) -> list[dict]:
+    """The rows of an existing CSV whose cells have no fits in this run (a table grows by cells).
+
+    A cell is its sampler's method (``BIRL-G (NUTS)`` and the MAP on its sets), grid and ``d``:
+    a cell with fits here is written from them alone, so a rerun replaces what it redoes.
+    """
+    if not os.path.exists(csv_path):
+        return []
+    redone = {(_sampler_of(r["method"]), r["grid"], str(r["features"])) for r in rows}
+    with open(csv_path) as handle:
+        return [r for r in csv.DictReader(handle) if (_sampler_of(r["method"]), r["grid"], r["features"]) not in redone]
+
+
+def _sampler_of(method: str) -> str:
+    """``BIRL-G`` for ``BIRL-G (NUTS)`` and ``MAP-B-G (same sets)``: the prior's letter names the cell's sampler."""
+    return "BIRL-" + method.split(" ")[0][-1]
+
+
 def _table2_reference(path: str = "results/table2.csv") -> dict:
     """``{(method, grid, features, metric): (mean, std, n, paper)}`` of the recorded Table 2."""
     if not os.path.exists(path):
@@ -106,6 +124,7 @@ def write_posterior_table(out_dir: str, *, csv_path: str = "results/table2_poste
     paths = [os.path.join(root, name) for root, _, names in os.walk(os.path.join(out_dir, "fits")) for name in names]
     records = list(read_results(sorted(p for p in paths if p.endswith(".json"))).values())
     rows = _rows(records)
+    rows = _kept_rows(csv_path, rows) + rows
     atomic_write_csv(csv_path, rows, CSV_COLUMNS)
     reference = _table2_reference()
     lines = [

@@ -54,3 +54,34 @@ def test_valuewalk_setting_is_the_published_one():
 def test_fit_paths_name_prior_column_and_set(tmp_path):
     assert _fit_path(str(tmp_path), "uniform", 32, 1024, 3, "pt").endswith("BIRL-U/32x32-d1024/seed3.pt")
     assert fit_nuts_cell.__doc__
+
+
+def test_a_rerun_of_some_cells_keeps_the_rows_of_the_others(tmp_path):
+    """The table grows by cells: rows of cells without fits in this run stay; rerun cells are replaced."""
+    csv_path = tmp_path / "table.csv"
+    old = [
+        {"method": m, "grid": g, "features": d, "metric": "reward_error", "mean": "1.0", "std": "0.0", "n": 1}
+        for m in ("BIRL-G (NUTS)", "MAP-B-G (same sets)")
+        for g, d in (("24x24", 36), ("32x32", 64))
+    ]
+    with open(csv_path, "w", newline="") as handle:
+        writer = csv.DictWriter(handle, CSV_COLUMNS, restval="")
+        writer.writeheader()
+        writer.writerows(old)
+    record = {
+        "method": "BIRL-G (NUTS)", "grid": "32x32", "features": 64, "ess_min": 100.0, "rhat_max": 1.01,
+        "seconds": 5.0, "reward_error": 0.5, "value_loss": 0.1, "policy_disagreement": 0.2,
+        "map": {"reward_error": 0.6, "value_loss": 0.2, "policy_disagreement": 0.3},
+    }  # fmt: skip
+    fits = tmp_path / "fits" / "BIRL-G" / "32x32-d64"
+    fits.mkdir(parents=True)
+    (fits / "seed0.json").write_text(json.dumps(record))
+    write_posterior_table(str(tmp_path), csv_path=str(csv_path))
+    with open(csv_path) as handle:
+        rows = list(csv.DictReader(handle))
+    kept = [r for r in rows if r["grid"] == "24x24"]
+    assert {r["method"] for r in kept} == {"BIRL-G (NUTS)", "MAP-B-G (same sets)"} and all(
+        r["mean"] == "1.0" for r in kept
+    )
+    redone = [r for r in rows if r["grid"] == "32x32" and r["metric"] == "reward_error"]
+    assert sorted(r["mean"] for r in redone) == ["0.5000", "0.6000"]
