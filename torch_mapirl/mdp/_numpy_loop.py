@@ -7,12 +7,11 @@ few microseconds of dispatch on arrays of a few hundred entries. This loop does 
 arithmetic on the NumPy views of the same buffers, where an op costs about a microsecond:
 
 * the policy's rows of the pre-permuted system are gathered and handed to SuperLU directly
-  (`SparseLU.from_canonical`: they are canonical
-  already, which ``splu`` would check again);
+  (``SparseLU.from_canonical``: they are canonical already, which ``splu`` would check again);
 * ``T V`` stays torch's CSR mat-vec (a zero-copy view each way), so ``Q`` has the same bits as
-  ``q_values``; every other step is an elementwise op or a reduction
-  whose result does not depend on the order of summation, so the loop returns bit for bit what
-  the torch loop returns (tested) and keeps the torch loop as its reference.
+  ``q_values``; every other step is an elementwise op or a reduction whose result does not
+  depend on the order of summation, so the loop returns bit for bit what the torch loop
+  returns (tested), and the torch loop stays the reference.
 
 It applies where the shared-ordering plan of [`factorize_policy`][torch_mapirl.mdp.factorize_policy]
 applies (the policies' systems share one pattern), which is the gridworlds' and the toy-text
@@ -41,7 +40,8 @@ class NumpyLoop:
 
     Built by [`of`][] from the MDP's shared-ordering plan and kept in ``mdp.cache``. Its
     [`factorize`][] works in any dtype; [`evaluate`][], [`greedy`][] and [`improve`][] need
-    float64, since the tie threshold is computed in Python floats (see ``numpy_loop``).
+    float64, since the tie threshold is computed in Python floats (``mdp._loops.policy_loop``
+    hands the loop out only then).
 
     Args:
         mdp: A sparse float64 CPU MDP.
