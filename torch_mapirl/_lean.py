@@ -123,9 +123,8 @@ class LeanEvaluator:
             return -0.5 * (z * z).sum(), -z / prior.scale
         if isinstance(prior, LaplacePrior):
             gap = theta - prior.loc
-            return -(gap.abs() / prior.scale).sum(), -torch.sign(
-                gap
-            ) / prior.scale  # subgradient 0 at 0, as torch's abs
+            # the subgradient 0 at θ = μ, as torch's abs has in the generic path
+            return -(gap.abs() / prior.scale).sum(), -torch.sign(gap) / prior.scale
         return theta.new_zeros(()), torch.zeros_like(theta)
 
     def prior_value_and_grad(self, theta: Tensor) -> tuple[Tensor, Tensor]:
