@@ -113,13 +113,15 @@ class _ValueHead(_Head):
     def __init__(self, likelihood: ValueLikelihood) -> None:
         super().__init__(likelihood)
         self.mdp, self.power = likelihood.mdp, likelihood.power
-        self.occupancy, self.slope = likelihood.occupancy, likelihood.offset_slope()
+        self.slope = likelihood.offset_slope()
+        # ρ̂ as the reward is laid out: per state for a state reward, per state-action otherwise
+        self.occupancies = {1: likelihood.occupancy.sum(-1), 2: likelihood.occupancy}
 
     def _slack(self, reward: Tensor):
         # as the module: solve the centred reward and add the offset's share, f(r + c) = f(r) + k·c
         centred, offset = split_offset(self.mdp, reward)
         solution = self.solve(centred)
-        occupancy = self.occupancy.sum(-1) if reward.dim() == 1 else self.occupancy
+        occupancy = self.occupancies[reward.dim()]
         gap = (occupancy * centred).sum() - solution.values @ self.mdp.initial + offset * self.slope
         return solution, occupancy, -gap
 

@@ -76,6 +76,7 @@ class Linearization:
         """
         mdp = self.mdp
         S, A = mdp.num_states, mdp.num_actions
+        extra = self._extra(direction, len(self.reward_tail))
         loop = self._numpy_loop((direction,))
         if loop is not None and direction.numel() == math.prod(self.reward_tail):  # one region, one direction
             dq, dv = loop.evaluate(
@@ -83,11 +84,9 @@ class Linearization:
                 self.policies[0].numpy(),
                 self.factorizations[0],
             )  # J u = Q^π(u)
-            extra = self._extra(direction, len(self.reward_tail))
             return torch.from_numpy(dq).reshape(*extra, *self.batch, S, A), torch.from_numpy(dv).reshape(
                 *extra, *self.batch, S
             )
-        extra = self._extra(direction, len(self.reward_tail))
         u = direction.to(mdp.dtype).reshape(-1, len(self.factorizations), *self.reward_tail)
         u = u[..., None].expand(*u.shape, A) if self.state_only else u  # (k, count, S, A)
         states = torch.arange(S, device=mdp.device)
@@ -118,7 +117,7 @@ class Linearization:
         mdp = self.mdp
         S, A = mdp.num_states, mdp.num_actions
         count = len(self.factorizations)
-        fast = self._numpy_adjoint(grad_q, grad_values) if count == 1 else None
+        fast = self._numpy_adjoint(grad_q, grad_values)  # one region, one cotangent: NumPy
         if fast is not None:
             return fast
         if grad_q is not None:
