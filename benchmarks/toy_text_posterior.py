@@ -4,17 +4,20 @@ The setting is the one in which NUTS's step size collapsed (docs/results.md): on
 rewards, ``GaussianPrior(0, 1)``, 20 expert demonstrations of 100 steps, ``BoltzmannLikelihood(β)``,
 γ = 0.99, on CliffWalking-v1, FrozenLake-v1 8×8 (slippery) and Taxi-v4. Each cell runs
 ``sample_posterior(kernel="elliptical")`` with 4 chains × ``--draws`` kept draws (``--thinning``
-iterations each, after ``--warmup``), and records R-hat, bulk ESS, evaluations per iteration and
-the wall time. With ``--reference``, cells at β = 1 also run NUTS (4 chains × 500 draws), an
-independent method that mixes there, and record the largest gap between the two posterior means
-in units of the two Monte Carlo standard errors combined; with ``--replicate``, cells at β > 1 run
-a second elliptical run from other seeds and record the same gap.
+iterations each, after ``--warmup``; each iteration a sweep over ``--blocks`` random blocks of
+the coordinates, ``auto`` for the library's default of about √d), and records R-hat, bulk ESS,
+evaluations per iteration and the wall time. With ``--reference``, cells at β = 1 also run
+NUTS (4 chains × 500 draws), an independent method that mixes there, and record the largest
+gap between the two posterior means in units of the two Monte Carlo standard errors combined;
+with ``--replicate``, cells at β > 1 run a second elliptical run from other seeds and record
+the same gap.
 
-Results go to ``--out`` (JSON, one entry per env × β × thinning), written after each cell: an
-interrupted run keeps its finished cells and a rerun skips them.
+Results go to ``--out`` (JSON, one entry per env × β × thinning × blocks), written after each
+cell: an interrupted run keeps its finished cells and a rerun skips them.
 
     python benchmarks/toy_text_posterior.py --processes 2 --reference
     python benchmarks/toy_text_posterior.py --envs CliffWalking-v1 --betas 10 --draws 200 --thinning 2
+    python benchmarks/toy_text_posterior.py --envs Taxi-v4 --blocks 1   # one ellipse through all 500
 """
 
 from __future__ import annotations
@@ -76,14 +79,16 @@ def run_cell(env_id: str, beta: float, args) -> dict:
     if args.nuts_only:  # NUTS alone, 4 chains × (500 + 500), where it is the reference (thinning 0)
         nuts = mi.sample_posterior(posterior, 500, warmup_steps=500, **settings | {"generator": 1})
         return cell | {"draws": 500, "warmup": 500, "thinning": 0, "nuts": diagnostics(nuts)}
+    settings["blocks"] = None if args.blocks == "auto" else int(args.blocks)
     samples = mi.sample_posterior(
         posterior, args.draws, warmup_steps=args.warmup, kernel="elliptical", thinning=args.thinning, **settings
     )
-    cell |= {"draws": args.draws, "warmup": args.warmup, "thinning": args.thinning}
+    cell |= {"draws": args.draws, "warmup": args.warmup, "thinning": args.thinning, "blocks": args.blocks}
     cell["elliptical"] = diagnostics(samples)
     cell["elliptical"]["evaluations_per_iteration"] = samples.extra["evaluations_per_iteration"]
+    cell["elliptical"]["blocks_per_iteration"] = samples.extra["blocks"]
     if args.reference and beta == 1.0:
-        nuts = mi.sample_posterior(posterior, 500, warmup_steps=500, **settings | {"generator": 1})
+        nuts = mi.sample_posterior(posterior, 500, warmup_steps=500, **settings | {"generator": 1, "blocks": None})
         cell["nuts"] = diagnostics(nuts)
         cell["mean_gap_in_standard_errors"] = mean_gap(samples, nuts)
     elif args.replicate:
@@ -102,10 +107,10 @@ def run_cell(env_id: str, beta: float, args) -> dict:
 
 def table(cells: list[dict]) -> str:
     """The cells as a markdown table, one row per run (elliptical, its replicate, NUTS)."""
-    columns = ["env", "β", "sampler", "chains × (burn-in + draws × thinning)", "R-hat max", "ESS min", "s"]
+    columns = ["env", "β", "sampler", "blocks", "chains × (burn-in + draws × thinning)", "R-hat max", "ESS min", "s"]
     columns += ["evaluations per iteration", "gap"]
     lines = ["| " + " | ".join(columns) + " |", "|" + "---|" * len(columns)]
-    for cell in sorted(cells, key=lambda c: (list(ENVS).index(c["env"]), c["beta"], c["thinning"])):
+    for cell in sorted(cells, key=lambda c: (list(ENVS).index(c["env"]), c["beta"], c["thinning"], str(_key(c)[3]))):
         gap = cell.get("mean_gap_in_standard_errors")
         runs = [("elliptical", cell.get("elliptical")), ("elliptical, other seeds", cell.get("replicate"))]
         runs.append(("NUTS", cell.get("nuts")))
@@ -119,12 +124,27 @@ def table(cells: list[dict]) -> str:
             )
             per = run.get("evaluations_per_iteration")
             evaluations = "" if per is None else f"{sum(per) / len(per):.1f}"
+            blocks = "" if name == "NUTS" else run.get("blocks_per_iteration", 1)
             lines.append(
-                f"| {cell['env']} | {cell['beta']:g} | {name} | {shape} | {run['rhat_max']:.3f} | "
+                f"| {cell['env']} | {cell['beta']:g} | {name} | {blocks} | {shape} | {run['rhat_max']:.3f} | "
                 f"{run['ess_min']:.0f} | {run['seconds']:.0f} | {evaluations} | "
                 f"{'' if gap is None or name == 'elliptical' else f'{gap:.1f}'} |"
             )
     return "\n".join(lines)
+
+
+def _key(cell: dict) -> tuple:
+    """What a cell is keyed by: env, β, thinning (0: NUTS alone) and the blocks asked for.
+
+    Cells written before blocks existed ran one ellipse through all coordinates: blocks 1.
+    """
+    blocks = None if cell["thinning"] == 0 else cell.get("blocks", 1)
+    return cell["env"], cell["beta"], cell["thinning"], blocks
+
+
+def _blocks(text: str) -> int | str:
+    """``--blocks``: a positive count, or ``auto``."""
+    return text if text == "auto" else int(text)
 
 
 def main(argv=None) -> list[dict]:
@@ -135,6 +155,7 @@ def main(argv=None) -> list[dict]:
     parser.add_argument("--draws", type=int, default=1000)
     parser.add_argument("--warmup", type=int, default=1000)
     parser.add_argument("--thinning", type=int, default=4)
+    parser.add_argument("--blocks", type=_blocks, default="auto", help="random blocks per iteration, or auto (≈ √d)")
     parser.add_argument("--processes", type=int, default=1)
     parser.add_argument("--reference", action="store_true", help="also NUTS at β = 1, and the gap in means")
     parser.add_argument("--nuts-only", action="store_true", help="NUTS alone (recorded with thinning 0)")
@@ -151,10 +172,11 @@ def main(argv=None) -> list[dict]:
         return []
     torch.set_num_threads(1)
     cells = json.loads(args.out.read_text()) if args.out.exists() else []
-    done = {(c["env"], c["beta"], c["thinning"]) for c in cells}
+    done = {_key(c) for c in cells}
     for env_id in args.envs:
         for beta in args.betas:
-            if (env_id, beta, 0 if args.nuts_only else args.thinning) in done:
+            asked = {"env": env_id, "beta": beta, "thinning": 0 if args.nuts_only else args.thinning}
+            if _key(asked | {"blocks": args.blocks}) in done:
                 continue
             started = time.perf_counter()
             cell = run_cell(env_id, beta, args)

@@ -6,8 +6,9 @@ r"""Posterior studies: NUTS and Laplace against quadrature, a ValueWalk-style be
   domains allow: a 12×12 gridworld, a tabular state reward (144 parameters), γ = 0.9, β = 1, a
   N(0, 10²) prior, 50 demonstrated state-action pairs; NUTS and our PolicyWalk on the same
   posterior in the same run, judged by the same diagnostics.
-* [`fit_nuts_cell`][] — one Table 2 training set with BIRL's posterior sampled by NUTS (a
-  worker of [`torch_mapirl.studies`][]).
+* [`fit_nuts_cell`][] — one Table 2 training set with BIRL's posterior sampled by NUTS, or by
+  the kernel its settings name (elliptical slices for BIRL-U at β = 100; a worker of
+  [`torch_mapirl.studies`][]).
 """
 
 from __future__ import annotations
@@ -31,11 +32,13 @@ from torch_mapirl.likelihoods import BoltzmannLikelihood
 from torch_mapirl.mdp import policy_iteration
 from torch_mapirl.priors import GaussianPrior
 
-__all__ = ["chain_study", "valuewalk_posterior", "valuewalk_study", "fit_nuts_cell", "NUTS_SETTINGS"]
+__all__ = ["chain_study", "valuewalk_posterior", "valuewalk_study", "fit_nuts_cell", "NUTS_SETTINGS", "KERNEL_NAMES"]
 
 #: Table 2 with NUTS: 4 chains, warm-up and draws per chain (the issue's R-hat ≤ 1.05 check
 #: needs several chains; the draws are few because each Table 2 iteration costs ~0.1–1 s).
 NUTS_SETTINGS = {"num_chains": 4, "warmup_steps": 150, "num_samples": 150}
+#: How a Table 2 row names the sampler its settings chose.
+KERNEL_NAMES = {"nuts": "NUTS", "hmc": "HMC", "elliptical": "elliptical slices"}
 
 
 def _moments(draws: torch.Tensor) -> tuple[list[float], list[list[float]]]:
@@ -162,14 +165,16 @@ def valuewalk_study(
 def fit_nuts_cell(
     prior: str, size: int, block: int, seed: int, settings: dict | None = None, draws_dir: str | None = None
 ) -> dict:
-    """One Table 2 training set: BIRL's posterior by NUTS, its mean scored like every method.
+    """One Table 2 training set: BIRL's posterior by NUTS (or another kernel), its mean scored like every method.
 
     Args:
         prior: ``"gaussian"`` (BIRL-G) or ``"uniform"`` (BIRL-U).
         size: Gridworld side N.
         block: Feature block side M.
         seed: Training set.
-        settings: Overrides of `NUTS_SETTINGS`.
+        settings: Overrides of `NUTS_SETTINGS`, and any other `sample_posterior` option (e.g.
+            ``{"kernel": "elliptical", "blocks": 36, "thinning": 4}``); the row is named after
+            the kernel (``BIRL-U (elliptical slices)``).
         draws_dir: Folder for the [`PosteriorSamples`][], saved as ``seed<k>.pt`` (optional).
 
     Returns:
@@ -193,7 +198,7 @@ def fit_nuts_cell(
         samples.save(os.path.join(draws_dir, f"seed{seed}.pt"))
     summary = samples.summary()
     record = {
-        "method": f"BIRL-{prior[0].upper()} (NUTS)",
+        "method": f"BIRL-{prior[0].upper()} ({KERNEL_NAMES[settings.get('kernel', 'nuts')]})",
         "grid": f"{size}x{size}",
         "features": problem.mdp.num_features,
         "seed": seed,

@@ -137,8 +137,8 @@ def write_posterior_table(out_dir: str, *, csv_path: str = "results/table2_poste
             f"({row['n']}) | {row['ess_min']} | {row['rhat_max']} | {row['seconds']} |"
         )
         method = row["method"]
-        if "(NUTS)" in method:
-            for other in (method.replace(" (NUTS)", ""), "MAP-" + method[0] + "-" + method[5]):
+        if method.startswith("BIRL-"):  # a sampler's row: PolicyWalk's and the MAP's from table2.csv beside it
+            for other in (method.split(" (")[0], "MAP-B-" + method[5]):
                 key = (other, row["grid"], int(row["features"]), row["metric"])
                 if key in reference:
                     mean, std, n, paper = reference[key]

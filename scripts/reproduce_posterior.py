@@ -7,6 +7,8 @@ is not redone), so an interrupted run loses nothing finished::
     python scripts/reproduce_posterior.py valuewalk
     python scripts/reproduce_posterior.py table2 --processes 2                 # all 6 columns × 2 priors × 10 sets
     python scripts/reproduce_posterior.py table2 --columns 24:4 --seeds 0 1 2   # a subset
+    python scripts/reproduce_posterior.py table2 --priors uniform --columns 24:4 --seeds 0 1 2 \
+        --kernel elliptical --blocks 36 --thinning 4 --warmup 200 --draws 400   # BIRL-U at β = 100
     python scripts/reproduce_posterior.py figure                               # needs a 24×24 / d = 36 table2 fit
 """
 
@@ -68,6 +70,13 @@ def main(argv=None) -> None:
     parser.add_argument(
         "--draws", type=int_at_least(4), default=None, help="table2 NUTS draws per chain, >= 4 (150 when omitted)"
     )
+    parser.add_argument(
+        "--kernel", choices=("nuts", "elliptical"), default=None, help="table2 sampler (nuts when omitted)"
+    )
+    parser.add_argument("--thinning", type=positive_int, default=None, help="table2 iterations per kept draw")
+    parser.add_argument(
+        "--blocks", type=positive_int, default=None, help="table2 elliptical blocks per iteration (about √d if omitted)"
+    )
     parser.add_argument("--walk-steps", type=positive_int, default=100_000, help="PolicyWalk steps (valuewalk)")
     args = parser.parse_args(argv)
     torch.set_num_threads(1)
@@ -85,7 +94,14 @@ def main(argv=None) -> None:
         columns = args.columns
         settings = {
             key: value
-            for key, value in (("num_chains", args.chains), ("warmup_steps", args.warmup), ("num_samples", args.draws))
+            for key, value in (
+                ("num_chains", args.chains),
+                ("warmup_steps", args.warmup),
+                ("num_samples", args.draws),
+                ("kernel", args.kernel),
+                ("thinning", args.thinning),
+                ("blocks", args.blocks),
+            )
             if value is not None
         }
         tasks = posterior_tasks(args.out, columns=columns, priors=args.priors, seeds=args.seeds, settings=settings)

@@ -105,16 +105,16 @@ def test_thinning_keeps_every_kth_iteration_of_the_same_chain():
 def test_same_seed_same_draws_in_this_process_and_in_workers_and_global_rng_untouched():
     posterior = _flat_posterior(mi.GaussianPrior(0.0, 1.0))
     state = torch.random.get_rng_state()
-    here = _sample(posterior, 30, seed=5, warmup_steps=10)
+    here = _sample(posterior, 30, seed=5, warmup_steps=10, blocks=2)
     assert torch.equal(torch.random.get_rng_state(), state)
-    assert torch.equal(here.samples, _sample(posterior, 30, seed=5, warmup_steps=10, processes=2).samples)
+    assert torch.equal(here.samples, _sample(posterior, 30, seed=5, warmup_steps=10, processes=2, blocks=2).samples)
     assert not torch.equal(here.samples, _sample(posterior, 30, seed=6, warmup_steps=10).samples)
 
 
 def test_a_posterior_far_narrower_than_the_prior_is_named():
     draws = torch.randn(2, 500, 2, generator=torch.Generator().manual_seed(0), dtype=torch.float64)
     text = " | ".join(sampler_problems(draws, slice_evaluations=25.0))
-    assert "elliptical slice sampling took 25.0 log-density evaluations per iteration (> 12)" in text
+    assert "elliptical slice sampling took 25.0 log-density evaluations per slice update (> 12)" in text
     assert sampler_problems(draws, slice_evaluations=4.0) == []
     step = " | ".join(sampler_problems(draws, step_size=torch.tensor([1e-5, 0.3])))
     assert "kernel='elliptical'" in step  # the collapsed step size points at the sampler without one
@@ -139,3 +139,75 @@ def test_a_prior_with_heavier_tails_than_a_gaussian_and_no_box_is_refused():
     # the ratio of a Laplace to any Gaussian reference grows without bound: moves back from the tails fail
     with pytest.raises(mi.errors.ArgumentError, match="needs a GaussianPrior without bounds or a prior with a box"):
         _sample(_flat_posterior(mi.LaplacePrior(0.0, 1.0)), 5)
+
+
+def _correlated_gaussian_case(d=4):
+    """A N(0, I) reference times a Gaussian likelihood with dense covariance: the exact posterior."""
+    generator = torch.Generator().manual_seed(1)
+    factor = torch.randn(d, d, generator=generator, dtype=torch.float64)
+    covariance = factor @ factor.T / d + 0.3 * torch.eye(d, dtype=torch.float64)
+    centre = torch.randn(d, generator=generator, dtype=torch.float64)
+    precision = torch.linalg.inv(covariance)
+    reference = ReferenceGaussian(torch.zeros(d, dtype=torch.float64), torch.ones(d, dtype=torch.float64))
+
+    def log_density(theta):
+        gap = theta - centre
+        return -0.5 * float(gap @ precision @ gap) + reference.log_density(theta)
+
+    exact_covariance = torch.linalg.inv(torch.eye(d, dtype=torch.float64) + precision)
+    return log_density, reference, exact_covariance @ precision @ centre, exact_covariance
+
+
+@pytest.mark.parametrize("blocks", [2, [[0, 2], [3], [1]]], ids=["random-blocks", "fixed-partition"])
+def test_block_sweeps_are_exact_on_a_correlated_gaussian(blocks):
+    # each block's ellipse updates its conditional: the sweep keeps the joint, correlations included
+    log_density, reference, mean, covariance = _correlated_gaussian_case()
+    run = elliptical_chain(
+        log_density,
+        reference,
+        torch.zeros(4, dtype=torch.float64),
+        warmup_steps=200,
+        num_samples=6000,
+        thinning=1,
+        generator=torch.Generator().manual_seed(0),
+        blocks=blocks,
+    )
+    assert run.blocks == (2 if blocks == 2 else 3)
+    torch.testing.assert_close(run.draws.mean(0), mean, atol=0.08, rtol=0)
+    torch.testing.assert_close(torch.cov(run.draws.T), covariance, atol=0.06, rtol=0)
+
+
+def test_blocks_default_to_about_root_d_and_are_recorded_with_their_cost():
+    posterior = _flat_posterior(mi.GaussianPrior(0.0, 1.0), features=9)
+    samples = _sample(posterior, 40, warmup_steps=5)
+    assert samples.extra["blocks"] == 3  # round(√9)
+    # a flat likelihood holds the first point on every ellipse: one evaluation per block
+    assert all(3.0 <= e <= 3.1 for e in samples.extra["evaluations_per_iteration"])
+    assert samples._slice_evaluations() == pytest.approx(1.0, abs=0.04)
+    one = _sample(posterior, 40, warmup_steps=5, blocks=1)
+    assert one.extra["blocks"] == 1 and not torch.equal(one.samples, samples.samples)
+
+
+@pytest.mark.parametrize(
+    ("blocks", "message"),
+    [
+        (0, r"blocks must be between 1 and d = 3 \(coordinates\); got 0"),
+        (4, r"between 1 and d = 3 .*got 4"),
+        ("all", "blocks must be None, an int or a partition of the 3 coordinates; got str"),
+        ([[0, 1], [1, 2]], r"coordinate 1 is in blocks\[0\] and in blocks\[1\]"),
+        ([[0, 0], [1, 2]], r"coordinate 0 appears twice in blocks\[0\]"),
+        ([[0], [2]], r"blocks leave out coordinate\(s\) \[1\]: each of the 3 must be in exactly one block"),
+        ([[0, 1, 2], []], r"blocks\[1\] is empty"),
+        ([[0, 1], [3]], r"blocks\[1\] holds coordinate 3, outside 0..2"),
+        ([[0.0, 1.0], [2.0]], r"blocks\[0\] must hold integer coordinates"),
+    ],
+)
+def test_bad_blocks_are_named(blocks, message):
+    posterior = _flat_posterior(mi.GaussianPrior(0.0, 1.0), features=3)
+    with pytest.raises(mi.errors.ArgumentError, match=message):
+        _sample(posterior, 5, blocks=blocks)
+
+
+def test_blocks_are_refused_for_a_kernel_that_has_none():
+    with pytest.raises(mi.errors.ArgumentError, match="blocks applies to kernel='elliptical' only"):
+        _sample(_flat_posterior(mi.GaussianPrior(0.0, 1.0)), 5, kernel="nuts", blocks=2)

@@ -22,7 +22,11 @@ def test_a_short_cell_is_recorded_kept_on_a_rerun_and_tabled(tmp_path, capsys):
     assert (cell["env"], cell["beta"], cell["thinning"], cell["states"]) == ("CliffWalking-v1", 10.0, 2, 48)
     assert len(run["mean"]) == 48 and run["potential_calls"] > 4 * (4 + 16) and run["problems"]  # 8 draws: too few
     assert json.loads(out.read_text()) == [cell]
+    assert (cell["blocks"], run["blocks_per_iteration"]) == ("auto", 7)  # round(√48)
     assert main([*argv, "--out", str(out)]) == [cell]  # done cells are skipped, not rerun
+    one = main([*argv, "--blocks", "1", "--out", str(out)])  # another cell: one ellipse through all 48
+    assert len(one) == 2 and one[1]["elliptical"]["blocks_per_iteration"] == 1
     main(["--table", str(out)])
     table = capsys.readouterr().out.splitlines()
-    assert table[-1].startswith("| CliffWalking-v1 | 10 | elliptical | 4 × (4 + 8 × 2) |")
+    assert table[-2].startswith("| CliffWalking-v1 | 10 | elliptical | 1 | 4 × (4 + 8 × 2) |")
+    assert table[-1].startswith("| CliffWalking-v1 | 10 | elliptical | 7 | 4 × (4 + 8 × 2) |")

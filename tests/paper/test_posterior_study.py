@@ -85,3 +85,19 @@ def test_a_rerun_of_some_cells_keeps_the_rows_of_the_others(tmp_path):
     )
     redone = [r for r in rows if r["grid"] == "32x32" and r["metric"] == "reward_error"]
     assert sorted(r["mean"] for r in redone) == ["0.5000", "0.6000"]
+
+
+@pytest.mark.slow
+def test_a_birl_u_cell_by_elliptical_slices_is_named_after_its_kernel(tmp_path, monkeypatch):
+    monkeypatch.setattr("mapirl_paper.posterior.NUTS_SETTINGS", TINY)
+    settings = {"kernel": "elliptical", "blocks": 36, "thinning": 2}
+    [task] = posterior_tasks(str(tmp_path), columns=[(24, 4)], priors=["uniform"], seeds=[0], settings=settings)
+    run_tasks([task])
+    with open(task.path) as handle:
+        record = json.load(handle)
+    assert record["method"] == "BIRL-U (elliptical slices)" and record["settings"]["blocks"] == 36
+    assert record["sampler"]["kernel"] == "elliptical" and record["sampler"]["draws"] == 8
+    markdown = write_posterior_table(str(tmp_path), csv_path=str(tmp_path / "table.csv"))
+    assert "| BIRL-U (elliptical slices) | 24x24 | 36 | reward_error |" in markdown
+    assert "| BIRL-U (table2.csv) | 24x24 | 36 | reward_error |" in markdown  # PolicyWalk's row beside it
+    assert "| MAP-B-U (table2.csv) | 24x24 | 36 |" in markdown

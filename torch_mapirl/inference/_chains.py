@@ -27,13 +27,18 @@ __all__ = ["Chain", "run_chain", "counted_chain", "parallel_chains", "sum_caches
 
 @dataclass(frozen=True)
 class Chain:
-    """One chain's draws and statistics (``evaluations``: log-density calls per iteration)."""
+    """One chain's draws and statistics.
+
+    ``evaluations``: log-density calls per iteration; ``blocks``: slice updates per iteration
+    (the elliptical sampler's).
+    """
 
     theta: Tensor
     acceptance: float
     divergences: int
     step_size: float
     evaluations: float = math.nan
+    blocks: int = 1
 
 
 # what a hook reads from a kernel without a step size (the elliptical slice sampler)
@@ -87,9 +92,17 @@ def _elliptical(potential, seed: int, options: dict, hook) -> Chain:
         num_samples=options["num_samples"],
         thinning=options["thinning"],
         generator=generator,
+        blocks=options["blocks"],
         hook=None if hook is None else (lambda stage, iteration: hook(_NO_STEP, None, stage, iteration)),
     )
-    return Chain(theta=run.draws, acceptance=1.0, divergences=0, step_size=math.nan, evaluations=run.evaluations)
+    return Chain(
+        theta=run.draws,
+        acceptance=1.0,
+        divergences=0,
+        step_size=math.nan,
+        evaluations=run.evaluations,
+        blocks=run.blocks,
+    )
 
 
 def _pyro_chain(potential, seed: int, options: dict, hook) -> Chain:

@@ -46,7 +46,7 @@ MAX_RHAT = 1.01
 MIN_ESS_PER_CHAIN = 100
 #: An adapted step size below this (whitened space) counts as collapsed.
 MIN_STEP_SIZE = 1e-3
-#: Elliptical slice iterations needing more evaluations than this on average barely move: the
+#: Elliptical slice updates needing more evaluations than this on average barely move: the
 #: bracket has shrunk by about e^-10 of the ellipse each time.
 MAX_SLICE_EVALUATIONS = 12
 
@@ -131,7 +131,8 @@ def sampler_problems(
         step_size: ``(chains,)`` adapted step sizes (``None`` for a sampler that adapts none).
         leapfrog_per_iteration: Mean gradient evaluations per NUTS iteration, if known.
         max_tree_depth: NUTS's tree-depth cap, if NUTS ran.
-        slice_evaluations: Mean log-density evaluations per elliptical slice iteration, if it ran.
+        slice_evaluations: Mean log-density evaluations per elliptical slice update (one block
+            of one iteration), if it ran.
 
     Returns:
         The sentences.
@@ -168,9 +169,9 @@ def _cost_problems(leapfrog: float | None, max_tree_depth: int | None, slice_eva
             )
     if slice_evaluations is not None and slice_evaluations > MAX_SLICE_EVALUATIONS:
         problems.append(
-            f"elliptical slice sampling took {slice_evaluations:.1f} log-density evaluations per iteration "
+            f"elliptical slice sampling took {slice_evaluations:.1f} log-density evaluations per slice update "
             f"(> {MAX_SLICE_EVALUATIONS}): the posterior is much narrower than the prior its ellipses are "
-            "drawn from, so each move is short; sample with NUTS, or with more thinning"
+            "drawn from, so each move is short; sample with more blocks, more thinning, or NUTS"
         )
     return problems
 

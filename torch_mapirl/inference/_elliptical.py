@@ -18,6 +18,15 @@ Every iteration moves, it needs no gradient and nothing is tuned. Its cost is th
 misses, which grows as the posterior narrows against the reference; `sampler_problems` says so
 when it is high. The walls of a sharp likelihood only shrink a bracket, once per iteration, where
 they force NUTS's step down for the whole run.
+
+**Blocks.** An iteration may instead sweep the coordinates in blocks, one ellipse per block with
+the other coordinates held (each is an elliptical slice update of the block's conditional, exact
+because the reference is diagonal). Why: a point on a full ellipse moves every coordinate, so it
+must clear every wall of the likelihood at once, and the chance that it does falls off
+geometrically with the number of walls; an ellipse in a block meets only the walls its
+coordinates touch. On the toy-text posteriors (docs/results.md) about √d random blocks per
+iteration gave 4–5× the effective draws per log-density evaluation of the full ellipse on
+FrozenLake and Taxi, and about the same on CliffWalking.
 """
 
 from __future__ import annotations
@@ -38,6 +47,7 @@ __all__ = [
     "check_elliptical_prior",
     "elliptical_chain",
     "EllipticalRun",
+    "check_blocks",
 ]
 
 # prior draws that moment-match the reference of a prior that is not an unbounded Gaussian
@@ -62,9 +72,10 @@ class ReferenceGaussian:
         """``log N(θ; mean, diag(std²))`` up to its constant (which the slice test cancels)."""
         return -0.5 * float((((theta - self.mean) / self.std) ** 2).sum())
 
-    def draw(self, generator: torch.Generator) -> Tensor:
-        """``ν ~ N(0, diag(std²))``."""
-        return self.std * torch.randn(self.std.shape, generator=generator, dtype=self.std.dtype)
+    def draw(self, generator: torch.Generator, block: Tensor | None = None) -> Tensor:
+        """``ν ~ N(0, diag(std²))``, over the coordinates in ``block`` only when it is given."""
+        std = self.std if block is None else self.std[block]
+        return std * torch.randn(std.shape, generator=generator, dtype=std.dtype)
 
 
 def reference_gaussian(prior, dimension: int, dtype: torch.dtype, generator: torch.Generator) -> ReferenceGaussian:
@@ -124,10 +135,12 @@ class EllipticalRun:
     Attributes:
         draws: ``(num_samples, d)``.
         evaluations: Log-density evaluations per iteration, averaged over the chain.
+        blocks: Slice updates per iteration (the number of blocks each sweep updates).
     """
 
     draws: Tensor
     evaluations: float
+    blocks: int = 1
 
 
 def elliptical_chain(
@@ -139,6 +152,7 @@ def elliptical_chain(
     num_samples: int,
     thinning: int,
     generator: torch.Generator,
+    blocks: int | list[list[int]] = 1,
     hook: Callable[[str, int], None] | None = None,
 ) -> EllipticalRun:
     """Run one elliptical slice chain on ``log_density`` from ``start``.
@@ -151,6 +165,9 @@ def elliptical_chain(
         num_samples: Draws kept.
         thinning: Iterations per kept draw after warm-up.
         generator: The chain's only source of randomness.
+        blocks: An int ``k``: each iteration updates the coordinates in ``k`` blocks of a fresh
+            random partition (``1``: one ellipse through all of them); or a fixed partition,
+            a list of coordinate lists (as `check_blocks` returns it).
         hook: Called as ``hook(stage, iteration)`` after every iteration, Pyro's way: each stage
             (``"Warmup"``, ``"Sample"``) counted from 0.
 
@@ -162,28 +179,50 @@ def elliptical_chain(
     evaluations = 1
     kept = []
     total = warmup_steps + num_samples * thinning
+    fixed = None if isinstance(blocks, int) else [torch.as_tensor(block, dtype=torch.long) for block in blocks]
     for iteration in range(total):
-        u, log_ratio, used = _slice_step(log_density, reference, u, log_ratio, generator)
-        evaluations += used
+        for block in fixed or _random_partition(u.numel(), blocks, generator):
+            u, log_ratio, used = _slice_step(log_density, reference, u, log_ratio, generator, block)
+            evaluations += used
         sampling = iteration >= warmup_steps
         if sampling and (iteration - warmup_steps) % thinning == thinning - 1:
             kept.append(u)
         if hook is not None:
             hook("Sample" if sampling else "Warmup", iteration - warmup_steps if sampling else iteration)
     draws = torch.stack(kept) if kept else start.new_zeros((0, start.numel()))
-    return EllipticalRun(draws=draws, evaluations=evaluations / max(total, 1))
+    count = len(fixed) if fixed is not None else blocks
+    return EllipticalRun(draws=draws, evaluations=evaluations / max(total, 1), blocks=count)
 
 
-def _slice_step(log_density, reference: ReferenceGaussian, u: Tensor, log_ratio: float, generator):
-    """One elliptical slice iteration: the new state, its log ratio, and the evaluations it took."""
-    nu = reference.draw(generator)
+def _random_partition(dimension: int, blocks: int, generator: torch.Generator) -> list[Tensor | None]:
+    """``blocks`` near-equal random blocks of the coordinates (one block: ``[None]``, all of them)."""
+    if blocks == 1:  # the full ellipse draws nothing for a partition (its chains predate blocks)
+        return [None]
+    return list(torch.randperm(dimension, generator=generator).tensor_split(blocks))
+
+
+def _slice_step(
+    log_density, reference: ReferenceGaussian, u: Tensor, log_ratio: float, generator, block: Tensor | None = None
+):
+    """One elliptical slice update of ``block`` (all coordinates when ``None``), the rest held.
+
+    Returns:
+        The new state, its log ratio to the reference, and the evaluations it took.
+    """
+    nu = reference.draw(generator, block)
     level = log_ratio + math.log(_uniform(generator))
     angle = 2.0 * math.pi * _uniform(generator)
     low, high = angle - 2.0 * math.pi, angle
-    offset = u - reference.mean
+    offset = u - reference.mean if block is None else u[block] - reference.mean[block]
     used = 0
     while True:
-        proposal = reference.mean + offset * math.cos(angle) + nu * math.sin(angle)
+        moved = (reference.mean if block is None else reference.mean[block]) + offset * math.cos(angle)
+        moved = moved + nu * math.sin(angle)
+        if block is None:
+            proposal = moved
+        else:
+            proposal = u.clone()
+            proposal[block] = moved
         proposal_ratio = log_density(proposal) - reference.log_density(proposal)
         used += 1
         if proposal_ratio > level:
@@ -196,6 +235,61 @@ def _slice_step(log_density, reference: ReferenceGaussian, u: Tensor, log_ratio:
         else:
             high = angle
         angle = low + (high - low) * _uniform(generator)
+
+
+def check_blocks(blocks, dimension: int) -> int | list[list[int]]:
+    """The elliptical sampler's ``blocks`` argument, checked: a block count or a fixed partition.
+
+    Args:
+        blocks: ``None`` (about ``√d`` random blocks per iteration, the measured default), an int
+            in ``[1, d]``, or a sequence of coordinate sequences that holds each of ``0 … d−1``
+            exactly once.
+        dimension: ``d``.
+
+    Returns:
+        The count, or the partition as lists of ints (plain data, for worker processes).
+
+    Raises:
+        ArgumentError: Naming the rule broken and the offending block or coordinate.
+    """
+    if blocks is None:
+        return max(1, round(math.sqrt(dimension)))
+    if isinstance(blocks, int) and not isinstance(blocks, bool):
+        if not 1 <= blocks <= dimension:
+            raise ArgumentError(f"blocks must be between 1 and d = {dimension} (coordinates); got {blocks}")
+        return blocks
+    if isinstance(blocks, (str, bytes)) or not hasattr(blocks, "__iter__"):
+        raise ArgumentError(
+            f"blocks must be None, an int or a partition of the {dimension} coordinates; got {type(blocks).__name__}"
+        )
+    partition = [_block_indices(block, i, dimension) for i, block in enumerate(blocks)]
+    owner: dict[int, int] = {}
+    for i, block in enumerate(partition):
+        for coordinate in block:
+            if owner.get(coordinate) == i:
+                raise ArgumentError(f"coordinate {coordinate} appears twice in blocks[{i}]")
+            if coordinate in owner:
+                raise ArgumentError(f"coordinate {coordinate} is in blocks[{owner[coordinate]}] and in blocks[{i}]")
+            owner[coordinate] = i
+    missing = [c for c in range(dimension) if c not in owner]
+    if missing:
+        raise ArgumentError(
+            f"blocks leave out coordinate(s) {missing[:10]}: each of the {dimension} must be in exactly one block"
+        )
+    return partition
+
+
+def _block_indices(block, index: int, dimension: int) -> list[int]:
+    """One block of a fixed partition as ints in ``[0, d)``, or the error that names it."""
+    values = torch.as_tensor(block).reshape(-1)
+    if values.numel() == 0:
+        raise ArgumentError(f"blocks[{index}] is empty; every block needs at least one coordinate")
+    if values.dtype.is_floating_point or values.dtype == torch.bool:
+        raise ArgumentError(f"blocks[{index}] must hold integer coordinates; got dtype {values.dtype}")
+    outside = values[(values < 0) | (values >= dimension)]
+    if outside.numel():
+        raise ArgumentError(f"blocks[{index}] holds coordinate {int(outside[0])}, outside 0..{dimension - 1}")
+    return [int(v) for v in values]
 
 
 def _uniform(generator: torch.Generator) -> float:

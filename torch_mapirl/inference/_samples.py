@@ -171,9 +171,13 @@ class PosteriorSamples:
         )
 
     def _slice_evaluations(self) -> float | None:
-        """Mean log-density evaluations per elliptical slice iteration (``None`` for other kernels)."""
+        """Mean log-density evaluations per elliptical slice update (``None`` for other kernels).
+
+        An iteration updates ``extra["blocks"]`` blocks, one slice each (1 in draws saved
+        before blocks existed).
+        """
         per_chain = self.extra.get("evaluations_per_iteration") if self.kernel == "elliptical" else None
-        return sum(per_chain) / len(per_chain) if per_chain else None
+        return sum(per_chain) / len(per_chain) / self.extra.get("blocks", 1) if per_chain else None
 
     def warn_if_unreliable(self, who: str, stacklevel: int = 3) -> None:
         """Raise a [`SamplerWarning`][torch_mapirl.errors.SamplerWarning] listing [`problems`][], if any.
