@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import math
 
+import numpy as np
 import pytest
 import torch
 
@@ -186,6 +187,7 @@ def test_blocks_default_to_about_root_d_and_are_recorded_with_their_cost():
     assert samples._slice_evaluations() == pytest.approx(1.0, abs=0.04)
     one = _sample(posterior, 40, warmup_steps=5, blocks=1)
     assert one.extra["blocks"] == 1 and not torch.equal(one.samples, samples.samples)
+    assert _sample(posterior, 4, warmup_steps=0, blocks=np.int64(9)).extra["blocks"] == 9  # any integral count
 
 
 @pytest.mark.parametrize(
@@ -194,6 +196,7 @@ def test_blocks_default_to_about_root_d_and_are_recorded_with_their_cost():
         (0, r"blocks must be between 1 and d = 3 \(coordinates\); got 0"),
         (4, r"between 1 and d = 3 .*got 4"),
         ("all", "blocks must be None, an int or a partition of the 3 coordinates; got str"),
+        (True, "blocks must be None, an int or a partition of the 3 coordinates; got bool"),
         ([[0, 1], [1, 2]], r"coordinate 1 is in blocks\[0\] and in blocks\[1\]"),
         ([[0, 0], [1, 2]], r"coordinate 0 appears twice in blocks\[0\]"),
         ([[0], [2]], r"blocks leave out coordinate\(s\) \[1\]: each of the 3 must be in exactly one block"),

@@ -32,6 +32,7 @@ FrozenLake and Taxi, and about the same on CliffWalking.
 from __future__ import annotations
 
 import math
+import numbers
 from collections.abc import Callable
 from dataclasses import dataclass
 
@@ -254,10 +255,10 @@ def check_blocks(blocks, dimension: int) -> int | list[list[int]]:
     """
     if blocks is None:
         return max(1, round(math.sqrt(dimension)))
-    if isinstance(blocks, int) and not isinstance(blocks, bool):
+    if isinstance(blocks, numbers.Integral) and not isinstance(blocks, bool):
         if not 1 <= blocks <= dimension:
             raise ArgumentError(f"blocks must be between 1 and d = {dimension} (coordinates); got {blocks}")
-        return blocks
+        return int(blocks)
     if isinstance(blocks, (str, bytes)) or not hasattr(blocks, "__iter__"):
         raise ArgumentError(
             f"blocks must be None, an int or a partition of the {dimension} coordinates; got {type(blocks).__name__}"
