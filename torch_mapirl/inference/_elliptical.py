@@ -214,16 +214,12 @@ def _slice_step(
     level = log_ratio + math.log(_uniform(generator))
     angle = 2.0 * math.pi * _uniform(generator)
     low, high = angle - 2.0 * math.pi, angle
-    offset = u - reference.mean if block is None else u[block] - reference.mean[block]
+    mean = reference.mean if block is None else reference.mean[block]
+    offset = (u if block is None else u[block]) - mean
     used = 0
     while True:
-        moved = (reference.mean if block is None else reference.mean[block]) + offset * math.cos(angle)
-        moved = moved + nu * math.sin(angle)
-        if block is None:
-            proposal = moved
-        else:
-            proposal = u.clone()
-            proposal[block] = moved
+        moved = mean + offset * math.cos(angle) + nu * math.sin(angle)
+        proposal = moved if block is None else u.index_put((block,), moved)
         proposal_ratio = log_density(proposal) - reference.log_density(proposal)
         used += 1
         if proposal_ratio > level:
