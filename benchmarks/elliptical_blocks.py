@@ -5,7 +5,8 @@ likelihood at once; ``k`` blocks per iteration meet only the walls of their own 
 ``k`` slice updates per iteration. This measures which ``k`` buys the most: for each env × β of
 ``benchmarks/toy_text_posterior.py`` (the same posteriors) and each ``--blocks`` count, 2 chains
 get about ``--budget`` log-density evaluations each, and the row records bulk ESS (min and
-median over coordinates) per 1000 evaluations, R-hat and the wall time. The chains are short, so
+median over coordinates) per 1000 evaluations, R-hat and the wall time (a block move changes
+fewer rewards, so policy iteration's warm start needs fewer steps: an evaluation costs less). The chains are short, so
 an ESS is a rate to compare between rows, not a converged result; R-hat says how far from one.
 
 Rows go to ``--out`` (JSON), written after each one; a rerun skips the rows it holds.
@@ -75,14 +76,15 @@ def measure(posterior: mi.LogPosterior, blocks: int, budget: int) -> dict:
 def table(rows: list[dict]) -> str:
     """The rows as markdown, grouped by env and β."""
     lines = [
-        "| env | β | d | blocks | evaluations | per slice | ESS min / 1000 | ESS median / 1000 | R-hat max | s |",
-        "|---|---|---|---|---|---|---|---|---|---|",
+        "| env | β | d | blocks | evaluations | per slice | ESS min / 1000 | ESS median / 1000 | R-hat max | s "
+        "| ESS min / s |",
+        "|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for row in sorted(rows, key=lambda r: (r["env"], r["beta"], r["blocks"])):
         lines.append(
             f"| {row['env']} | {row['beta']:g} | {row['states']} | {row['blocks']} | {row['evaluations']:.0f} | "
             f"{row['evaluations_per_slice']:.1f} | {row['ess_min_per_1000']:.3f} | {row['ess_median_per_1000']:.2f} | "
-            f"{row['rhat_max']:.3f} | {row['seconds']:.0f} |"
+            f"{row['rhat_max']:.3f} | {row['seconds']:.0f} | {row['ess_min'] / row['seconds']:.3f} |"
         )
     return "\n".join(lines)
 
