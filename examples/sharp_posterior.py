@@ -1,15 +1,16 @@
 """A sharp posterior on a user's own MDP: CliffWalking at β = 10, where NUTS crawls and elliptical slices do not.
 
-    python examples/sharp_posterior.py                 # 4 chains × 1000 draws; about 6 min on 2 cores
-    python examples/sharp_posterior.py --draws 200 --thinning 2
+    python examples/sharp_posterior.py                 # 4 chains × 1000 draws; about 75 s on 2 cores
+    python examples/sharp_posterior.py --draws 200 --thinning 1
 
 One-hot state rewards, a ``GaussianPrior(0, 1)`` and 20 expert demonstrations of 100 steps, with
 ``BoltzmannLikelihood(beta=10)`` at γ = 0.99. NUTS's adapted step size falls to about 1e-5 on this
 posterior (R-hat 6 after 20 minutes), because the curvature at the walls where an expert's action
 stops winning is 10³–10⁵ times the curvature inside. ``kernel="elliptical"`` has no step size: each
-iteration draws an ellipse through θ from the prior and shrinks an angle bracket until the slice
-holds. It prints the diagnostics, the problems the sampler found (none once it has mixed), and
-the posterior probability that the expert's action is optimal at the states the data visit.
+iteration sweeps the 48 rewards in about √48 random blocks, and for each block draws an ellipse
+through θ from the prior and shrinks an angle bracket until the slice holds. It prints the
+diagnostics, the problems the sampler found (none once it has mixed), and the posterior
+probability that the expert's action is optimal at the states the data visit.
 """
 
 from __future__ import annotations
@@ -33,7 +34,10 @@ def main(argv=None) -> dict:
     parser.add_argument("--chains", type=int, default=4, help="chains")
     parser.add_argument("--warmup", type=int, default=1000, help="burn-in iterations per chain")
     parser.add_argument("--draws", type=int, default=1000, help="draws kept per chain")
-    parser.add_argument("--thinning", type=int, default=8, help="iterations per kept draw")
+    parser.add_argument("--thinning", type=int, default=2, help="iterations per kept draw")
+    parser.add_argument(
+        "--blocks", type=int, default=None, help="blocks each iteration sweeps (the library's round(√d) if omitted)"
+    )
     parser.add_argument("--processes", type=int, default=2, help="worker processes for the chains")
     args = parser.parse_args(argv)
     model = envs.to_tabular_mdp(gym.make("CliffWalking-v1"))
@@ -52,6 +56,7 @@ def main(argv=None) -> dict:
         num_chains=args.chains,
         kernel="elliptical",
         thinning=args.thinning,
+        blocks=args.blocks,
         processes=args.processes,
         generator=0,
     )
