@@ -25,8 +25,9 @@ because the reference is diagonal). Why: a point on a full ellipse moves every c
 must clear every wall of the likelihood at once, and the chance that it does falls off
 geometrically with the number of walls; an ellipse in a block meets only the walls its
 coordinates touch. On the toy-text posteriors (docs/results.md) about √d random blocks per
-iteration gave 4–5× the effective draws per log-density evaluation of the full ellipse on
-FrozenLake and Taxi, and about the same on CliffWalking.
+iteration gave the worst coordinate 3–26× the effective draws per log-density evaluation of
+the full ellipse on FrozenLake and Taxi, and about the same on CliffWalking (3× on its median
+coordinate).
 """
 
 from __future__ import annotations

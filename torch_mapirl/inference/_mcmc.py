@@ -95,9 +95,9 @@ def sample_posterior(
             iteration sweeps the coordinates in this many blocks of a fresh random partition,
             one ellipse per block with the rest held; or in the blocks of a fixed partition given
             as coordinate lists (e.g. the features of one region each). ``None`` (default):
-            ``round(√d)`` random blocks, which on the toy-text posteriors gave 4–5× the effective
-            draws per evaluation of one ellipse through all ``d`` (``1``), whose moves must clear
-            every wall of a sharp likelihood at once.
+            ``round(√d)`` random blocks, which on the toy-text posteriors gave the worst coordinate
+            3–26× the effective draws per evaluation of one ellipse through all ``d`` (``1``),
+            whose moves must clear every wall of a sharp likelihood at once.
         adapt_mass_matrix: Adapt a diagonal mass matrix for ``z`` during warm-up (on top of
             the whitening).
         dense_mass: Adapt a dense rather than diagonal mass matrix (Pyro's ``full_mass``).
