@@ -41,8 +41,12 @@ def _toy_text():
     return module
 
 
-def measure(posterior: mi.LogPosterior, blocks: int, budget: int) -> dict:
-    """Two in-process chains of about ``budget`` evaluations each; their ESS per 1000 evaluations."""
+def measure(posterior: mi.LogPosterior, blocks: int, budget: int, library_default: bool = False) -> dict:
+    """Two in-process chains of about ``budget`` evaluations each; their ESS per 1000 evaluations.
+
+    With ``library_default``, the chains run with ``blocks=None`` (what a user gets), and the
+    count the library chose must be ``blocks``.
+    """
     iterations = max(40, round(budget / (_EVALUATIONS_PER_SLICE * blocks)))
     warmup = iterations // 4
     samples = mi.sample_posterior(
@@ -50,12 +54,16 @@ def measure(posterior: mi.LogPosterior, blocks: int, budget: int) -> dict:
         iterations,
         warmup_steps=warmup,
         kernel="elliptical",
-        blocks=blocks,
+        blocks=None if library_default else blocks,
         num_chains=2,
         generator=0,
         progress=False,
         warn=False,  # a rate on short chains: the row reports R-hat itself
     )
+    if samples.extra["blocks"] != blocks:
+        raise RuntimeError(
+            f"the library's default is {samples.extra['blocks']} blocks, not the {blocks} this row is keyed by"
+        )
     per_iteration = samples.extra["evaluations_per_iteration"]
     evaluations = sum(per_iteration) * (warmup + iterations)
     ess = samples.ess()
@@ -111,12 +119,13 @@ def main(argv=None) -> list[dict]:
             posterior = toy_text.posterior_of(env_id, beta)
             states = posterior.theta().numel()
             for asked in args.blocks:
+                # the library's rule for blocks=None, to key the row before it runs (measure checks it)
                 blocks = max(1, round(math.sqrt(states))) if asked == "auto" else int(asked)
                 if (env_id, beta, blocks, args.budget) in done:
                     continue
                 started = time.perf_counter()
                 row = {"env": env_id, "beta": beta, "states": states, "budget": args.budget}
-                row |= measure(posterior, blocks, args.budget)
+                row |= measure(posterior, blocks, args.budget, library_default=asked == "auto")
                 rows.append(row)
                 done.add((env_id, beta, blocks, args.budget))
                 args.out.parent.mkdir(parents=True, exist_ok=True)

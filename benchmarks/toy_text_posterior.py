@@ -79,27 +79,19 @@ def run_cell(env_id: str, beta: float, args) -> dict:
     if args.nuts_only:  # NUTS alone, 4 chains × (500 + 500), where it is the reference (thinning 0)
         nuts = mi.sample_posterior(posterior, 500, warmup_steps=500, **settings | {"generator": 1})
         return cell | {"draws": 500, "warmup": 500, "thinning": 0, "nuts": diagnostics(nuts)}
-    settings["blocks"] = None if args.blocks == "auto" else int(args.blocks)
-    samples = mi.sample_posterior(
-        posterior, args.draws, warmup_steps=args.warmup, kernel="elliptical", thinning=args.thinning, **settings
-    )
+    elliptical = settings | {"kernel": "elliptical", "thinning": args.thinning}
+    elliptical["blocks"] = None if args.blocks == "auto" else args.blocks  # None: the library's default
+    samples = mi.sample_posterior(posterior, args.draws, warmup_steps=args.warmup, **elliptical)
     cell |= {"draws": args.draws, "warmup": args.warmup, "thinning": args.thinning, "blocks": args.blocks}
     cell["elliptical"] = diagnostics(samples)
     cell["elliptical"]["evaluations_per_iteration"] = samples.extra["evaluations_per_iteration"]
     cell["elliptical"]["blocks_per_iteration"] = samples.extra["blocks"]
     if args.reference and beta == 1.0:
-        nuts = mi.sample_posterior(posterior, 500, warmup_steps=500, **settings | {"generator": 1, "blocks": None})
+        nuts = mi.sample_posterior(posterior, 500, warmup_steps=500, **settings | {"generator": 1})
         cell["nuts"] = diagnostics(nuts)
         cell["mean_gap_in_standard_errors"] = mean_gap(samples, nuts)
     elif args.replicate:
-        again = mi.sample_posterior(
-            posterior,
-            args.draws,
-            warmup_steps=args.warmup,
-            kernel="elliptical",
-            thinning=args.thinning,
-            **settings | {"generator": 1},
-        )
+        again = mi.sample_posterior(posterior, args.draws, warmup_steps=args.warmup, **elliptical | {"generator": 1})
         cell["replicate"] = diagnostics(again)
         cell["mean_gap_in_standard_errors"] = mean_gap(samples, again)
     return cell

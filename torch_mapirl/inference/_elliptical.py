@@ -50,6 +50,7 @@ __all__ = [
     "elliptical_chain",
     "EllipticalRun",
     "check_blocks",
+    "default_blocks",
 ]
 
 # prior draws that moment-match the reference of a prior that is not an unbounded Gaussian
@@ -251,7 +252,7 @@ def check_blocks(blocks, dimension: int) -> int | list[list[int]]:
         ArgumentError: Naming the rule broken and the offending block or coordinate.
     """
     if blocks is None:
-        return max(1, round(math.sqrt(dimension)))
+        return default_blocks(dimension)
     if isinstance(blocks, numbers.Integral) and not isinstance(blocks, bool):
         if not 1 <= blocks <= dimension:
             raise ArgumentError(f"blocks must be between 1 and d = {dimension} (coordinates); got {blocks}")
@@ -275,6 +276,11 @@ def check_blocks(blocks, dimension: int) -> int | list[list[int]]:
             f"blocks leave out coordinate(s) {missing[:10]}: each of the {dimension} must be in exactly one block"
         )
     return partition
+
+
+def default_blocks(dimension: int) -> int:
+    """``round(√d)``: the block count that did best or near it on the toy-text posteriors."""
+    return max(1, round(math.sqrt(dimension)))
 
 
 def _block_indices(block, index: int, dimension: int) -> list[int]:
