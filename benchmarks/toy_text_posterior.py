@@ -6,18 +6,20 @@ rewards, ``GaussianPrior(0, 1)``, 20 expert demonstrations of 100 steps, ``Boltz
 ``sample_posterior(kernel="elliptical")`` with 4 chains × ``--draws`` kept draws (``--thinning``
 iterations each, after ``--warmup``; each iteration a sweep over ``--blocks`` random blocks of
 the coordinates, ``auto`` for the library's default of about √d), and records R-hat, bulk ESS,
-evaluations per iteration and the wall time. With ``--reference``, cells at β = 1 also run
-NUTS (4 chains × 500 draws), an independent method that mixes there, and record the largest
-gap between the two posterior means in units of the two Monte Carlo standard errors combined;
-with ``--replicate``, cells at β > 1 run a second elliptical run from other seeds and record
-the same gap.
+evaluations per iteration and the wall time. ``--nuts-only`` runs NUTS instead, 4 chains ×
+(``--warmup`` + ``--draws``). With ``--reference``, cells at β = 1 also run NUTS (4 chains ×
+500 draws), an independent method that mixes there, and record the largest gap between the
+two posterior means in units of the two Monte Carlo standard errors combined; with
+``--replicate``, cells at β > 1 run a second elliptical run from other seeds and record the
+same gap.
 
-Results go to ``--out`` (JSON, one entry per env × β × thinning × blocks), written after each
+Results go to ``--out`` (JSON, one entry per env × β × thinning × blocks, NUTS alone by its draws), written after each
 cell: an interrupted run keeps its finished cells and a rerun skips them.
 
     python benchmarks/toy_text_posterior.py --processes 2 --reference
     python benchmarks/toy_text_posterior.py --envs CliffWalking-v1 --betas 10 --draws 200 --thinning 2
     python benchmarks/toy_text_posterior.py --envs Taxi-v4 --blocks 1   # one ellipse through all 500
+    python benchmarks/toy_text_posterior.py --envs Taxi-v4 --betas 1 --nuts-only   # NUTS, 4 × (1000 + 1000)
 """
 
 from __future__ import annotations
@@ -76,9 +78,10 @@ def run_cell(env_id: str, beta: float, args) -> dict:
     posterior = posterior_of(env_id, beta)
     settings = {"num_chains": 4, "processes": args.processes, "progress": "lines", "warn": False, "generator": 0}
     cell = {"env": env_id, "beta": beta, "states": posterior.likelihood.mdp.num_states}
-    if args.nuts_only:  # NUTS alone, 4 chains × (500 + 500), where it is the reference (thinning 0)
-        nuts = mi.sample_posterior(posterior, 500, warmup_steps=500, **settings | {"generator": 1})
-        return cell | {"draws": 500, "warmup": 500, "thinning": 0, "nuts": diagnostics(nuts)}
+    if args.nuts_only:  # NUTS alone, 4 chains × (--warmup + --draws), where it mixes (thinning 0)
+        nuts = mi.sample_posterior(posterior, args.draws, warmup_steps=args.warmup, **settings | {"generator": 1})
+        run = diagnostics(nuts) | {"warmup": args.warmup, "draws": args.draws}
+        return cell | {"draws": args.draws, "warmup": args.warmup, "thinning": 0, "nuts": run}
     elliptical = settings | {"kernel": "elliptical", "thinning": args.thinning}
     elliptical["blocks"] = None if args.blocks == "auto" else args.blocks  # None: the library's default
     samples = mi.sample_posterior(posterior, args.draws, warmup_steps=args.warmup, **elliptical)
@@ -88,7 +91,7 @@ def run_cell(env_id: str, beta: float, args) -> dict:
     cell["elliptical"]["blocks_per_iteration"] = samples.extra["blocks"]
     if args.reference and beta == 1.0:
         nuts = mi.sample_posterior(posterior, 500, warmup_steps=500, **settings | {"generator": 1})
-        cell["nuts"] = diagnostics(nuts)
+        cell["nuts"] = diagnostics(nuts) | {"warmup": 500, "draws": 500}
         cell["mean_gap_in_standard_errors"] = mean_gap(samples, nuts)
     elif args.replicate:
         again = mi.sample_posterior(posterior, args.draws, warmup_steps=args.warmup, **elliptical | {"generator": 1})
@@ -110,7 +113,7 @@ def table(cells: list[dict]) -> str:
             if run is None:
                 continue
             shape = (
-                "4 × (500 + 500)"
+                f"4 × ({run.get('warmup', 500)} + {run.get('draws', 500)})"  # runs before 2026-12-24: 500 + 500
                 if name == "NUTS"
                 else f"4 × ({cell['warmup']} + {cell['draws']} × {cell['thinning']})"
             )
@@ -126,11 +129,11 @@ def table(cells: list[dict]) -> str:
 
 
 def _key(cell: dict) -> tuple:
-    """What a cell is keyed by: env, β, thinning (0: NUTS alone) and the blocks asked for.
+    """What a cell is keyed by: env, β, thinning (0: NUTS alone) and the blocks asked for (NUTS: its draws).
 
     Cells written before blocks existed ran one ellipse through all coordinates: blocks 1.
     """
-    blocks = None if cell["thinning"] == 0 else cell.get("blocks", 1)
+    blocks = cell.get("draws", 500) if cell["thinning"] == 0 else cell.get("blocks", 1)
     return cell["env"], cell["beta"], cell["thinning"], blocks
 
 
@@ -168,7 +171,7 @@ def main(argv=None) -> list[dict]:
     for env_id in args.envs:
         for beta in args.betas:
             asked = {"env": env_id, "beta": beta, "thinning": 0 if args.nuts_only else args.thinning}
-            if _key(asked | {"blocks": args.blocks}) in done:
+            if _key(asked | {"blocks": args.blocks, "draws": args.draws}) in done:
                 continue
             started = time.perf_counter()
             cell = run_cell(env_id, beta, args)
