@@ -9,6 +9,7 @@ import os
 import torch
 
 from mapirl_paper.paper import TABLE2_COLUMNS
+from mapirl_paper.posterior_fit_rows import per_fit_section
 from mapirl_paper.posterior_pairs import paired_section
 from mapirl_paper.problems import make_problem
 from torch_mapirl.inference import PosteriorSamples
@@ -123,7 +124,8 @@ def _table2_reference(path: str = "results/table2.csv") -> dict:
 def write_posterior_table(out_dir: str, *, csv_path: str = "results/table2_posterior.csv") -> str:
     """Write the CSV and ``table2_posterior.md`` from the finished fits; returns the markdown.
 
-    The markdown ends with `paired_section`: the posterior mean against the MAP, set by set.
+    The markdown ends with `paired_section` (the posterior mean against the MAP, set by set) and
+    `per_fit_section` (every fit's shape, diagnostics and scores).
     """
     paths = [os.path.join(root, name) for root, _, names in os.walk(os.path.join(out_dir, "fits")) for name in names]
     records = list(read_results(sorted(p for p in paths if p.endswith(".json"))).values())
@@ -151,8 +153,8 @@ def write_posterior_table(out_dir: str, *, csv_path: str = "results/table2_poste
                         f"{mean} ± {std} ({n}; paper {paper or 'n.a.'}) | | | |"
                     )
     markdown = "\n".join(lines) + "\n"
-    pairs = paired_section(records)
-    markdown += "\n" + pairs if pairs else ""
+    for section in (paired_section(records), per_fit_section(records)):
+        markdown += "\n" + section if section else ""
     atomic_write_text(os.path.splitext(csv_path)[0] + ".md", markdown)
     return markdown
 
