@@ -69,7 +69,7 @@ def test_a_rerun_of_some_cells_keeps_the_rows_of_the_others(tmp_path):
         writer.writeheader()
         writer.writerows(old)
     record = {
-        "method": "BIRL-G (NUTS)", "grid": "32x32", "features": 64, "ess_min": 100.0, "rhat_max": 1.01,
+        "method": "BIRL-G (NUTS)", "grid": "32x32", "features": 64, "seed": 0, "ess_min": 100.0, "rhat_max": 1.01,
         "seconds": 5.0, "reward_error": 0.5, "value_loss": 0.1, "policy_disagreement": 0.2,
         "map": {"reward_error": 0.6, "value_loss": 0.2, "policy_disagreement": 0.3},
     }  # fmt: skip
