@@ -64,6 +64,7 @@ def diagnostics(samples: mi.PosteriorSamples) -> dict:
         "problems": samples.problems(),
         "mean": samples.mean.tolist(),
         "std": samples.std.tolist(),
+        "ess": samples.ess().tolist(),  # per coordinate: a later run's gap to this one needs its errors
     }
 
 
