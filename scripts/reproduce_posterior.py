@@ -105,7 +105,7 @@ def main(argv=None) -> None:
             if value is not None
         }
         tasks = posterior_tasks(args.out, columns=columns, priors=args.priors, seeds=args.seeds, settings=settings)
-        print(f"BIRL posterior: {len(tasks)} chains on {describe_backend(args)}", flush=True)
+        print(f"BIRL posterior: {len(tasks)} fits to run on {describe_backend(args)}", flush=True)
         run_study(tasks, args)
         print(write_posterior_table(args.out))
     else:
