@@ -97,6 +97,8 @@ def run_cell(env_id: str, beta: float, args) -> dict:
     elif args.replicate:
         again = mi.sample_posterior(posterior, args.draws, warmup_steps=args.warmup, **elliptical | {"generator": 1})
         cell["replicate"] = diagnostics(again)
+        cell["replicate"]["evaluations_per_iteration"] = again.extra["evaluations_per_iteration"]
+        cell["replicate"]["blocks_per_iteration"] = again.extra["blocks"]
         cell["mean_gap_in_standard_errors"] = mean_gap(samples, again)
     return cell
 
@@ -120,7 +122,9 @@ def table(cells: list[dict]) -> str:
             )
             per = run.get("evaluations_per_iteration")
             evaluations = "" if per is None else f"{sum(per) / len(per):.1f}"
-            blocks = "" if name == "NUTS" else run.get("blocks_per_iteration", 1)
+            # a replicate runs the first run's settings (replicates before 2026-12-24 kept no count)
+            first = cell.get("elliptical") or {}
+            blocks = "" if name == "NUTS" else run.get("blocks_per_iteration", first.get("blocks_per_iteration", 1))
             lines.append(
                 f"| {cell['env']} | {cell['beta']:g} | {name} | {blocks} | {shape} | {run['rhat_max']:.3f} | "
                 f"{run['ess_min']:.0f} | {run['seconds']:.0f} | {evaluations} | "
