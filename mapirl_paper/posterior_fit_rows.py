@@ -7,7 +7,7 @@ draws, thinning), since the cells were run with different budgets.
 
 from __future__ import annotations
 
-from mapirl_paper.posterior_pairs import RHAT_MIXED
+from mapirl_paper.posterior_pairs import RHAT_MIXED, cell_order
 
 __all__ = ["per_fit_section"]
 
@@ -57,9 +57,5 @@ def per_fit_section(records: list[dict]) -> str:
         "| evaluations | s | posterior mean ‖w* − w‖₂ / V* − V^L | MAP-B, same set |",
         "|---|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
-
-    def order(record: dict) -> tuple:
-        return record["method"], int(record["grid"].split("x")[0]), int(record["features"]), int(record["seed"])
-
-    lines += [_row(record) for record in sorted(records, key=order)]
+    lines += [_row(record) for record in sorted(records, key=lambda r: (*cell_order(r), int(r["seed"])))]
     return "\n".join(lines) + "\n"

@@ -12,19 +12,24 @@ from __future__ import annotations
 
 import math
 
-__all__ = ["paired_section", "RHAT_MIXED"]
+__all__ = ["paired_section", "cell_order", "RHAT_MIXED"]
 
 # the bound `sampler_problems` warns above: a fit past it has not mixed
 RHAT_MIXED = 1.01
 _METRIC_NAMES = {"reward_error": "‖w* − w‖₂", "value_loss": "V* − V^L"}
 
 
+def cell_order(record: dict) -> tuple:
+    """The sort key of a fit record's cell: method (so prior), grid side, then d."""
+    return record["method"], int(record["grid"].split("x")[0]), int(record["features"])
+
+
 def _cells(records: list[dict]) -> dict[tuple, list[dict]]:
-    """Records grouped by (method, grid, d), sorted by prior, grid side and d."""
+    """Records grouped by (method, grid, d), in `cell_order`."""
     cells: dict[tuple, list[dict]] = {}
-    for record in records:
+    for record in sorted(records, key=cell_order):
         cells.setdefault((record["method"], record["grid"], int(record["features"])), []).append(record)
-    return dict(sorted(cells.items(), key=lambda item: (item[0][0], int(item[0][1].split("x")[0]), item[0][2])))
+    return cells
 
 
 def _paired(group: list[dict], metric: str) -> tuple[float, float, int]:
