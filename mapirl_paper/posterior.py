@@ -32,11 +32,24 @@ from torch_mapirl.likelihoods import BoltzmannLikelihood
 from torch_mapirl.mdp import policy_iteration
 from torch_mapirl.priors import GaussianPrior
 
-__all__ = ["chain_study", "valuewalk_posterior", "valuewalk_study", "fit_nuts_cell", "NUTS_SETTINGS", "KERNEL_NAMES"]
+__all__ = [
+    "chain_study",
+    "valuewalk_posterior",
+    "valuewalk_study",
+    "fit_nuts_cell",
+    "NUTS_SETTINGS",
+    "UNIFORM_SETTINGS",
+    "KERNEL_NAMES",
+    "prior_settings",
+]
 
 #: Table 2 with NUTS: 4 chains, warm-up and draws per chain (the issue's R-hat ≤ 1.05 check
 #: needs several chains; the draws are few because each Table 2 iteration costs ~0.1–1 s).
 NUTS_SETTINGS = {"num_chains": 4, "warmup_steps": 150, "num_samples": 150}
+#: BIRL-U's sampler unless a kernel is named: at β = 100 NUTS's step collapses under the box
+#: (0.45 → 0.0047 in 30 warm-up iterations at 24²/36), and elliptical slices with one block per
+#: coordinate mixed best per evaluation there (docs/results.md). ``blocks`` is set to d per cell.
+UNIFORM_SETTINGS = {"kernel": "elliptical", "thinning": 4, "warmup_steps": 200, "num_samples": 400}
 #: How a Table 2 row names the sampler its settings chose.
 KERNEL_NAMES = {"nuts": "NUTS", "hmc": "HMC", "elliptical": "elliptical slices"}
 
@@ -160,6 +173,27 @@ def valuewalk_study(
         out["policy_walk"]["seconds_per_effective_sample"] / out["nuts"]["seconds_per_effective_sample"]
     )
     return out
+
+
+def prior_settings(prior: str, features: int, settings: dict | None = None) -> dict | None:
+    """The sampler settings of one Table 2 fit: ``settings``, over `UNIFORM_SETTINGS` for BIRL-U.
+
+    A BIRL-U fit whose ``settings`` name no ``kernel`` gets elliptical slices with one block per
+    coordinate (``blocks = features``) and `UNIFORM_SETTINGS`'s shape, each overridden by
+    ``settings``; naming a kernel (``{"kernel": "nuts"}``) opts out. BIRL-G keeps ``settings``.
+
+    Args:
+        prior: ``"gaussian"`` or ``"uniform"``.
+        features: d, the cell's number of reward weights.
+        settings: The user's overrides (``None`` or empty: none).
+
+    Returns:
+        The settings for `fit_nuts_cell` (``None`` when there are none).
+    """
+    settings = dict(settings or {})
+    if prior == "uniform" and "kernel" not in settings:
+        settings = {**UNIFORM_SETTINGS, "blocks": features, **settings}
+    return settings or None
 
 
 def fit_nuts_cell(

@@ -9,6 +9,7 @@ import os
 import torch
 
 from mapirl_paper.paper import TABLE2_COLUMNS
+from mapirl_paper.posterior import prior_settings
 from mapirl_paper.posterior_fit_rows import per_fit_section
 from mapirl_paper.posterior_pairs import paired_section
 from mapirl_paper.problems import make_problem
@@ -33,7 +34,8 @@ def posterior_tasks(
 ) -> list[Task]:
     """One task per (prior, column, training set); ``columns`` are ``(N, M)`` pairs (all six by default).
 
-    ``settings`` override the sampler's `NUTS_SETTINGS`.
+    ``settings`` override the sampler's `NUTS_SETTINGS`; a BIRL-U fit whose ``settings`` name no
+    kernel runs elliptical slices with one block per coordinate (`prior_settings`).
     """
     columns = [(n, m) for n, m, _ in TABLE2_COLUMNS] if columns is None else columns
     tasks = []
@@ -46,7 +48,7 @@ def posterior_tasks(
                     "size": size,
                     "block": block,
                     "seed": seed,
-                    "settings": settings or None,
+                    "settings": prior_settings(prior, features, settings),
                 }
                 cost = features * size * size
                 path = _fit_path(out_dir, prior, size, features, seed)

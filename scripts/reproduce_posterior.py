@@ -7,8 +7,8 @@ is not redone), so an interrupted run loses nothing finished::
     python scripts/reproduce_posterior.py valuewalk
     python scripts/reproduce_posterior.py table2 --processes 2                 # all 6 columns × 2 priors × 10 sets
     python scripts/reproduce_posterior.py table2 --columns 24:4 --seeds 0 1 2   # a subset
-    python scripts/reproduce_posterior.py table2 --priors uniform --columns 24:4 --seeds 0 1 2 \
-        --kernel elliptical --blocks 36 --thinning 4 --warmup 200 --draws 400   # BIRL-U at β = 100
+    python scripts/reproduce_posterior.py table2 --priors uniform --columns 24:4 --seeds 0 1 2   # BIRL-U at β = 100
+                                         # (elliptical slices, one block per coordinate, unless --kernel is given)
     python scripts/reproduce_posterior.py figure                               # needs a 24×24 / d = 36 table2 fit
 """
 
@@ -65,17 +65,30 @@ def main(argv=None) -> None:
     )
     parser.add_argument("--chains", type=positive_int, default=None, help="table2 NUTS chains (4 when omitted)")
     parser.add_argument(
-        "--warmup", type=int_at_least(0), default=None, help="table2 NUTS warm-up per chain (150 when omitted)"
+        "--warmup",
+        type=int_at_least(0),
+        default=None,
+        help="table2 warm-up per chain (150 when omitted; 200 for BIRL-U's default sampler)",
     )
     parser.add_argument(
-        "--draws", type=int_at_least(4), default=None, help="table2 NUTS draws per chain, >= 4 (150 when omitted)"
+        "--draws",
+        type=int_at_least(4),
+        default=None,
+        help="table2 draws per chain, >= 4 (150 when omitted; 400 for BIRL-U's default)",
     )
     parser.add_argument(
-        "--kernel", choices=("nuts", "elliptical"), default=None, help="table2 sampler (nuts when omitted)"
+        "--kernel",
+        choices=("nuts", "elliptical"),
+        default=None,
+        help="table2 sampler; when omitted, NUTS for BIRL-G, and for BIRL-U elliptical slices with one block per "
+        "coordinate, 4 chains x (200 + 400 x 4) unless --warmup/--draws/--thinning/--blocks say otherwise",
     )
     parser.add_argument("--thinning", type=positive_int, default=None, help="table2 iterations per kept draw")
     parser.add_argument(
-        "--blocks", type=positive_int, default=None, help="table2 elliptical blocks per iteration (about √d if omitted)"
+        "--blocks",
+        type=positive_int,
+        default=None,
+        help="table2 elliptical blocks per iteration (d for BIRL-U's default, else about √d, if omitted)",
     )
     parser.add_argument("--walk-steps", type=positive_int, default=100_000, help="PolicyWalk steps (valuewalk)")
     args = parser.parse_args(argv)

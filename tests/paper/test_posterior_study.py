@@ -7,7 +7,7 @@ import json
 
 import pytest
 
-from mapirl_paper.posterior import fit_nuts_cell, valuewalk_posterior
+from mapirl_paper.posterior import UNIFORM_SETTINGS, fit_nuts_cell, prior_settings, valuewalk_posterior
 from mapirl_paper.posterior_table import (
     CSV_COLUMNS,
     _fit_path,
@@ -54,6 +54,21 @@ def test_valuewalk_setting_is_the_published_one():
 def test_fit_paths_name_prior_column_and_set(tmp_path):
     assert _fit_path(str(tmp_path), "uniform", 32, 1024, 3, "pt").endswith("BIRL-U/32x32-d1024/seed3.pt")
     assert fit_nuts_cell.__doc__
+
+
+def test_birl_u_defaults_to_elliptical_slices_with_one_block_per_coordinate(tmp_path):
+    """Without a named kernel BIRL-U gets the sampler that works under the box at β = 100, not NUTS."""
+    tasks = posterior_tasks(str(tmp_path), columns=[(24, 2)], priors=["gaussian", "uniform"], seeds=[0])
+    gaussian, uniform = (task.arguments["settings"] for task in tasks)
+    assert gaussian is None  # BIRL-G: NUTS_SETTINGS as they are
+    assert uniform == {**UNIFORM_SETTINGS, "blocks": 144} and uniform["kernel"] == "elliptical"
+    # the user's shape wins over the default's, and the blocks stay d
+    shorter = prior_settings("uniform", 576, {"warmup_steps": 100, "thinning": 1})
+    assert shorter["warmup_steps"] == 100 and shorter["thinning"] == 1 and shorter["blocks"] == 576
+    assert shorter["num_samples"] == UNIFORM_SETTINGS["num_samples"]
+    # naming a kernel opts out of the default altogether
+    assert prior_settings("uniform", 36, {"kernel": "nuts"}) == {"kernel": "nuts"}
+    assert prior_settings("gaussian", 36, {"warmup_steps": 500}) == {"warmup_steps": 500}
 
 
 def test_a_rerun_of_some_cells_keeps_the_rows_of_the_others(tmp_path):
