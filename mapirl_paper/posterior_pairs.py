@@ -68,7 +68,7 @@ def paired_section(records: list[dict]) -> str:
         "## The paper's question: posterior mean against MAP, set by set",
         "",
         "Each row pairs the posterior mean and MAP-B (same prior) on the same training sets; a",
-        "negative gap means the posterior mean is closer. Mixed: fits with R-hat ≤ 1.01 on every",
+        f"negative gap means the posterior mean is closer. Mixed: fits with R-hat ≤ {RHAT_MIXED} on every",
         "coordinate (the others score a run's mean, not yet the posterior's).",
         "",
         "| method | grid | d | metric | sets | mixed | posterior − MAP (mean ± SE) | posterior mean better in |",
