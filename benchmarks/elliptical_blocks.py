@@ -73,11 +73,12 @@ def measure(posterior: mi.LogPosterior, blocks: int, budget: int, library_defaul
         "evaluations": evaluations,
         "evaluations_per_slice": sum(per_iteration) / len(per_iteration) / blocks,
         "ess_min": float(ess.min()),
-        "ess_median": float(ess.median()),
+        "ess_median": float(ess.quantile(0.5)),
         "ess_min_per_1000": 1000 * float(ess.min()) / evaluations,
-        "ess_median_per_1000": 1000 * float(ess.median()) / evaluations,
+        "ess_median_per_1000": 1000 * float(ess.quantile(0.5)) / evaluations,
         "rhat_max": float(samples.rhat().max()),
         "seconds": samples.elapsed,
+        "diagnostics": samples.overview()["diagnostics"],
     }
 
 

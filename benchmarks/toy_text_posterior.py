@@ -54,7 +54,7 @@ def posterior_of(env_id: str, beta: float) -> mi.LogPosterior:
 
 def diagnostics(samples: mi.PosteriorSamples) -> dict:
     """R-hat, ESS, cost and problems of one run."""
-    summary = samples.summary()
+    summary = samples.overview()
     return {
         "rhat_max": summary.get("rhat_max"),
         "ess_min": summary["ess_min"],
@@ -64,13 +64,14 @@ def diagnostics(samples: mi.PosteriorSamples) -> dict:
         "problems": samples.problems(),
         "mean": samples.mean.tolist(),
         "std": samples.std.tolist(),
-        "ess": samples.ess().tolist(),  # per coordinate: a later run's gap to this one needs its errors
+        "mcse": samples.mcse().tolist(),  # per coordinate: a later run's gap to this one needs its errors
+        "diagnostics": summary["diagnostics"],
     }
 
 
 def mean_gap(first: mi.PosteriorSamples, second: mi.PosteriorSamples) -> float:
-    """The largest ``|mean₁ − mean₂| / sqrt(se₁² + se₂²)`` over coordinates (se = sd/√ESS)."""
-    se2 = first.std**2 / first.ess() + second.std**2 / second.ess()
+    """The largest ``|mean₁ − mean₂| / sqrt(se₁² + se₂²)`` over coordinates (se: the mean's MCSE)."""
+    se2 = first.mcse() ** 2 + second.mcse() ** 2
     return float(((first.mean - second.mean).abs() / se2.sqrt()).max())
 
 

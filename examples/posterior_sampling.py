@@ -46,7 +46,7 @@ def main(argv=None) -> dict:
         num_chains=args.chains,
         generator=torch.Generator().manual_seed(args.seed),
     )
-    summary = samples.summary()
+    summary = samples.overview()
     rhat = summary.get("rhat_max", float("nan"))
     print(f"{args.chains} chains x {args.draws} draws: ESS min {summary['ess_min']:.1f}, R-hat max {rhat:.3f}")
     print(samples.summary_table())  # per coordinate: mean, sd, quantiles, bulk/tail ESS, R-hat

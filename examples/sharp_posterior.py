@@ -60,7 +60,7 @@ def main(argv=None) -> dict:
         processes=args.processes,
         generator=0,
     )
-    summary, seconds = samples.summary(), time.perf_counter() - started
+    summary, seconds = samples.overview(), time.perf_counter() - started
     print(
         f"{args.chains} chains x {args.draws} draws (thinning {args.thinning}) in {seconds:.0f} s: "
         f"ESS min {summary['ess_min']:.0f}, R-hat max {summary.get('rhat_max', float('nan')):.3f}, "

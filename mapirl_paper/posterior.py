@@ -59,8 +59,23 @@ def _moments(draws: torch.Tensor) -> tuple[list[float], list[list[float]]]:
     return flat.mean(0).tolist(), torch.cov(flat.T).reshape(flat.shape[-1], -1).tolist()
 
 
-def chain_study(*, num_samples: int = 1000, warmup_steps: int = 500, num_chains: int = 4, seed: int = 0) -> dict:
+def chain_study(
+    *,
+    num_samples: int = 1000,
+    warmup_steps: int = 500,
+    num_chains: int = 4,
+    seed: int = 0,
+    draws_dir: str | None = None,
+) -> dict:
     """NUTS and Laplace against lattice quadrature on Figure 1's chain, for both priors.
+
+    Args:
+        num_samples: Draws per chain after warm-up.
+        warmup_steps: Warm-up iterations per chain.
+        num_chains: Chains per prior.
+        seed: Seeds the sampler and the Laplace Monte Carlo.
+        draws_dir: Folder for each prior's [`PosteriorSamples`][] (``chain_<prior>.pt``), kept so
+            that a later estimator can be applied to the same draws (optional).
 
     Returns:
         ``{prior: {"quadrature": …, "nuts": …, "laplace": …}}`` with means, covariances and the
@@ -83,10 +98,12 @@ def chain_study(*, num_samples: int = 1000, warmup_steps: int = 500, num_chains:
             generator=torch.Generator().manual_seed(seed),
             warn=False,  # the study reports R-hat and ESS itself
         )
+        if draws_dir is not None:
+            samples.save(os.path.join(draws_dir, f"chain_{prior}.pt"))
         nuts_mean, nuts_covariance = _moments(samples.samples)
         out[prior] = {
             "quadrature": {"mean": mean.tolist(), "covariance": covariance.tolist()},
-            "nuts": {"mean": nuts_mean, "covariance": nuts_covariance, **samples.summary()},
+            "nuts": {"mean": nuts_mean, "covariance": nuts_covariance, **samples.overview()},
             "laplace": _laplace_record(posterior),
             "laplace_unconstrained": _unconstrained_laplace(posterior, seed),
         }
@@ -166,7 +183,7 @@ def valuewalk_study(
         walk = PolicyWalk(posterior, num_samples=walk_steps, burn_in=0.2, generator=1000 * seed + 1)
         walk.run(warn=False).save(walk_path)  # the study reports ESS itself
     nuts, walk = PosteriorSamples.load(nuts_path), PosteriorSamples.load(walk_path)
-    out = {"nuts": nuts.summary(), "policy_walk": walk.summary()}
+    out = {"nuts": nuts.overview(), "policy_walk": walk.overview()}
     out["policy_walk"]["step_size"] = float(walk.step_size[0])
     out["policy_walk"]["steps"] = walk_steps
     out["ratio_seconds_per_effective_sample"] = (
@@ -230,7 +247,7 @@ def fit_nuts_cell(
     )
     if draws_dir is not None:
         samples.save(os.path.join(draws_dir, f"seed{seed}.pt"))
-    summary = samples.summary()
+    summary = samples.overview()
     record = {
         "method": f"BIRL-{prior[0].upper()} ({KERNEL_NAMES[settings.get('kernel', 'nuts')]})",
         "grid": f"{size}x{size}",

@@ -10,7 +10,7 @@ import torch
 
 from mapirl_paper.paper import TABLE2_COLUMNS
 from mapirl_paper.posterior import prior_settings
-from mapirl_paper.posterior_fit_rows import per_fit_section
+from mapirl_paper.posterior_fit_rows import EARLIER_ESTIMATOR, per_fit_section
 from mapirl_paper.posterior_pairs import paired_section
 from mapirl_paper.problems import make_problem
 from torch_mapirl.inference import PosteriorSamples
@@ -18,7 +18,20 @@ from torch_mapirl.studies import Task, atomic_write_csv, atomic_write_text, read
 
 __all__ = ["posterior_tasks", "write_posterior_table", "figure_gridworld", "CSV_COLUMNS"]
 
-CSV_COLUMNS = ("method", "grid", "features", "metric", "mean", "std", "n", "paper", "ess_min", "rhat_max", "seconds")
+CSV_COLUMNS = (
+    "method",
+    "grid",
+    "features",
+    "metric",
+    "mean",
+    "std",
+    "n",
+    "paper",
+    "ess_min",
+    "rhat_max",
+    "seconds",
+    "diagnostics",
+)
 METRICS = ("reward_error", "value_loss")
 _PRIOR_NAMES = {"gaussian": "G", "uniform": "U"}
 
@@ -89,9 +102,15 @@ def _rows(records: list[dict]) -> list[dict]:
                         "ess_min": f"{min(r['ess_min'] for r in group):.1f}" if name == method else "",
                         "rhat_max": f"{max(r['rhat_max'] for r in group):.4f}" if name == method else "",
                         "seconds": f"{_mean_std([r['seconds'] for r in group])[0]:.1f}" if name == method else "",
+                        "diagnostics": _estimators(group) if name == method else "",
                     }
                 )
     return rows
+
+
+def _estimators(group: list[dict]) -> str:
+    """``rank-normalized`` when every fit's R-hat and ESS came from today's estimators, else ``earlier``."""
+    return "rank-normalized" if all(r.get("sampler", {}).get("diagnostics") for r in group) else "earlier"
 
 
 def _kept_rows(csv_path: str, rows: list[dict]) -> list[dict]:
@@ -140,9 +159,14 @@ def write_posterior_table(out_dir: str, *, csv_path: str = "results/table2_poste
         "|---|---|---|---|---|---|---|---|",
     ]
     for row in rows:
+        mark = (
+            EARLIER_ESTIMATOR
+            if row["method"].startswith("BIRL-") and row.get("diagnostics") != "rank-normalized"
+            else ""
+        )
         lines.append(
             f"| {row['method']} | {row['grid']} | {row['features']} | {row['metric']} | {row['mean']} ± {row['std']} "
-            f"({row['n']}) | {row['ess_min']} | {row['rhat_max']} | {row['seconds']} |"
+            f"({row['n']}) | {row['ess_min']}{mark} | {row['rhat_max']}{mark} | {row['seconds']} |"
         )
         method = row["method"]
         if method.startswith("BIRL-"):  # a sampler's row: PolicyWalk's and the MAP's from table2.csv beside it
@@ -154,6 +178,12 @@ def write_posterior_table(out_dir: str, *, csv_path: str = "results/table2_poste
                         f"| {other} (table2.csv) | {row['grid']} | {row['features']} | {row['metric']} | "
                         f"{mean} ± {std} ({n}; paper {paper or 'n.a.'}) | | | |"
                     )
+    if any(EARLIER_ESTIMATOR in line for line in lines[2:]):
+        lines += [
+            "",
+            f"{EARLIER_ESTIMATOR} R-hat and ESS by the estimators before issue 36 "
+            "(see the note above every fit's row).",
+        ]
     markdown = "\n".join(lines) + "\n"
     for section in (paired_section(records), per_fit_section(records)):
         markdown += "\n" + section if section else ""

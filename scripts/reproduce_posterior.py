@@ -96,7 +96,7 @@ def main(argv=None) -> None:
     if args.study == "chain":
         path = os.path.join(args.out, "chain.json")
         if not os.path.exists(path):
-            _write_json(path, chain_study())
+            _write_json(path, chain_study(draws_dir=args.out))
         _show(path)
     elif args.study == "valuewalk":
         path = os.path.join(args.out, "valuewalk.json")

@@ -2,14 +2,16 @@
 
 from __future__ import annotations
 
+import math
+
 import pytest
 import torch
 
 import torch_mapirl as mi
 from tests.helpers import random_mdp
 from torch_mapirl import envs
-from torch_mapirl.inference._diagnostics import bulk_ess, coordinate_summary, sampler_problems, tail_ess
-from torch_mapirl.inference._samples import effective_sample_size
+from torch_mapirl.inference._convergence import ess_bulk, ess_tail
+from torch_mapirl.inference._diagnostics import coordinate_summary, sampler_problems
 
 
 def _posterior(beta=1.0):
@@ -71,23 +73,50 @@ def test_policy_walk_warns_about_a_short_walk():
 
 def test_bulk_and_tail_ess_of_independent_draws_are_near_the_draw_count():
     draws = torch.randn(4, 500, 2, generator=torch.Generator().manual_seed(3), dtype=torch.float64)
-    for ess in (bulk_ess(draws), tail_ess(draws)):
+    for ess in (ess_bulk(draws), ess_tail(draws)):
         assert bool(((ess > 1200) & (ess < 2800)).all()), ess
-    # on normal draws the rank normalization changes little
-    torch.testing.assert_close(bulk_ess(draws), effective_sample_size(draws), rtol=0.15, atol=0)
 
 
-def test_summary_table_prints_every_coordinate_like_pyro():
+def test_summary_is_the_table_and_the_overview_its_extremes():
     draws = torch.randn(2, 300, 3, generator=torch.Generator().manual_seed(4), dtype=torch.float64)
     samples = mi.PosteriorSamples(
-        draws, "nuts", torch.ones(2), torch.zeros(2, dtype=torch.int64), torch.full((2,), 0.4), 1.0
+        draws, "nuts", torch.ones(2), torch.zeros(2, dtype=torch.int64), torch.full((2,), 0.4), 3.0
     )
-    columns = coordinate_summary(draws)
-    assert list(columns) == ["mean", "sd", "5%", "50%", "95%", "ess_bulk", "ess_tail", "r_hat"]
+    columns = samples.summary()
+    assert list(columns) == ["mean", "sd", "5%", "50%", "95%", "mcse_mean", "mcse_sd", "ess_bulk", "ess_tail", "r_hat"]
+    assert all(torch.equal(columns[key], value) for key, value in coordinate_summary(draws).items())
     torch.testing.assert_close(columns["50%"], draws.reshape(-1, 3).median(0).values, atol=0.02, rtol=0)
-    table = samples.summary_table()
-    lines = table.splitlines()
-    assert len(lines) == 4 and "ess_bulk" in lines[0] and lines[1].strip().startswith("θ[0]")
+    torch.testing.assert_close(columns["mcse_mean"], samples.mcse())
+    lines = samples.summary_table(names=["a", "b", "c"]).splitlines()
+    assert len(lines) == 4 and "mcse_mean" in lines[0] and lines[1].strip().startswith("a ")
+    # the table's ESS column, printed whole, is the one the overview reduces
+    assert lines[1].split()[8] == f"{float(columns['ess_bulk'][0]):.0f}"
+    overview = samples.overview()
+    assert overview["ess_min"] == float(columns["ess_bulk"].min())
+    assert overview["rhat_max"] == float(columns["r_hat"].max())
+    assert overview["seconds_per_effective_sample"] == 3.0 / overview["ess_min"]
+    with pytest.raises(mi.errors.ArgumentError, match="names must give 3 coordinate names; got 2"):
+        samples.summary_table(names=["a", "b"])
+    # an even count of coordinates has the midpoint of the middle pair as its median ESS
+    # (torch.median would report the lower one: the minimum, for two coordinates)
+    no_divergences = torch.zeros(2, dtype=torch.int64)
+    pair = mi.PosteriorSamples(draws[..., :2], "nuts", torch.ones(2), no_divergences, torch.ones(2), 3.0)
+    assert pair.overview()["ess_median"] == pytest.approx(float(pair.ess().mean()), rel=1e-12)
+
+
+def test_short_chains_get_a_positive_ess_everywhere_they_are_reported():
+    # 2 chains x 10 draws of a 4-feature posterior gave ess_min -151 and a negative s/ESS before
+    generator = torch.Generator().manual_seed(13)
+    noise = torch.randn(2, 10, 4, generator=generator, dtype=torch.float64)
+    draws = noise.clone()
+    for t in range(1, 10):
+        draws[:, t] = -0.8 * draws[:, t - 1] + noise[:, t]  # antithetic, as NUTS's draws often are
+    samples = mi.PosteriorSamples(draws, "nuts", torch.ones(2), torch.zeros(2), torch.ones(2), 2.0)
+    overview = samples.overview()
+    assert overview["ess_min"] > 0 and overview["seconds_per_effective_sample"] > 0
+    assert bool((samples.ess() <= 20 * torch.log10(torch.tensor(20.0))).all())
+    for problem in samples.problems():
+        assert "ESS is -" not in problem
 
 
 def test_to_arviz_carries_the_draws_the_names_and_the_sampler_statistics():
@@ -116,8 +145,30 @@ def test_ess_refuses_too_few_draws_and_names_frozen_coordinates():
     draws = torch.randn(2, 50, 2, generator=torch.Generator().manual_seed(6), dtype=torch.float64)
     draws[..., 0] = 0.25
     frozen = mi.PosteriorSamples(draws, "nuts", torch.ones(2), torch.zeros(2), torch.ones(2), 1.0)
-    assert bool(torch.isnan(frozen.ess()[0])) and bool(torch.isfinite(frozen.ess()[1]))
+    # as ArviZ: a constant coordinate's ESS is its draw count, so it hides nothing in the overview ...
+    assert float(frozen.ess()[0]) == 100.0 and bool(torch.isnan(frozen.rhat()[0]))
+    overview = frozen.overview()
+    assert overview["ess_min"] == float(frozen.ess()[1]) and math.isfinite(overview["rhat_max"])
+    # ... and the problems name it
     assert any("coordinates [0] never moved" in p for p in frozen.problems())
+    assert frozen.problems() == sampler_problems(draws)
+    with pytest.raises(mi.errors.ArgumentError, match=r"method must be one of \['bulk', 'mean', 'tail'\]"):
+        frozen.ess("quantile")
+
+
+@pytest.mark.parametrize("bad", [math.nan, math.inf])
+def test_draws_in_memory_must_be_finite_as_their_files_must(bad):
+    draws = torch.randn(2, 8, 3, dtype=torch.float64)
+    draws[1, 4, 0] = bad
+    with pytest.raises(mi.errors.ArgumentError, match=rf"samples\[1, 4, 0\] is {bad}: posterior draws must be finite"):
+        mi.PosteriorSamples(draws, "nuts", torch.ones(2), torch.zeros(2), torch.ones(2), 1.0)
+    with pytest.raises(mi.errors.ArgumentError, match=r"floating \(chains, draws, d\) tensor; got shape \(8, 3\)"):
+        mi.PosteriorSamples(draws[0], "nuts", torch.ones(2), torch.zeros(2), torch.ones(2), 1.0)
+
+
+def test_too_few_draws_to_judge_is_a_problem_not_a_crash():
+    draws = torch.randn(2, 3, 2, generator=torch.Generator().manual_seed(14), dtype=torch.float64)
+    assert any("only 3 draws per chain" in p for p in sampler_problems(draws))
 
 
 def test_progress_lines_say_where_a_chain_is_and_how_long_it_has_left():

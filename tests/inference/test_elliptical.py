@@ -32,7 +32,7 @@ def _sample(posterior, draws, seed=0, **options):
 
 
 def _within(samples, exact, sd, errors=4.0):
-    return bool(((samples.mean - exact).abs() <= errors * sd / samples.ess().sqrt()).all())
+    return bool(((samples.mean - exact).abs() <= errors * sd / samples.ess("mean").sqrt()).all())
 
 
 def test_a_gaussian_target_equal_to_its_reference_accepts_every_first_proposal():

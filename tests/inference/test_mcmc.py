@@ -35,7 +35,7 @@ def test_gaussian_answer_within_monte_carlo_error(generator):
     _, posterior = _flat_likelihood_posterior(generator, mi.GaussianPrior(loc=loc, scale=scale))
     samples = _sample(posterior)
     assert samples.samples.shape == (2, 300, 3)
-    error = 4 * scale / samples.ess().sqrt()
+    error = 4 * scale / samples.ess("mean").sqrt()
     assert bool(((samples.mean - loc).abs() <= error).all()), (samples.mean, error)
     covariance = torch.cov(samples.samples.reshape(-1, 3).T)
     torch.testing.assert_close(covariance, scale**2 * torch.eye(3), atol=0.35 * scale**2, rtol=0)
@@ -47,7 +47,7 @@ def test_box_prior_through_the_bijection_is_uniform(generator):
     _, posterior = _flat_likelihood_posterior(generator, mi.UniformPrior(-1.0, 2.0), features=2)
     samples = _sample(posterior, num_samples=500)
     assert bool((samples.samples >= -1).all() and (samples.samples <= 2).all())
-    assert bool(((samples.mean - 0.5).abs() <= 4 * 0.866 / samples.ess().sqrt()).all()), samples.mean
+    assert bool(((samples.mean - 0.5).abs() <= 4 * 0.866 / samples.ess("mean").sqrt()).all()), samples.mean
     torch.testing.assert_close(samples.std**2, torch.full((2,), 0.75), atol=0.2, rtol=0)
 
 
@@ -83,7 +83,7 @@ def test_same_seed_same_draws_and_global_rng_untouched(generator):
 def test_hmc_kernel_and_summary(generator):
     _, posterior = _flat_likelihood_posterior(generator, mi.GaussianPrior(loc=0.0, scale=1.0), features=2)
     samples = _sample(posterior, kernel="hmc", num_samples=100, warmup_steps=50, num_steps=5)
-    summary = samples.summary()
+    summary = samples.overview()
     assert samples.kernel == "hmc" and summary["chains"] == 2 and summary["draws"] == 100
     assert 0 < summary["acceptance"] <= 1 and summary["potential_calls"] > 0
     assert {"ess_min", "rhat_max", "seconds_per_effective_sample", "cache_hit_rate"} <= set(summary)
@@ -157,17 +157,3 @@ def test_chains_in_worker_processes_give_the_same_draws(generator):
     workers = _sample(posterior, seed=9, num_samples=15, warmup_steps=10, processes=2)
     assert torch.equal(here.samples, workers.samples)
     assert workers.potential_calls == here.potential_calls
-
-
-def test_linear_memory_ess_equals_pyros_estimator():
-    from pyro.ops.stats import effective_sample_size as pyro_ess
-
-    from torch_mapirl.inference._samples import effective_sample_size
-
-    generator = torch.Generator().manual_seed(0)
-    for chains, n in ((1, 301), (4, 200), (3, 57)):
-        noise = torch.randn(chains, n, 3, generator=generator)
-        draws = noise.cumsum(1) * 0.1 + noise  # autocorrelated
-        torch.testing.assert_close(effective_sample_size(draws), pyro_ess(draws, chain_dim=0, sample_dim=1))
-    long = torch.randn(1, 100_000, 2, generator=generator).cumsum(1)  # Pyro's own needs ~10¹¹ bytes here
-    assert effective_sample_size(long).shape == (2,)

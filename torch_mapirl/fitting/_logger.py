@@ -284,7 +284,7 @@ class MCMCLogger:
 
     def on_end(self, samples) -> None:
         """Write the run's diagnostics (a [`PosteriorSamples`][torch_mapirl.PosteriorSamples]) and close."""
-        for tag, value in samples.summary().items():
+        for tag, value in samples.overview().items():
             if isinstance(value, (int, float)) and tag not in ("chains", "draws"):
                 group = "solver" if tag == "cache_hit_rate" else "mcmc"
                 self.writer.add_scalar(f"{group}/{tag}", value, samples.num_draws)

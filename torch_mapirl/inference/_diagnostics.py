@@ -4,19 +4,22 @@ r"""Diagnostics that speak: what is wrong with a set of draws, in words a user a
 PolicyWalk) raise them as one [`SamplerWarning`][torch_mapirl.errors.SamplerWarning] before the user
 reads any number. The checks:
 
-* **R-hat** (split Gelman–Rubin) above 1.01 in any coordinate: the chains disagree;
-* **ESS** (the bulk, rank-normalized effective sample size of Vehtari et al. 2021) below 100
-  per chain in any coordinate: too few independent draws for a mean or a quantile;
+* **R-hat** (rank-normalized split R-hat, Vehtari et al. 2021) above 1.01 in any coordinate: the
+  chains disagree;
+* **ESS** (the bulk effective sample size of Vehtari et al. 2021) below 100 per chain in any
+  coordinate: too few independent draws for a mean or a quantile;
 * **divergences**: the integrator left the posterior's typical set, and the draws near the
   divergence are biased;
 * **a collapsed step size** (below 10⁻³ in the whitened space, where a healthy NUTS step is
   of order 0.1–1): the sampler crawls, usually at a kink or a funnel;
 * **trees at the depth cap**: NUTS spent on average more than half of the ``2^depth − 1``
   leapfrog steps its cap allows, so many trajectories were cut short;
-* **coordinates that never moved**, or an R-hat or ESS that is not finite.
+* **coordinates that never moved**, or fewer than 4 draws per chain (too few to judge).
 
 [`coordinate_summary`][] and [`summary_table`][] give per-coordinate mean, sd, 5%/50%/95%
-quantiles, bulk and tail ESS and R-hat, laid out like Pyro's ``MCMC.summary()``.
+quantiles, the Monte Carlo standard errors of the mean and sd, bulk and tail ESS and R-hat: the
+columns of ArviZ's ``summary``, with equal-tailed quantiles in place of its HDI. Every number comes
+from `torch_mapirl.inference._convergence`, which agrees with ArviZ to 1e-8.
 """
 
 from __future__ import annotations
@@ -26,14 +29,20 @@ import math
 import torch
 from torch import Tensor
 
-from torch_mapirl._optional import require
+from torch_mapirl.errors import ArgumentError
+from torch_mapirl.inference._convergence import (
+    MIN_DRAWS,
+    ess_bulk,
+    ess_tail,
+    mcse_mean,
+    mcse_sd,
+    rhat_rank,
+)
 
 __all__ = [
     "sampler_problems",
     "coordinate_summary",
     "summary_table",
-    "bulk_ess",
-    "tail_ess",
     "MAX_RHAT",
     "MIN_ESS_PER_CHAIN",
     "MIN_STEP_SIZE",
@@ -51,62 +60,10 @@ MIN_STEP_SIZE = 1e-3
 MAX_SLICE_EVALUATIONS = 12
 
 
-def _rank_normal(draws: Tensor) -> Tensor:
-    """Draws replaced by the normal scores of their ranks over all chains (per coordinate)."""
-    chains, n, d = draws.shape
-    flat = draws.reshape(chains * n, d)
-    ranks = flat.argsort(dim=0).argsort(dim=0).to(torch.float64) + 1.0  # 1..S (ties broken by order)
-    scores = (ranks - 0.375) / (chains * n + 0.25)
-    return torch.special.ndtri(scores).reshape(chains, n, d)
-
-
-def bulk_ess(draws: Tensor) -> Tensor:
-    """Bulk ESS: the ESS of the rank-normalized draws (Vehtari et al. 2021), per coordinate.
-
-    Args:
-        draws: ``(chains, draws, d)``.
-
-    Returns:
-        ``(d,)``; NaN for a coordinate that never moved.
-    """
-    from torch_mapirl.inference._samples import effective_sample_size
-
-    moved = _moved(draws)
-    ess = effective_sample_size(_rank_normal(draws.double()))
-    return torch.where(moved, ess, torch.full_like(ess, math.nan))
-
-
-def tail_ess(draws: Tensor) -> Tensor:
-    """Tail ESS: the smaller ESS of the indicators of the 5% and 95% quantiles, per coordinate.
-
-    Args:
-        draws: ``(chains, draws, d)``.
-
-    Returns:
-        ``(d,)``; NaN for a coordinate that never moved.
-    """
-    from torch_mapirl.inference._samples import effective_sample_size
-
-    draws = draws.double()
-    flat = draws.reshape(-1, draws.shape[-1])
-    low, high = torch.quantile(flat, 0.05, dim=0), torch.quantile(flat, 0.95, dim=0)
-    below = effective_sample_size((draws <= low).double())
-    above = effective_sample_size((draws <= high).double())
-    ess = torch.minimum(below, above)
-    return torch.where(_moved(draws), ess, torch.full_like(ess, math.nan))
-
-
 def _moved(draws: Tensor) -> Tensor:
+    """``(d,)``: whether any draw of each coordinate differs from the others."""
     flat = draws.reshape(-1, draws.shape[-1])
-    return (flat.amax(0) > flat.amin(0)) & torch.isfinite(flat).all(0)
-
-
-def _rhat(draws: Tensor) -> Tensor | None:
-    if draws.shape[0] < 2 or draws.shape[1] < 4:
-        return None
-    split_gelman_rubin = require("pyro.ops.stats", "mcmc", "R-hat").split_gelman_rubin
-
-    return split_gelman_rubin(draws.double(), chain_dim=0, sample_dim=1)
+    return flat.amax(0) > flat.amin(0)
 
 
 def _worst(values: Tensor, largest: bool) -> tuple[int, float]:
@@ -178,77 +135,89 @@ def _cost_problems(leapfrog: float | None, max_tree_depth: int | None, slice_eva
 
 def _mixing_problems(draws: Tensor, moved: Tensor) -> list[str]:
     """Coordinates that never moved, the worst R-hat and the worst bulk ESS, where they fail."""
-    chains = draws.shape[0]
+    chains, n = draws.shape[0], draws.shape[1]
     problems: list[str] = []
     if not bool(moved.all()):
         stuck = (~moved).nonzero().flatten().tolist()
-        problems.append(
-            f"coordinates {stuck[:5]}{'…' if len(stuck) > 5 else ''} never moved (or are not finite): "
-            "no chain explored them"
-        )
-    rhat = _rhat(draws)
-    usable = None if rhat is None else torch.isfinite(rhat) & moved
-    if usable is not None and bool(usable.any()):
-        index, value = _worst(torch.where(usable, rhat, torch.full_like(rhat, -math.inf)), True)
+        problems.append(f"coordinates {stuck[:5]}{'…' if len(stuck) > 5 else ''} never moved: no chain explored them")
+    if n < MIN_DRAWS:
+        problems.append(f"only {n} draws per chain: at least {MIN_DRAWS} are needed to judge mixing at all")
+        return problems
+    if not bool(moved.any()):
+        return problems
+    rhat = rhat_rank(draws)
+    if chains > 1:
+        index, value = _worst(torch.where(moved, rhat, torch.full_like(rhat, -math.inf)), True)
         if value > MAX_RHAT:
             problems.append(
                 f"R-hat is {value:.3g} at coordinate {index} (> {MAX_RHAT}): the {chains} chains disagree "
                 "and have not mixed; run longer (more warmup_steps and draws)"
             )
-    ess = bulk_ess(draws)
-    if bool(torch.isfinite(ess).any()):
-        index, value = _worst(torch.where(torch.isfinite(ess), ess, torch.full_like(ess, math.inf)), False)
-        if value < MIN_ESS_PER_CHAIN * chains:
-            problems.append(
-                f"bulk ESS is {value:.3g} at coordinate {index} (< {MIN_ESS_PER_CHAIN} per chain, "
-                f"{MIN_ESS_PER_CHAIN * chains} for {chains}): too few independent draws for means or quantiles"
-            )
+    ess = ess_bulk(draws)
+    index, value = _worst(torch.where(moved, ess, torch.full_like(ess, math.inf)), False)
+    if value < MIN_ESS_PER_CHAIN * chains:
+        problems.append(
+            f"bulk ESS is {value:.3g} at coordinate {index} (< {MIN_ESS_PER_CHAIN} per chain, "
+            f"{MIN_ESS_PER_CHAIN * chains} for {chains}): too few independent draws for means or quantiles"
+        )
     return problems
 
 
 def coordinate_summary(draws: Tensor) -> dict[str, Tensor]:
-    """Per-coordinate mean, sd, 5%/50%/95% quantiles, bulk and tail ESS, and R-hat.
+    """Per-coordinate mean, sd, 5%/50%/95% quantiles, MCSE of the mean and sd, bulk and tail ESS, R-hat.
 
     Args:
-        draws: ``(chains, draws, d)``.
+        draws: ``(chains, draws, d)``, at least 4 draws per chain, finite.
 
     Returns:
-        ``{"mean", "sd", "5%", "50%", "95%", "ess_bulk", "ess_tail", "r_hat"}`` of ``(d,)``
-        tensors (``r_hat`` NaN with one chain or fewer than 4 draws).
+        ``{"mean", "sd", "5%", "50%", "95%", "mcse_mean", "mcse_sd", "ess_bulk", "ess_tail",
+        "r_hat"}`` of ``(d,)`` tensors (``r_hat`` NaN with one chain, as in ArviZ).
+
+    Raises:
+        ArgumentError: Fewer than 4 draws per chain or a non-finite draw (named).
     """
-    draws = draws.double()
+    rhat = rhat_rank(draws)  # checks the draws first
+    draws = draws.detach().double()
     flat = draws.reshape(-1, draws.shape[-1])
     quantiles = torch.quantile(flat, torch.tensor([0.05, 0.5, 0.95], dtype=flat.dtype), dim=0)
-    rhat = _rhat(draws)
     return {
         "mean": flat.mean(0),
         "sd": flat.std(0),
         "5%": quantiles[0],
         "50%": quantiles[1],
         "95%": quantiles[2],
-        "ess_bulk": bulk_ess(draws),
-        "ess_tail": tail_ess(draws),
-        "r_hat": torch.full((flat.shape[1],), math.nan, dtype=flat.dtype) if rhat is None else rhat,
+        "mcse_mean": mcse_mean(draws),
+        "mcse_sd": mcse_sd(draws),
+        "ess_bulk": ess_bulk(draws),
+        "ess_tail": ess_tail(draws),
+        "r_hat": rhat,
     }
 
 
-def summary_table(draws: Tensor, names: list[str] | None = None) -> str:
-    """The per-coordinate summary as a fixed-width table, one row per coordinate.
+def summary_table(columns: dict[str, Tensor], names: list[str] | None = None) -> str:
+    """[`coordinate_summary`][]'s columns as a fixed-width table, one row per coordinate.
 
     Args:
-        draws: ``(chains, draws, d)``.
+        columns: What [`coordinate_summary`][] returns.
         names: Row names (``θ[0]``, ``θ[1]``, … by default).
 
     Returns:
-        The table.
+        The table: ESS as whole numbers, the rest to three decimals.
+
+    Raises:
+        ArgumentError: ``names`` does not give one name per coordinate.
     """
-    columns = coordinate_summary(draws)
-    d = draws.shape[-1]
-    names = names or [f"θ[{i}]" for i in range(d)]
+    d = columns["mean"].shape[0]
+    names = [f"θ[{i}]" for i in range(d)] if names is None else [str(name) for name in names]
+    if len(names) != d:
+        raise ArgumentError(f"names must give {d} coordinate names; got {len(names)}")
     width = max(8, *(len(name) for name in names))
     header = f"{'':>{width}} " + " ".join(f"{key:>9}" for key in columns)
     rows = [header]
     for i in range(d):
-        cells = " ".join(f"{float(columns[key][i]):>9.3f}" for key in columns)
+        cells = " ".join(
+            f"{float(columns[key][i]):>9.0f}" if key.startswith("ess") else f"{float(columns[key][i]):>9.3f}"
+            for key in columns
+        )
         rows.append(f"{names[i]:>{width}} {cells}")
     return "\n".join(rows)

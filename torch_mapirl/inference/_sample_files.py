@@ -1,4 +1,4 @@
-"""What a [`PosteriorSamples`][torch_mapirl.PosteriorSamples] file must hold to be read back.
+"""The file format of [`PosteriorSamples`][torch_mapirl.PosteriorSamples]: what is written and what must be read back.
 
 The checksum proves a file is what was written; these checks catch a file that was rewritten
 with a fresh checksum but impossible content (1-D draws, NaN draws, statistics for another
@@ -8,13 +8,45 @@ number of chains, a negative step size), naming the field.
 from __future__ import annotations
 
 import math
+import os
 
 import torch
 from torch import Tensor
 
+from torch_mapirl._atomic import atomic_torch_save
+from torch_mapirl._reading import read_torch_file, require_entries, with_checksum
 from torch_mapirl.errors import FileFormatError
 
-__all__ = ["check_loaded_samples"]
+__all__ = ["check_loaded_samples", "read_samples_file", "write_samples_file"]
+
+_FORMAT = "torch_mapirl.PosteriorSamples"
+_VERSION = 2  # 2: with a content checksum
+_ENTRIES = {
+    "samples": Tensor,
+    "kernel": str,
+    "acceptance": Tensor,
+    "divergences": Tensor,
+    "step_size": Tensor,
+    "elapsed": (int, float),
+    "potential_calls": int,
+    "cache": (dict, type(None)),
+    "warmup_steps": int,
+    "seed": (int, type(None)),
+    "extra": dict,
+}
+
+
+def write_samples_file(entries: dict, path: str | os.PathLike) -> None:
+    """Write the entries of ``_ENTRIES`` with the format, version and checksum, atomically."""
+    atomic_torch_save(with_checksum({"format": _FORMAT, "version": _VERSION, **entries}), path)
+
+
+def read_samples_file(path: str | os.PathLike) -> dict:
+    """The checked entries of a file [`write_samples_file`][] wrote (version 1 files have no checksum)."""
+    payload = read_torch_file(path, "PosteriorSamples", _FORMAT, (1, _VERSION), checksummed_from=2)
+    require_entries(payload, _ENTRIES, path, "PosteriorSamples")
+    check_loaded_samples(payload, os.fspath(path))
+    return payload
 
 
 def check_loaded_samples(payload: dict, name: str) -> None:

@@ -1,12 +1,14 @@
 r"""Posterior draws and their diagnostics, one type for every sampler (NUTS, HMC, PolicyWalk).
 
-Effective sample sizes and split R-hat come from `pyro.ops.stats` (the Gelman et al.
-estimators that Stan and ArviZ report). ``action_probabilities`` turns reward draws into what
+Effective sample sizes, rank-normalized split R-hat and Monte Carlo standard errors come from
+`torch_mapirl.inference._convergence` (Vehtari et al. 2021's estimators, checked against ArviZ to
+1e-8). ``action_probabilities`` turns reward draws into what
 an IRL user asks of a posterior: per state, how probable it is that each action is optimal.
 """
 
 from __future__ import annotations
 
+import math
 import os
 import warnings
 from collections.abc import Callable
@@ -16,31 +18,18 @@ import torch
 from torch import Tensor
 
 from torch_mapirl._arguments import check_int
-from torch_mapirl._atomic import atomic_torch_save
 from torch_mapirl._optional import require
-from torch_mapirl._reading import read_torch_file, require_entries, with_checksum
 from torch_mapirl.errors import ArgumentError, SamplerWarning
-from torch_mapirl.inference._sample_files import check_loaded_samples
+from torch_mapirl.inference._convergence import ess_bulk, ess_mean, ess_tail, mcse_mean, rhat_rank
+from torch_mapirl.inference._sample_files import read_samples_file, write_samples_file
 from torch_mapirl.mdp import TabularMDP, near_best
 from torch_mapirl.qstar import CacheInfo, OptimalQ
 
-__all__ = ["PosteriorSamples"]
+__all__ = ["PosteriorSamples", "DIAGNOSTICS"]
 
-_FORMAT = "torch_mapirl.PosteriorSamples"
-_VERSION = 2  # 2: with a content checksum
-_ENTRIES = {
-    "samples": Tensor,
-    "kernel": str,
-    "acceptance": Tensor,
-    "divergences": Tensor,
-    "step_size": Tensor,
-    "elapsed": (int, float),
-    "potential_calls": int,
-    "cache": (dict, type(None)),
-    "warmup_steps": int,
-    "seed": (int, type(None)),
-    "extra": dict,
-}
+#: The estimators behind every ESS, R-hat and MCSE here, named in each record [`overview`][] writes,
+#: so that a record made with an earlier estimator is told apart from one made with these.
+DIAGNOSTICS = "rank-normalized split (Vehtari et al. 2021, as ArviZ)"
 
 
 @dataclass
@@ -93,55 +82,124 @@ class PosteriorSamples:
         """``(d,)`` posterior standard deviation over every chain's draws."""
         return self.samples.reshape(-1, self.samples.shape[-1]).std(0)
 
-    def ess(self) -> Tensor:
+    def __post_init__(self) -> None:
+        samples = self.samples
+        if not isinstance(samples, Tensor) or samples.dim() != 3 or not samples.is_floating_point():
+            found = f"shape {tuple(samples.shape)}" if isinstance(samples, Tensor) else f"a {type(samples).__name__}"
+            raise ArgumentError(f"samples must be a floating (chains, draws, d) tensor; got {found}")
+        if 0 in samples.shape:
+            shape = tuple(samples.shape)
+            raise ArgumentError(f"samples must hold at least one chain, draw and coordinate; got {shape}")
+        finite = torch.isfinite(samples)
+        if not bool(finite.all()):
+            index = tuple(int(i) for i in (~finite).nonzero()[0])
+            raise ArgumentError(f"samples{list(index)} is {float(samples[index])}: posterior draws must be finite")
+
+    def ess(self, method: str = "bulk") -> Tensor:
         """``(d,)`` effective sample size of each coordinate over all chains.
 
-        Pyro's estimator (Geyer's initial monotone sequence on the Stan autocorrelation), whose
-        running minimum is taken with `torch.cummin`: Pyro's own builds an ``N × N``
-        mask, which needs terabytes for a 10⁵-step PolicyWalk chain. Equal to
-        `pyro.ops.stats.effective_sample_size` to rounding (tested).
+        Vehtari et al. (2021)'s estimators, as Stan and ArviZ compute them (checked against ArviZ
+        to 1e-8): never negative, at most ``S log₁₀ S`` for ``S`` draws; a coordinate that never
+        moved has ESS ``S`` (and [`problems`][] names it).
 
-        A coordinate that never moved has no autocorrelation to estimate: its ESS is NaN, and
-        [`problems`][] (and so the sampler's ``SamplerWarning``) names it.
+        Args:
+            method: ``"bulk"`` (rank-normalized split draws: for means and medians, the default),
+                ``"tail"`` (the 5% and 95% quantiles) or ``"mean"`` (the split draws themselves:
+                the one behind [`mcse`][]).
 
         Raises:
-            ArgumentError: Fewer than 4 draws per chain (the estimator's pairs need them; on 2
-                draws it returned −2).
+            ArgumentError: An unknown ``method``, or fewer than 4 draws per chain.
         """
-        if self.num_draws < 4:
-            raise ArgumentError(f"the effective sample size needs at least 4 draws per chain; got {self.num_draws}")
-        return effective_sample_size(self.samples.double())
+        estimators = {"bulk": ess_bulk, "tail": ess_tail, "mean": ess_mean}
+        if method not in estimators:
+            raise ArgumentError(f"method must be one of {sorted(estimators)}; got {method!r}")
+        return estimators[method](self.samples)
 
     def rhat(self) -> Tensor:
-        """``(d,)`` split R-hat of each coordinate (Pyro's ``split_gelman_rubin``); ≈ 1 when mixed."""
-        split_gelman_rubin = require("pyro.ops.stats", "mcmc", "R-hat").split_gelman_rubin
+        """``(d,)`` rank-normalized split R-hat of each coordinate; ≈ 1 when mixed, NaN with one chain.
 
-        if self.num_draws < 4:
-            raise ArgumentError(f"split R-hat needs at least 4 draws per chain; got {self.num_draws}")
-        return split_gelman_rubin(self.samples.double(), chain_dim=0, sample_dim=1)
+        Raises:
+            ArgumentError: Fewer than 4 draws per chain.
+        """
+        return rhat_rank(self.samples)
+
+    def mcse(self) -> Tensor:
+        """``(d,)`` Monte Carlo standard error of the posterior mean, ``sd / √ESS_mean``.
+
+        Raises:
+            ArgumentError: Fewer than 4 draws per chain.
+        """
+        return mcse_mean(self.samples)
 
     def seconds_per_effective_sample(self) -> float:
-        """``elapsed / min(ESS)``: the cost of one effective sample of the worst-mixing coordinate."""
+        """``elapsed / min(bulk ESS)``: the cost of one effective sample of the worst-mixing coordinate."""
         return self.elapsed / float(self.ess().min())
 
-    def summary(self) -> dict:
-        """Scalar diagnostics: ESS and R-hat extremes, acceptance, divergences, cost."""
-        ess = self.ess()
+    def summary(self) -> dict[str, Tensor]:
+        """Per coordinate, what ArviZ's ``summary`` reports: the table [`summary_table`][] prints.
+
+        Returns:
+            ``{"mean", "sd", "5%", "50%", "95%", "mcse_mean", "mcse_sd", "ess_bulk", "ess_tail",
+            "r_hat"}``, each ``(d,)`` (``r_hat`` NaN with one chain).
+
+        Raises:
+            ArgumentError: Fewer than 4 draws per chain.
+        """
+        from torch_mapirl.inference._diagnostics import coordinate_summary
+
+        return coordinate_summary(self.samples)
+
+    def summary_table(self, names: list[str] | None = None) -> str:
+        """[`summary`][] as a fixed-width table, one row per coordinate.
+
+        Args:
+            names: Row names (``θ[i]`` by default).
+
+        Returns:
+            The table.
+
+        Raises:
+            ArgumentError: ``names`` does not name every coordinate, or fewer than 4 draws per chain.
+        """
+        from torch_mapirl.inference._diagnostics import summary_table
+
+        return summary_table(self.summary(), names)
+
+    def overview(self) -> dict:
+        """The run in scalars: [`summary`][]'s extremes beside the sampler's own statistics.
+
+        Returns:
+            ``kernel``, ``chains``, ``draws``; ``ess_min``, ``ess_median`` (bulk ESS),
+            ``ess_tail_min``, ``mcse_max`` (of the mean); ``rhat_max`` and
+            ``rhat_fraction_below_1.05`` (with two chains or more); ``acceptance``,
+            ``divergences``, ``seconds``, ``seconds_per_effective_sample`` (over the worst bulk
+            ESS), ``potential_calls``, ``cache_hit_rate`` (with ``Q*``); ``diagnostics``, the
+            estimators' name (records written before them lack it).
+
+        Raises:
+            ArgumentError: Fewer than 4 draws per chain.
+        """
+        columns = self.summary()
+        ess = columns["ess_bulk"]
         out = {
             "kernel": self.kernel,
             "chains": self.num_chains,
             "draws": self.num_draws,
             "ess_min": float(ess.min()),
-            "ess_median": float(ess.median()),
+            "ess_median": float(ess.quantile(0.5)),  # torch.median takes the lower of the middle pair
+            "ess_tail_min": float(columns["ess_tail"].min()),
+            "mcse_max": float(columns["mcse_mean"].max()),
             "acceptance": float(self.acceptance.mean()),
             "divergences": int(self.divergences.sum()),
             "seconds": self.elapsed,
             "seconds_per_effective_sample": self.elapsed / float(ess.min()),
             "potential_calls": self.potential_calls,
+            "diagnostics": DIAGNOSTICS,
         }
-        if self.num_chains > 1 and self.num_draws >= 4:
-            rhat = self.rhat()
-            out["rhat_max"] = float(rhat.max())
+        if self.num_chains > 1:
+            rhat = columns["r_hat"]
+            finite = rhat[~torch.isnan(rhat)]  # NaN only where a coordinate never moved
+            out["rhat_max"] = float(finite.max()) if finite.numel() else math.nan
             out["rhat_fraction_below_1.05"] = float((rhat <= 1.05).double().mean())
         if self.cache is not None:
             out["cache_hit_rate"] = self.cache.hit_rate
@@ -193,19 +251,6 @@ class PosteriorSamples:
                 SamplerWarning,
                 stacklevel=stacklevel,
             )
-
-    def summary_table(self, names: list[str] | None = None) -> str:
-        """Per-coordinate mean, sd, 5%/50%/95%, bulk and tail ESS and R-hat, as Pyro prints it.
-
-        Args:
-            names: Row names (``θ[i]`` by default).
-
-        Returns:
-            The table, one row per coordinate.
-        """
-        from torch_mapirl.inference._diagnostics import summary_table
-
-        return summary_table(self.samples, names)
 
     def to_arviz(self, names: list[str] | None = None):
         """The draws as ArviZ data (``pip install torch_mapirl[arviz]``), for ArviZ's plots and stats.
@@ -284,9 +329,7 @@ class PosteriorSamples:
         Args:
             path: Target file.
         """
-        payload = {
-            "format": _FORMAT,
-            "version": _VERSION,
+        entries = {
             "samples": self.samples,
             "kernel": self.kernel,
             "acceptance": self.acceptance,
@@ -299,7 +342,7 @@ class PosteriorSamples:
             "seed": self.seed,
             "extra": self.extra,
         }
-        atomic_torch_save(with_checksum(payload), path)
+        write_samples_file(entries, path)
 
     @classmethod
     def load(cls, path: str | os.PathLike) -> PosteriorSamples:
@@ -317,9 +360,7 @@ class PosteriorSamples:
                 match its checksum, or holds a field of the wrong shape or a non-finite draw
                 (the field is named).
         """
-        payload = read_torch_file(path, "PosteriorSamples", _FORMAT, (1, _VERSION), checksummed_from=2)
-        require_entries(payload, _ENTRIES, path, "PosteriorSamples")
-        check_loaded_samples(payload, os.fspath(path))
+        payload = read_samples_file(path)
         cache = payload["cache"]
         return cls(
             samples=payload["samples"],
@@ -349,34 +390,3 @@ def _default_reward_of(mdp: TabularMDP, dimension: int) -> Callable[[Tensor], Te
         f"draws have d = {dimension}, which is neither the MDP's {mdp.num_features} features, "
         f"S = {S} nor S·A = {S * A}; pass reward_of=θ ↦ reward"
     )
-
-
-def effective_sample_size(draws: Tensor) -> Tensor:
-    """ESS of ``(chains, draws, d)`` per coordinate, in linear memory (see [`PosteriorSamples.ess`][]).
-
-    Args:
-        draws: ``(C, N, d)`` with ``N ≥ 2``.
-
-    Returns:
-        ``(d,)`` effective sample sizes.
-    """
-    autocovariance = require("pyro.ops.stats", "mcmc", "the effective sample size").autocovariance
-
-    chains, n = draws.shape[0], draws.shape[1]
-    series = draws.transpose(0, 1)  # (N, C, d)
-    gamma = autocovariance(series, dim=0)  # (N, C, d)
-    chain_var = series.var(dim=0)
-    var_within = chain_var.mean(dim=0)
-    var_estimator = (n - 1) / n * var_within
-    if chains > 1:
-        var_estimator = var_estimator + series.mean(dim=0).var(dim=0)
-    else:
-        var_within = var_estimator
-    rho = (var_estimator - var_within + gamma.mean(dim=1)) / var_estimator
-    rho[0] = 1
-    rho = rho if n % 2 == 0 else rho[:-1]
-    pairs = rho.reshape(n // 2, 2, *rho.shape[1:]).sum(dim=1)
-    tau = -1 + 2 * pairs[0]
-    if pairs.shape[0] > 1:
-        tau = tau + 2 * torch.cummin(pairs[1:].clamp(min=0), dim=0).values.sum(dim=0)
-    return chains * n / tau
