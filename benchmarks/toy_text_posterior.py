@@ -3,7 +3,7 @@
 The setting is the one in which NUTS's step size collapsed (docs/results.md): one-hot state
 rewards, ``GaussianPrior(0, 1)``, 20 expert demonstrations of 100 steps, ``BoltzmannLikelihood(β)``,
 γ = 0.99, on CliffWalking-v1, FrozenLake-v1 8×8 (slippery) and Taxi-v4. Each cell runs
-``sample_posterior(kernel="elliptical")`` with 4 chains × ``--draws`` kept draws (``--thinning``
+``sample_posterior(kernel=EllipticalSlice(...))`` with 4 chains × ``--draws`` kept draws (``--thinning``
 iterations each, after ``--warmup``; each iteration a sweep over ``--blocks`` random blocks of
 the coordinates, ``auto`` for the library's default of about √d), and records R-hat, bulk ESS,
 evaluations per iteration and the wall time. ``--nuts-only`` runs NUTS instead, 4 chains ×
@@ -84,8 +84,8 @@ def run_cell(env_id: str, beta: float, args) -> dict:
         nuts = mi.sample_posterior(posterior, args.draws, warmup_steps=args.warmup, **settings | {"generator": 1})
         run = diagnostics(nuts) | {"warmup": args.warmup, "draws": args.draws}
         return cell | {"draws": args.draws, "warmup": args.warmup, "thinning": 0, "nuts": run}
-    elliptical = settings | {"kernel": "elliptical", "thinning": args.thinning}
-    elliptical["blocks"] = None if args.blocks == "auto" else args.blocks  # None: the library's default
+    blocks = None if args.blocks == "auto" else args.blocks  # None: the library's default
+    elliptical = settings | {"kernel": mi.inference.EllipticalSlice(blocks=blocks, thinning=args.thinning)}
     samples = mi.sample_posterior(posterior, args.draws, warmup_steps=args.warmup, **elliptical)
     cell |= {"draws": args.draws, "warmup": args.warmup, "thinning": args.thinning, "blocks": args.blocks}
     cell["elliptical"] = diagnostics(samples)

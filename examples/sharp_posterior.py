@@ -6,7 +6,7 @@
 One-hot state rewards, a ``GaussianPrior(0, 1)`` and 20 expert demonstrations of 100 steps, with
 ``BoltzmannLikelihood(beta=10)`` at γ = 0.99. NUTS's adapted step size falls to about 1e-5 on this
 posterior (R-hat 6 after 20 minutes), because the curvature at the walls where an expert's action
-stops winning is 10³–10⁵ times the curvature inside. ``kernel="elliptical"`` has no step size: each
+stops winning is 10³–10⁵ times the curvature inside. ``EllipticalSlice`` has no step size: each
 iteration sweeps the 48 rewards in about √48 random blocks, and for each block draws an ellipse
 through θ from the prior and shrinks an angle bracket until the slice holds. It prints the
 diagnostics, the problems the sampler found (none once it has mixed), and the posterior
@@ -54,9 +54,7 @@ def main(argv=None) -> dict:
         args.draws,
         warmup_steps=args.warmup,
         num_chains=args.chains,
-        kernel="elliptical",
-        thinning=args.thinning,
-        blocks=args.blocks,
+        kernel=mi.inference.EllipticalSlice(blocks=args.blocks, thinning=args.thinning),
         processes=args.processes,
         generator=0,
     )

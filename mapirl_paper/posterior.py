@@ -27,7 +27,16 @@ from torch_mapirl.data import Demonstrations
 from torch_mapirl.envs import gridworld_mdp, sample_gridworld_weights
 from torch_mapirl.errors import NotPositiveDefiniteError
 from torch_mapirl.fitting import fit_map
-from torch_mapirl.inference import PosteriorSamples, laplace, parameter_space, sample_posterior, whitened_potential
+from torch_mapirl.inference import (
+    HMC,
+    NUTS,
+    EllipticalSlice,
+    PosteriorSamples,
+    laplace,
+    parameter_space,
+    sample_posterior,
+    whitened_potential,
+)
 from torch_mapirl.likelihoods import BoltzmannLikelihood
 from torch_mapirl.mdp import policy_iteration
 from torch_mapirl.priors import GaussianPrior
@@ -41,6 +50,7 @@ __all__ = [
     "UNIFORM_SETTINGS",
     "KERNEL_NAMES",
     "prior_settings",
+    "sampler_options",
 ]
 
 #: Table 2 with NUTS: 4 chains, warm-up and draws per chain (the issue's R-hat ≤ 1.05 check
@@ -243,7 +253,7 @@ def fit_nuts_cell(
         settings["num_samples"],
         generator=torch.Generator().manual_seed(seed),
         warn=False,  # the table records R-hat and ESS per fit
-        **_sampler_options(settings),
+        **sampler_options(settings),
     )
     if draws_dir is not None:
         samples.save(os.path.join(draws_dir, f"seed{seed}.pt"))
@@ -267,8 +277,22 @@ def fit_nuts_cell(
     return record
 
 
-def _sampler_options(settings: dict) -> dict:
-    return {k: v for k, v in settings.items() if k != "num_samples"}
+#: The kernel objects the settings' ``kernel`` names; the other keys that are no run option
+#: (``num_chains``, ``warmup_steps``, ``processes``, ``progress``) are the kernel's settings.
+KERNELS = {"nuts": NUTS, "hmc": HMC, "elliptical": EllipticalSlice}
+_RUN_OPTIONS = ("num_chains", "warmup_steps", "processes", "progress")
+
+
+def sampler_options(settings: dict) -> dict:
+    """`sample_posterior`'s keywords from a fit's flat, JSON-recorded settings.
+
+    ``{"kernel": "elliptical", "blocks": 36, "thinning": 4, "warmup_steps": 200, ...}`` becomes
+    ``{"kernel": EllipticalSlice(blocks=36, thinning=4), "warmup_steps": 200, ...}``; without a
+    ``kernel`` the settings' kernel options go to ``NUTS``.
+    """
+    run = {k: v for k, v in settings.items() if k in _RUN_OPTIONS}
+    options = {k: v for k, v in settings.items() if k not in (*_RUN_OPTIONS, "num_samples", "kernel")}
+    return run | {"kernel": KERNELS[settings.get("kernel", "nuts")](**options)}
 
 
 def _scores(problem, weight: torch.Tensor) -> dict:

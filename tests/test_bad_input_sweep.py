@@ -196,7 +196,7 @@ SWEEP = {
     "nuts.kernel": (lambda: mi.sample_posterior(_posterior(), 2, warmup_steps=1, kernel="mh"), "kernel"),
     "nuts.chains": (lambda: mi.sample_posterior(_posterior(), 2, warmup_steps=1, num_chains=0), "num_chains"),
     "nuts.target_accept": (
-        lambda: mi.sample_posterior(_posterior(), 2, warmup_steps=1, target_accept=1.5),
+        lambda: mi.inference.NUTS(target_accept=1.5),
         "target_accept",
     ),
     "laplace.result": (lambda: mi.laplace(_posterior(), result="map"), "result"),
@@ -220,11 +220,11 @@ SWEEP = {
     # --- the second sweep's unclear errors (issue 24)
     "laplace.level.str": (lambda: mi.laplace(_posterior()).credible_interval(level="0.95"), "level must be a number"),
     "nuts.target_accept.str": (
-        lambda: mi.sample_posterior(_posterior(), 4, warmup_steps=2, target_accept="0.8"),
+        lambda: mi.inference.NUTS(target_accept="0.8"),
         "target_accept must be a number in \\(0, 1\\); got '0.8'",
     ),
     "nuts.max_tree_depth.zero": (
-        lambda: mi.sample_posterior(_posterior(), 4, warmup_steps=2, max_tree_depth=0),
+        lambda: mi.inference.NUTS(max_tree_depth=0),
         "max_tree_depth must be an int >= 1; got 0",
     ),
     "nuts.posterior.result": (

@@ -48,7 +48,7 @@ def test_divergences_step_size_depth_and_frozen_coordinates_are_named():
     assert "coordinates [1] never moved" in text
     assert "3 divergent transitions" in text
     assert "step size collapsed to 1e-05" in text
-    assert "900 leapfrog steps per iteration" in text and "cap of 1023 (max_tree_depth=10)" in text
+    assert "900 leapfrog steps per iteration" in text and "cap of 1023 (NUTS(max_tree_depth=10))" in text
 
 
 @pytest.mark.slow

@@ -26,8 +26,9 @@ def _flat_posterior(prior, features=2):
     return mi.LogPosterior(mi.LinearReward(mdp.features), prior, mi.BoltzmannLikelihood(mdp, demos, beta=1e-12))
 
 
-def _sample(posterior, draws, seed=0, **options):
-    settings = {"warmup_steps": 50, "num_chains": 2, "progress": False, "warn": False, "kernel": "elliptical"}
+def _sample(posterior, draws, seed=0, *, blocks=None, thinning=1, start="laplace", **options):
+    kernel = mi.inference.EllipticalSlice(blocks=blocks, thinning=thinning, start=start)
+    settings = {"warmup_steps": 50, "num_chains": 2, "progress": False, "warn": False, "kernel": kernel}
     return mi.sample_posterior(posterior, draws, generator=seed, **(settings | options))
 
 
@@ -37,7 +38,7 @@ def _within(samples, exact, sd, errors=4.0):
 
 def test_a_gaussian_target_equal_to_its_reference_accepts_every_first_proposal():
     reference = ReferenceGaussian(torch.tensor([1.0, -2.0], dtype=torch.float64), torch.tensor([0.5, 2.0]).double())
-    run = elliptical_chain(
+    draws, statistics = elliptical_chain(
         reference.log_density,  # L(u) = 1: the slice always holds the first point on the ellipse
         reference,
         torch.zeros(2, dtype=torch.float64),
@@ -46,9 +47,9 @@ def test_a_gaussian_target_equal_to_its_reference_accepts_every_first_proposal()
         thinning=1,
         generator=torch.Generator().manual_seed(0),
     )
-    assert run.evaluations == pytest.approx(1.0, abs=1e-3)  # the start's own evaluation only adds 1/4010
-    torch.testing.assert_close(run.draws.mean(0), reference.mean, atol=0.1, rtol=0)
-    torch.testing.assert_close(run.draws.std(0), reference.std, atol=0.1, rtol=0)
+    assert statistics.evaluations == pytest.approx(1.0, abs=1e-3)  # the start's own evaluation only adds 1/4010
+    torch.testing.assert_close(draws.mean(0), reference.mean, atol=0.1, rtol=0)
+    torch.testing.assert_close(draws.std(0), reference.std, atol=0.1, rtol=0)
 
 
 @pytest.mark.parametrize(
@@ -118,7 +119,7 @@ def test_a_posterior_far_narrower_than_the_prior_is_named():
     assert "elliptical slice sampling took 25.0 log-density evaluations per slice update (> 12)" in text
     assert sampler_problems(draws, slice_evaluations=4.0) == []
     step = " | ".join(sampler_problems(draws, step_size=torch.tensor([1e-5, 0.3])))
-    assert "kernel='elliptical'" in step  # the collapsed step size points at the sampler without one
+    assert "kernel=EllipticalSlice()" in step  # the collapsed step size points at the sampler without one
 
 
 def test_progress_lines_of_a_kernel_without_a_step_size_leave_it_out():
@@ -128,12 +129,25 @@ def test_progress_lines_of_a_kernel_without_a_step_size_leave_it_out():
     assert line.startswith("sample_posterior: chain 1/2, warm-up 5/10, 5 s so far") and "step size" not in line
 
 
-def test_thinning_must_be_a_positive_int():
-    posterior = _flat_posterior(mi.GaussianPrior(0.0, 1.0))
+def test_thinning_and_start_are_checked_when_the_kernel_is_made():
     with pytest.raises(mi.errors.ArgumentError, match="thinning"):
-        _sample(posterior, 5, thinning=0)
-    with pytest.raises(mi.errors.ArgumentError, match="kernel must be one of"):
-        _sample(posterior, 5, kernel="slice")
+        mi.inference.EllipticalSlice(thinning=0)
+    with pytest.raises(mi.errors.ArgumentError, match=r"start must be one of \('laplace', 'prior'\); got 'mode'"):
+        mi.inference.EllipticalSlice(start="mode")
+
+
+def test_prior_starts_skip_the_mode_search_and_sample_the_same_target(monkeypatch):
+    # a flat likelihood: the posterior is the prior, N(0.3, 0.5²) per coordinate
+    posterior = _flat_posterior(mi.GaussianPrior(loc=0.3, scale=0.5))
+    calls = []
+    search = mi.inference._mcmc.whitened_potential
+    monkeypatch.setattr(mi.inference._mcmc, "whitened_potential", lambda *a: calls.append(1) or search(*a))
+    samples = _sample(posterior, 1500, start="prior", warmup_steps=20)
+    assert calls == []  # no mode search and no Hessian before the chains
+    assert samples.extra["start"] == "prior" and not samples.extra["whitened"]
+    assert _within(samples, torch.tensor(0.3, dtype=torch.float64), 0.5)
+    _sample(posterior, 5, warmup_steps=0)
+    assert calls == [1]  # the Laplace start searches the mode
 
 
 def test_a_prior_with_heavier_tails_than_a_gaussian_and_no_box_is_refused():
@@ -163,7 +177,7 @@ def _correlated_gaussian_case(d=4):
 def test_block_sweeps_are_exact_on_a_correlated_gaussian(blocks):
     # each block's ellipse updates its conditional: the sweep keeps the joint, correlations included
     log_density, reference, mean, covariance = _correlated_gaussian_case()
-    run = elliptical_chain(
+    draws, statistics = elliptical_chain(
         log_density,
         reference,
         torch.zeros(4, dtype=torch.float64),
@@ -173,9 +187,9 @@ def test_block_sweeps_are_exact_on_a_correlated_gaussian(blocks):
         generator=torch.Generator().manual_seed(0),
         blocks=blocks,
     )
-    assert run.blocks == (2 if blocks == 2 else 3)
-    torch.testing.assert_close(run.draws.mean(0), mean, atol=0.08, rtol=0)
-    torch.testing.assert_close(torch.cov(run.draws.T), covariance, atol=0.06, rtol=0)
+    assert statistics.blocks == (2 if blocks == 2 else 3)
+    torch.testing.assert_close(draws.mean(0), mean, atol=0.08, rtol=0)
+    torch.testing.assert_close(torch.cov(draws.T), covariance, atol=0.06, rtol=0)
 
 
 def test_blocks_default_to_about_root_d_and_are_recorded_with_their_cost():
@@ -211,6 +225,6 @@ def test_bad_blocks_are_named(blocks, message):
         _sample(posterior, 5, blocks=blocks)
 
 
-def test_blocks_are_refused_for_a_kernel_that_has_none():
-    with pytest.raises(mi.errors.ArgumentError, match="blocks applies to kernel='elliptical' only"):
-        _sample(_flat_posterior(mi.GaussianPrior(0.0, 1.0)), 5, kernel="nuts", blocks=2)
+def test_blocks_are_a_setting_of_the_kernel_that_has_them():
+    with pytest.raises(TypeError, match="blocks"):
+        mi.inference.NUTS(blocks=2)

@@ -82,11 +82,44 @@ def test_same_seed_same_draws_and_global_rng_untouched(generator):
 @pytest.mark.slow
 def test_hmc_kernel_and_summary(generator):
     _, posterior = _flat_likelihood_posterior(generator, mi.GaussianPrior(loc=0.0, scale=1.0), features=2)
-    samples = _sample(posterior, kernel="hmc", num_samples=100, warmup_steps=50, num_steps=5)
+    samples = _sample(posterior, kernel=mi.inference.HMC(num_steps=5), num_samples=100, warmup_steps=50)
     summary = samples.overview()
     assert samples.kernel == "hmc" and summary["chains"] == 2 and summary["draws"] == 100
     assert 0 < summary["acceptance"] <= 1 and summary["potential_calls"] > 0
     assert {"ess_min", "rhat_max", "seconds_per_effective_sample", "cache_hit_rate"} <= set(summary)
+
+
+@pytest.mark.parametrize("kernel", ["nuts", "hmc"])
+def test_the_runner_steps_pyros_kernels_to_the_draws_of_pyros_own_mcmc(generator, kernel):
+    # the one loop against Pyro's MCMC on the same potential, start and seed: the same draws
+    from pyro.infer.mcmc import HMC, MCMC, NUTS
+
+    from torch_mapirl.inference._mcmc import whitened_potential
+    from torch_mapirl.inference._potential import parameter_space
+
+    _, posterior = _flat_likelihood_posterior(generator, mi.UniformPrior(-1.0, 1.0), features=2)
+    ours = mi.inference.NUTS(max_tree_depth=6) if kernel == "nuts" else mi.inference.HMC(num_steps=4)
+    samples = _sample(posterior, seed=2, num_samples=25, warmup_steps=15, kernel=ours, num_chains=1)
+    space = parameter_space(posterior)
+    potential = whitened_potential(posterior, space, posterior.theta().detach())
+    with torch.random.fork_rng(devices=[]):
+        torch.manual_seed(samples.seed)
+        z0 = torch.randn(space.dimension, dtype=space.dtype)
+        pyro_kernel = NUTS(potential_fn=potential, max_tree_depth=6) if kernel == "nuts" else None
+        pyro_kernel = pyro_kernel or HMC(potential_fn=potential, num_steps=4)
+        mcmc = MCMC(pyro_kernel, num_samples=25, warmup_steps=15, initial_params={"z": z0}, disable_progbar=True)
+        mcmc.run()
+    with torch.no_grad():
+        theirs = potential.theta_of_u(potential.u_of_z(mcmc.get_samples()["z"].to(space.dtype)))
+    assert torch.equal(samples.samples[0], theirs)
+    assert samples.acceptance[0] == pytest.approx(mcmc.diagnostics()["acceptance rate"]["chain 0"])
+
+
+def test_a_progress_bar_per_chain_on_request(generator, capsys):
+    _, posterior = _flat_likelihood_posterior(generator, mi.GaussianPrior(loc=0.0, scale=1.0), features=2)
+    _sample(posterior, num_samples=5, warmup_steps=5, progress=True)
+    err = capsys.readouterr().err
+    assert "chain 1/2 sampling" in err and "chain 2/2 sampling" in err and "10/10" in err
 
 
 def test_save_load_round_trip_and_foreign_files(generator, tmp_path):
@@ -117,8 +150,12 @@ def test_bad_inputs_are_named(generator):
     _, posterior = _flat_likelihood_posterior(generator, mi.GaussianPrior(loc=0.0, scale=1.0), features=2)
     with pytest.raises(mi.errors.ArgumentError, match="num_samples must be an int >= 1; got 0"):
         mi.sample_posterior(posterior, 0, warmup_steps=10)
-    with pytest.raises(mi.errors.ArgumentError, match="kernel must be one of"):
-        mi.sample_posterior(posterior, 10, warmup_steps=10, kernel="gibbs")
+    refusal = r"kernel must be a Kernel \(NUTS, HMC, EllipticalSlice, PolicyWalk\) or None; got object"
+    with pytest.raises(mi.errors.ArgumentError, match=refusal):
+        mi.sample_posterior(posterior, 10, warmup_steps=10, kernel=object())
+    # a kernel's name, as the earlier API took it, is refused with the object to write instead
+    with pytest.raises(mi.errors.ArgumentError, match=r"EllipticalSlice\(\); got the string 'elliptical'"):
+        mi.sample_posterior(posterior, 10, warmup_steps=10, kernel="elliptical")
     flat = mi.LogPosterior(posterior.reward_model, None, posterior.likelihood)
     with pytest.raises(mi.errors.ArgumentError, match="needs a proper prior"):
         mi.sample_posterior(flat, 10, warmup_steps=10)
@@ -134,7 +171,7 @@ def test_bad_inputs_are_named(generator):
 
     posterior = mi.LogPosterior(posterior.reward_model, PoisonedPrior(loc=0.0, scale=1.0), posterior.likelihood)
     with pytest.raises(mi.errors.NonFiniteError, match="the log posterior is nan at potential call"):
-        _sample(posterior, num_samples=20, warmup_steps=10, whiten=False)
+        _sample(posterior, num_samples=20, warmup_steps=10, kernel=mi.inference.NUTS(whiten=False))
 
 
 def test_mcmc_logger_writes_step_sizes_and_diagnostics(generator, tmp_path):

@@ -1,15 +1,11 @@
-r"""BIRL by PolicyWalk (Ramachandran & Amir 2007; docs/math.md, PolicyWalk): Metropolis–Hastings on a reward grid.
+r"""BIRL by PolicyWalk (Ramachandran & Amir 2007; docs/math.md, PolicyWalk): the paper's baseline, one chain.
 
-The chain lives on the lattice ``w ∈ (δℤ)^d ∩ [low, high]^d`` (offset to the box's lower corner).
-Each step proposes one coordinate moved by ``±δ``; a proposal outside the box is rejected (the
-chain stays, which keeps the target restricted to the lattice invariant). The target is the
-posterior ``P(w | X) ∝ P(X | R_w) P(w)``; acceptance is computed in log space.
-
-The solve skipping of PolicyWalk is exactly the region cache of
-[`OptimalQ`][torch_mapirl.OptimalQ]: the likelihood first evaluates ``Q^π(w̃)`` with the current
-policy's cached factorization (the region test); only when π is no longer optimal does it run
-policy iteration, warm-started from the nearest cached policy. The estimate is the mean of the
-samples after burn-in; the samples are kept for inspection.
+The walk itself is the kernel [`inference.PolicyWalk`][torch_mapirl.inference.PolicyWalk]
+(Metropolis–Hastings on the prior box's lattice, one coordinate ``±δ`` per step), stepped by the
+one loop every sampler runs in. This class is the baseline as Table 2 and Figure 2 use it: one
+chain of ``num_samples`` steps over a posterior whose reward model has ``reward_at(weight)``,
+its burn-in a fraction of the chain, and a result that keeps the whole trace with its log
+posteriors and timings. The estimate is the mean of the samples after burn-in.
 """
 
 from __future__ import annotations
@@ -21,11 +17,12 @@ from dataclasses import dataclass
 import torch
 from torch import Tensor
 
+from torch_mapirl import inference
 from torch_mapirl._arguments import as_generator, check_int
 from torch_mapirl._lean import LeanEvaluator
 from torch_mapirl._posterior import LogPosterior
 from torch_mapirl.errors import ArgumentError
-from torch_mapirl.inference import PosteriorSamples
+from torch_mapirl.inference import PolicyWalkStepper, PosteriorSamples, run_steps
 from torch_mapirl.qstar import CacheInfo
 
 __all__ = ["PolicyWalk", "PolicyWalkResult"]
@@ -103,8 +100,6 @@ class PolicyWalk:
     ) -> None:
         if not isinstance(posterior, LogPosterior):
             raise ArgumentError(f"posterior must be a LogPosterior; got {type(posterior).__name__}")
-        if posterior.prior is None or posterior.prior.bounds is None:
-            raise ArgumentError("PolicyWalk needs a prior with a box (low, high) to define its grid")
         if not callable(getattr(posterior.reward_model, "reward_at", None)):
             raise ArgumentError("PolicyWalk needs a reward model with reward_at(weight), e.g. LinearReward")
         check_int(num_samples, "num_samples")
@@ -113,15 +108,8 @@ class PolicyWalk:
         self._lean = LeanEvaluator(posterior) if LeanEvaluator.supports(posterior) else None
         theta = posterior.theta().detach()
         self.dimension, self.dtype = theta.numel(), theta.dtype
-        low, high = (b.to(self.dtype).expand(self.dimension).clone() for b in posterior.prior.bounds)
-        self.low, self.high = low, high
-        if step_size is None:
-            step_size = 0.05 * float((high - low).min()) / 2
-        if not (isinstance(step_size, (int, float)) and math.isfinite(step_size) and step_size > 0):
-            raise ArgumentError(f"step_size must be a finite number > 0; got {step_size!r}")
-        self.step_size = float(step_size)
-        # lattice coordinates k ∈ {0, …, K_i}: w_i = low_i + k_i δ
-        self.levels = torch.floor((high - low) / self.step_size + 1e-9).to(torch.int64)
+        lattice = inference.PolicyWalk(step_size=step_size).lattice(posterior.prior, self.dimension, self.dtype)
+        self.low, self.high, self.step_size, self.levels = lattice
         self.num_samples, self.burn_in = num_samples, _burn_in_count(burn_in, num_samples)
         self.generator = as_generator(generator)
         self.initial = initial
@@ -141,10 +129,10 @@ class PolicyWalk:
         reward = self.posterior.reward_model.reward_at(weight)
         return log_prior + float(self.posterior.likelihood(reward))
 
-    def _start(self) -> Tensor:
+    def _start(self) -> Tensor | None:
+        """``initial`` snapped to the lattice (``None``: the stepper draws a uniform lattice point)."""
         if self.initial is None:
-            u = torch.rand(self.dimension, generator=self.generator, dtype=torch.float64)
-            return torch.floor(u * (self.levels + 1).to(torch.float64)).to(torch.int64).clamp_max(self.levels)
+            return None
         initial = torch.as_tensor(self.initial, dtype=self.dtype).reshape(-1)
         if initial.numel() != self.dimension:
             raise ArgumentError(f"initial must have {self.dimension} entries; got {initial.numel()}")
@@ -162,46 +150,36 @@ class PolicyWalk:
             The result.
         """
         start_time = time.perf_counter()
-        state = self._start()
-        current = self.log_posterior(self.weight_of(state))
-        samples = torch.empty(self.num_samples, self.dimension, dtype=self.dtype)
+        stepper = PolicyWalkStepper(
+            self.log_posterior, self.low, self.step_size, self.levels, self.generator, self.num_samples, self._start()
+        )
+        trace = torch.empty(self.num_samples, self.dimension, dtype=self.dtype)
         log_posteriors = torch.empty(self.num_samples, dtype=torch.float64)
         elapsed = torch.empty(self.num_samples, dtype=torch.float64)
-        accepted = evaluations = 0
-        # all proposal randomness up front: coordinate, direction and the acceptance uniform
-        coordinates = torch.randint(0, self.dimension, (self.num_samples,), generator=self.generator)
-        directions = torch.randint(0, 2, (self.num_samples,), generator=self.generator) * 2 - 1
-        uniforms = torch.rand(self.num_samples, generator=self.generator, dtype=torch.float64)
-        for step in range(self.num_samples):
-            i, move = int(coordinates[step]), int(directions[step])
-            proposal_level = int(state[i]) + move
-            if 0 <= proposal_level <= int(self.levels[i]):
-                proposal = state.clone()
-                proposal[i] = proposal_level
-                candidate = self.log_posterior(self.weight_of(proposal))
-                evaluations += 1
-                if candidate > -math.inf and math.log(max(float(uniforms[step]), 1e-300)) < candidate - current:
-                    state, current = proposal, candidate
-                    accepted += 1
-            samples[step] = self.weight_of(state)
-            log_posteriors[step] = current
+
+        def record(walk, params, stage, iteration) -> None:  # every state, burn-in included
+            step = iteration if stage == "Warmup" else self.burn_in + iteration
+            trace[step], log_posteriors[step] = walk.state(), walk.current
             elapsed[step] = time.perf_counter() - start_time
+
+        draws = run_steps(stepper, self.burn_in, self.num_samples - self.burn_in, 1, record)
         runtime = time.perf_counter() - start_time
         solver = self.posterior.likelihood.cache_info()
+        statistics = stepper.statistics()
         result = PolicyWalkResult(
-            samples=samples[self.burn_in :][None],
+            samples=draws[None],
             kernel="policy_walk",
-            acceptance=torch.tensor([accepted / self.num_samples], dtype=torch.float64),
+            acceptance=torch.tensor([statistics.acceptance], dtype=torch.float64),
             divergences=torch.zeros(1, dtype=torch.int64),
             step_size=torch.tensor([self.step_size], dtype=torch.float64),
             elapsed=runtime,
-            potential_calls=evaluations,
+            potential_calls=stepper.evaluations,
             cache=solver,
             warmup_steps=self.burn_in,
-            trace=samples,
+            trace=trace,
             log_posterior=log_posteriors,
             burn_in=self.burn_in,
-            acceptance_rate=accepted / self.num_samples,
+            acceptance_rate=statistics.acceptance,
             runtime=runtime,
             solver=solver,
             sample_times=elapsed,

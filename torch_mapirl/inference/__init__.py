@@ -1,13 +1,17 @@
-"""The posterior beyond its mode: Laplace approximations and gradient MCMC (layer 5).
+"""The posterior beyond its mode: Laplace approximations and MCMC kernels under one runner (layer 5).
 
 Pyro is imported only when a chain runs or a diagnostic is computed, so ``import torch_mapirl``
 does not load it.
 """
 
 from torch_mapirl._lean import lean_hessian, lean_hessian_vector_product, lean_log_posterior  # noqa: F401 (seams)
+from torch_mapirl.inference._chains import run_steps
+from torch_mapirl.inference._elliptical import EllipticalSlice
 from torch_mapirl.inference._estimates import Estimates, estimate
+from torch_mapirl.inference._kernels import HMC, NUTS, ChainStatistics, ChainStepper, Kernel
 from torch_mapirl.inference._laplace import LaplacePosterior, laplace
 from torch_mapirl.inference._mcmc import sample_posterior, whitened_potential
+from torch_mapirl.inference._policy_walk import PolicyWalk, PolicyWalkStepper
 from torch_mapirl.inference._potential import ParameterSpace, log_posterior_function, parameter_space
 from torch_mapirl.inference._samples import PosteriorSamples
 
@@ -17,6 +21,15 @@ __all__ = [
     "laplace",
     "LaplacePosterior",
     "sample_posterior",
+    "Kernel",
+    "NUTS",
+    "HMC",
+    "EllipticalSlice",
+    "PolicyWalk",
+    "ChainStepper",
+    "PolicyWalkStepper",
+    "run_steps",
+    "ChainStatistics",
     "whitened_potential",
     "PosteriorSamples",
     "ParameterSpace",

@@ -1,163 +1,148 @@
-r"""Running Pyro chains on a whitened potential: one here, or several in spawned workers.
+r"""The one runner of every kernel's chains: here one after another, or in spawned workers.
 
-Each chain's randomness comes from its own seed with torch's global generator forked around
-it, so a chain's draws are the same whether it runs here or in a worker process.
+`run_steps` is the only MCMC loop of the package: warm-up iterations, then ``num_samples ·
+thinning`` iterations keeping every ``thinning``-th state, a hook after each (Pyro's
+``hook_fn`` signature). Each chain's randomness comes from its own seed, with torch's global
+generator forked around it, so a chain's draws are the same whether it runs here or in a
+worker process.
 """
 
 from __future__ import annotations
 
-import math
 import os
+from collections.abc import Callable
 from dataclasses import dataclass, replace
-from types import SimpleNamespace
 
 import torch
 from torch import Tensor
 
-from torch_mapirl._optional import require
 from torch_mapirl._parent_watch import init_worker
 from torch_mapirl._posterior import LogPosterior
-from torch_mapirl.inference._elliptical import elliptical_chain, reference_gaussian
+from torch_mapirl.inference._kernels import ChainStatistics, ChainStepper, Kernel
 from torch_mapirl.inference._potential import WhitenedPotential, parameter_space
-from torch_mapirl.inference._progress_lines import ProgressLines
+from torch_mapirl.inference._progress_lines import ProgressBar, ProgressLines
 from torch_mapirl.qstar import CACHE_COUNTERS, CacheInfo
 
-__all__ = ["Chain", "run_chain", "counted_chain", "parallel_chains", "sum_caches", "iteration_hook"]
+__all__ = ["Chain", "ChainPlan", "run_steps", "run_chain", "counted_chain", "parallel_chains", "sum_caches"]
+
+
+@dataclass(frozen=True)
+class ChainPlan:
+    """What every chain of one run does.
+
+    Attributes:
+        warmup_steps: Warm-up (or burn-in) iterations.
+        num_samples: Draws kept.
+        num_chains: Chains in the run (for progress lines).
+        progress: ``True`` (a bar), ``"lines"`` or ``False``.
+    """
+
+    warmup_steps: int
+    num_samples: int
+    num_chains: int
+    progress: bool | str
 
 
 @dataclass(frozen=True)
 class Chain:
-    """One chain's draws and statistics.
-
-    ``evaluations``: log-density calls per iteration; ``blocks``: slice updates per iteration
-    (the elliptical sampler's).
-    """
+    """One chain's draws ``(num_samples, d)`` in θ and its statistics."""
 
     theta: Tensor
-    acceptance: float
-    divergences: int
-    step_size: float
-    evaluations: float = math.nan
-    blocks: int = 1
+    statistics: ChainStatistics
 
 
-# what a hook reads from a kernel without a step size (the elliptical slice sampler)
-_NO_STEP = SimpleNamespace(step_size=math.nan)
+def run_steps(
+    stepper: ChainStepper, warmup_steps: int, num_samples: int, thinning: int, hook: Callable | None = None
+) -> Tensor:
+    """Run a stepper through warm-up and sampling; returns the kept draws ``(num_samples, d)`` in θ.
+
+    Args:
+        stepper: The chain.
+        warmup_steps: Iterations run first and discarded.
+        num_samples: Draws kept.
+        thinning: Iterations per kept draw after warm-up.
+        hook: Called as ``hook(stepper, None, stage, iteration)`` after every iteration, each
+            stage (``"Warmup"``, ``"Sample"``) counted from 0, as Pyro calls its ``hook_fn``.
+    """
+    for iteration in range(warmup_steps):
+        stepper.step()
+        if hook is not None:
+            hook(stepper, None, "Warmup", iteration)
+    kept = []
+    for iteration in range(num_samples * thinning):
+        stepper.step()
+        if iteration % thinning == thinning - 1:
+            kept.append(stepper.state().clone())
+        if hook is not None:
+            hook(stepper, None, "Sample", iteration)
+    return stepper.to_theta(torch.stack(kept))
 
 
-def iteration_hook(callback, chain: int):
-    """Pyro's ``hook_fn`` forwarding each iteration's step size to ``callback``."""
+def run_chain(kernel: Kernel, potential, seed: int, plan: ChainPlan, chain: int, hook: Callable | None = None) -> Chain:
+    """One chain of ``kernel`` from ``seed``, with the plan's progress display around ``hook``."""
+    iterations = plan.num_samples * kernel.thinning
+    display = None
+    if plan.progress == "lines":
+        hook = ProgressLines(chain, plan.num_chains, plan.warmup_steps, iterations, hook)
+    elif plan.progress is True:
+        hook = display = ProgressBar(chain, plan.num_chains, plan.warmup_steps + iterations, hook)
+    try:
+        with torch.random.fork_rng(devices=[]):
+            torch.manual_seed(seed)
+            stepper = kernel.setup(potential, seed, plan.warmup_steps, plan.warmup_steps + iterations)
+            theta = run_steps(stepper, plan.warmup_steps, plan.num_samples, kernel.thinning, hook)
+            return Chain(theta, stepper.statistics())
+    finally:
+        if display is not None:
+            display.close()
+
+
+def callback_hook(callback, chain: int) -> Callable | None:
+    """The hook that forwards each iteration's step size to ``callback.on_iteration``."""
     if not callable(getattr(callback, "on_iteration", None)):
         return None
 
-    def hook(kernel, params, stage, iteration) -> None:
-        callback.on_iteration(chain, iteration, float(kernel.step_size))
+    def hook(stepper, params, stage, iteration) -> None:
+        callback.on_iteration(chain, iteration, float(stepper.step_size))
 
     return hook
 
 
-def run_chain(potential, seed: int, options: dict, hook):
-    """One chain from a draw of the whitened Gaussian: Pyro's, or the elliptical slice sampler's."""
-    hook = _with_progress_lines(options, hook)
-    if options["kernel"] == "elliptical":
-        return _elliptical(potential, seed, options, hook)
-    return _pyro_chain(potential, seed, options, hook)
-
-
-def _with_progress_lines(options: dict, hook):
-    if options["progress"] != "lines":
-        return hook
-    return ProgressLines(
-        options.get("chain", 0),
-        options.get("num_chains", 1),
-        options["warmup_steps"],
-        options["num_samples"] * options["thinning"],
-        hook,
-    )
-
-
-def _elliptical(potential, seed: int, options: dict, hook) -> Chain:
-    """An elliptical slice chain from the same whitened start a Pyro chain would take."""
-    generator = torch.Generator().manual_seed(seed)
-    space = potential.space
-    z = torch.randn(space.dimension, generator=generator, dtype=space.dtype)
-    with torch.no_grad():
-        start = potential.theta_of_u(potential.u_of_z(z))
-    reference = reference_gaussian(potential.prior, space.dimension, space.dtype, generator)
-    run = elliptical_chain(
-        potential.log_posterior_value,  # in θ-space: a box is a wall the slice test meets, not a bijection
-        reference,
-        start,
-        warmup_steps=options["warmup_steps"],
-        num_samples=options["num_samples"],
-        thinning=options["thinning"],
-        generator=generator,
-        blocks=options["blocks"],
-        hook=None if hook is None else (lambda stage, iteration: hook(_NO_STEP, None, stage, iteration)),
-    )
-    return Chain(
-        theta=run.draws,
-        acceptance=1.0,
-        divergences=0,
-        step_size=math.nan,
-        evaluations=run.evaluations,
-        blocks=run.blocks,
-    )
-
-
-def _pyro_chain(potential, seed: int, options: dict, hook) -> Chain:
-    """One Pyro chain, with torch's global RNG forked."""
-    mcmc = require("pyro.infer.mcmc", "mcmc", "sample_posterior (NUTS/HMC on Pyro)")
-    HMC, MCMC, NUTS = mcmc.HMC, mcmc.MCMC, mcmc.NUTS
-
-    with torch.random.fork_rng(devices=[]):
-        torch.manual_seed(seed)
-        z0 = torch.randn(potential.space.dimension, dtype=potential.space.dtype)
-        shared = {key: options[key] for key in ("target_accept_prob", "adapt_mass_matrix", "full_mass")}
-        if options["kernel"] == "nuts":
-            sampler = NUTS(potential_fn=potential, max_tree_depth=options["max_tree_depth"], **shared)
-        else:
-            sampler = HMC(potential_fn=potential, num_steps=options["num_steps"], **shared)
-        thinning = options["thinning"]
-        mcmc = MCMC(
-            sampler,
-            num_samples=options["num_samples"] * thinning,
-            warmup_steps=options["warmup_steps"],
-            initial_params={"z": z0},
-            disable_progbar=options["progress"] is not True,
-            hook_fn=hook,
-        )
-        mcmc.run()
-        diagnostics = mcmc.diagnostics()
-    z = mcmc.get_samples()["z"].to(potential.space.dtype)[thinning - 1 :: thinning]
-    with torch.no_grad():
-        theta = potential.theta_of_u(potential.u_of_z(z))
-    return Chain(
-        theta=theta,
-        acceptance=float(diagnostics["acceptance rate"]["chain 0"]),
-        divergences=len(diagnostics["divergences"]["chain 0"]),
-        step_size=float(sampler.step_size),
-    )
-
-
-def counted_chain(potential: WhitenedPotential, seed: int, options: dict, hook) -> tuple[Chain, int, CacheInfo | None]:
+def counted_chain(
+    kernel: Kernel, potential: WhitenedPotential, seed: int, plan: ChainPlan, chain: int, hook: Callable | None
+) -> tuple[Chain, int, CacheInfo | None]:
     """A chain with the potential calls and region-cache counters it used."""
     likelihood = potential.likelihood
     before, calls = likelihood.cache_info(), potential.calls
-    chain = run_chain(potential, seed, options, hook)
-    return chain, potential.calls - calls, _cache_difference(before, likelihood.cache_info())
+    run = run_chain(kernel, potential, seed, plan, chain, hook)
+    return run, potential.calls - calls, _cache_difference(before, likelihood.cache_info())
 
 
-def _chain_in_worker(posterior: LogPosterior, center: Tensor, whitening: Tensor | None, seed: int, options: dict):
+def _chain_in_worker(
+    posterior: LogPosterior,
+    center: Tensor,
+    whitening: Tensor | None,
+    kernel: Kernel,
+    seed: int,
+    plan: ChainPlan,
+    chain: int,
+):
     """A worker process's chain: the same potential rebuilt around the parent's whitening."""
     torch.set_num_threads(1)
     potential = WhitenedPotential(posterior, parameter_space(posterior), center, whitening)
     # a bar would interleave across processes; lines name their chain
-    progress = "lines" if options["progress"] else False
-    return counted_chain(potential, seed, {**options, "progress": progress}, None)
+    plan = replace(plan, progress="lines" if plan.progress else False)
+    return counted_chain(kernel, potential, seed, plan, chain, None)
 
 
-def parallel_chains(posterior: LogPosterior, potential: WhitenedPotential, seeds: list[int], options: dict, processes):
+def parallel_chains(
+    posterior: LogPosterior,
+    potential: WhitenedPotential,
+    kernel: Kernel,
+    seeds: list[int],
+    plan: ChainPlan,
+    processes: int,
+):
     """Chains in spawned processes (each with its own, initially empty, region cache)."""
     from concurrent.futures import ProcessPoolExecutor
     from multiprocessing import get_context
@@ -168,9 +153,7 @@ def parallel_chains(posterior: LogPosterior, potential: WhitenedPotential, seeds
         workers, mp_context=get_context("spawn"), initializer=init_worker, initargs=(os.getpid(),)
     ) as pool:
         futures = [
-            pool.submit(
-                _chain_in_worker, posterior, potential.center, potential.whitening, seed, {**options, "chain": i}
-            )
+            pool.submit(_chain_in_worker, posterior, potential.center, potential.whitening, kernel, seed, plan, i)
             for i, seed in enumerate(seeds)
         ]
         return [future.result() for future in futures]

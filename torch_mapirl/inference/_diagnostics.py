@@ -98,7 +98,7 @@ def sampler_problems(
     if divergences > 0:
         problems.append(
             f"{divergences} divergent transitions: the integrator left the typical set and the draws near them "
-            "are biased; raise target_accept or reparameterize"
+            "are biased; raise the kernel's target_accept (NUTS(target_accept=0.95)) or reparameterize"
         )
     if step_size is not None:
         sizes = step_size[torch.isfinite(step_size)]
@@ -108,7 +108,7 @@ def sampler_problems(
                 "crawls. Where the likelihood is sharp (a Boltzmann beta of 10 or more with a discount near 1) "
                 "the curvature one Laplace standard deviation from the MAP is 10^2-10^4 times the MAP's, which "
                 "no single step size or mass matrix fits (benchmarks/posterior_geometry.py measures it). Sample "
-                "with kernel='elliptical' (no step size), a smaller beta, or PolicyWalk; the Laplace "
+                "with kernel=EllipticalSlice() (no step size), a smaller beta, or PolicyWalk; the Laplace "
                 "approximation is narrower than such a posterior in some directions"
             )
     return problems + _cost_problems(leapfrog_per_iteration, max_tree_depth, slice_evaluations)
@@ -122,13 +122,13 @@ def _cost_problems(leapfrog: float | None, max_tree_depth: int | None, slice_eva
         if leapfrog > 0.5 * cap:
             problems.append(
                 f"NUTS took {leapfrog:.0f} leapfrog steps per iteration on average, more than half "
-                f"its cap of {cap} (max_tree_depth={max_tree_depth}): trajectories were cut short"
+                f"its cap of {cap} (NUTS(max_tree_depth={max_tree_depth})): trajectories were cut short"
             )
     if slice_evaluations is not None and slice_evaluations > MAX_SLICE_EVALUATIONS:
         problems.append(
             f"elliptical slice sampling took {slice_evaluations:.1f} log-density evaluations per slice update "
             f"(> {MAX_SLICE_EVALUATIONS}): the posterior is much narrower than the prior its ellipses are "
-            "drawn from, so each move is short; sample with more blocks, more thinning, or NUTS"
+            "drawn from, so each move is short; sample with more blocks, more thinning, or NUTS()"
         )
     return problems
 

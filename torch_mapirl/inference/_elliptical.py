@@ -35,12 +35,16 @@ from __future__ import annotations
 import math
 import numbers
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
+from typing import Any, ClassVar
 
 import torch
 from torch import Tensor
 
+from torch_mapirl._arguments import check_int
 from torch_mapirl.errors import ArgumentError
+from torch_mapirl.inference._chains import run_steps
+from torch_mapirl.inference._kernels import ChainStatistics, ChainStepper, Kernel
 from torch_mapirl.priors import GaussianPrior
 
 __all__ = [
@@ -48,7 +52,8 @@ __all__ = [
     "reference_gaussian",
     "check_elliptical_prior",
     "elliptical_chain",
-    "EllipticalRun",
+    "EllipticalSlice",
+    "EllipticalStepper",
     "check_blocks",
     "default_blocks",
 ]
@@ -125,25 +130,141 @@ def check_elliptical_prior(prior) -> None:
     """
     if not _is_unbounded_gaussian(prior) and (prior is None or prior.bounds is None):
         raise ArgumentError(
-            "kernel='elliptical' needs a GaussianPrior without bounds or a prior with a box (low/high); "
+            "EllipticalSlice needs a GaussianPrior without bounds or a prior with a box (low/high); "
             f"got {type(prior).__name__} without one, whose tails are heavier than the Gaussian its ellipses "
-            "come from. Give the prior a box, or sample with kernel='nuts'"
+            "come from. Give the prior a box, or sample with kernel=NUTS()"
         )
 
 
 @dataclass(frozen=True)
-class EllipticalRun:
-    """One chain's kept draws and its cost.
+class EllipticalSlice(Kernel):
+    """Elliptical slice sampling (Murray, Adams & MacKay 2010): no gradient and no step size.
 
-    Attributes:
-        draws: ``(num_samples, d)``.
-        evaluations: Log-density evaluations per iteration, averaged over the chain.
-        blocks: Slice updates per iteration (the number of blocks each sweep updates).
+    Use it where NUTS's step size collapses (a sharp likelihood, β ≥ 10 at γ = 0.99): each
+    iteration costs a few likelihood solves and always moves. Its ellipses are drawn from the
+    prior (an unbounded Gaussian prior exactly, a boxed prior through a Gaussian of its
+    moments), so it suits posteriors no narrower than the prior by orders of magnitude; warm-up
+    is burn-in only.
+
+    Args:
+        blocks (int | Sequence[Sequence[int]] | None): Each iteration sweeps the coordinates in
+            this many blocks of a fresh random partition, one ellipse per block with the rest
+            held; or in the blocks of a fixed partition given as coordinate lists (e.g. the
+            features of one region each). ``None`` (default): ``round(√d)`` random blocks,
+            which on the toy-text posteriors gave the worst coordinate 3–26× the effective
+            draws per evaluation of one ellipse through all ``d`` (``1``), whose moves must
+            clear every wall of a sharp likelihood at once.
+        thinning: Iterations per kept draw after warm-up.
+        start: Where chains start: ``"laplace"`` (default), a draw of the whitened Laplace
+            approximation in the unconstrained space, which costs the mode search and a full
+            Hessian before the chains; ``"prior"``, a draw of the prior, which costs nothing
+            and is over-dispersed (as R-hat wants), but needs a longer burn-in where the
+            posterior is much narrower than the prior.
+
+    Raises:
+        ArgumentError: A setting breaks its rule; at `check`, a prior that is neither an
+            unbounded Gaussian nor boxed.
     """
 
-    draws: Tensor
-    evaluations: float
-    blocks: int = 1
+    name: ClassVar[str] = "elliptical"
+    needs_gradient: ClassVar[bool] = False
+    blocks: Any = None
+    thinning: int = 1
+    start: str = "laplace"
+
+    def __post_init__(self) -> None:
+        check_int(self.thinning, "thinning")
+        if self.start not in _STARTS:
+            raise ArgumentError(f"start must be one of {_STARTS}; got {self.start!r}")
+
+    @property
+    def needs_mode(self) -> bool:
+        """Only to start from the Laplace approximation."""
+        return self.start == "laplace"
+
+    @property
+    def needs_whitening(self) -> bool:
+        """Only to start from the Laplace approximation."""
+        return self.start == "laplace"
+
+    def check(self, posterior, dimension: int) -> EllipticalSlice:
+        """The prior checked, and ``blocks`` resolved to a count or a partition."""
+        check_elliptical_prior(posterior.prior)
+        return replace(self, blocks=check_blocks(self.blocks, dimension))
+
+    def setup(self, potential, seed: int, warmup_steps: int, iterations: int) -> EllipticalStepper:
+        """A chain from its own generator: its start, then its reference, then its slices."""
+        generator = torch.Generator().manual_seed(seed)
+        space = potential.space
+        if self.start == "laplace":
+            z = torch.randn(space.dimension, generator=generator, dtype=space.dtype)
+            with torch.no_grad():
+                start = potential.theta_of_u(potential.u_of_z(z))
+        else:
+            start = potential.prior.sample((space.dimension,), generator=generator).to(space.dtype)
+        reference = reference_gaussian(potential.prior, space.dimension, space.dtype, generator)
+        # in θ-space: a box is a wall the slice test meets, not a bijection
+        return EllipticalStepper(potential.log_posterior_value, reference, start, generator, self.blocks)
+
+
+_STARTS = ("laplace", "prior")
+
+
+class EllipticalStepper(ChainStepper):
+    """One elliptical slice chain on ``log_density`` from ``start``.
+
+    Args:
+        log_density: ``θ ↦ log p(θ)`` (a float, up to a constant; ``−∞`` outside the support).
+        reference: The Gaussian the ellipses are drawn from.
+        start: ``(d,)`` the first state.
+        generator: The chain's only source of randomness.
+        blocks: An int ``k``: each iteration updates the coordinates in ``k`` blocks of a fresh
+            random partition (``1``: one ellipse through all of them); or a fixed partition,
+            a list of coordinate lists (as `check_blocks` returns it).
+    """
+
+    def __init__(
+        self,
+        log_density: Callable[[Tensor], float],
+        reference: ReferenceGaussian,
+        start: Tensor,
+        generator: torch.Generator,
+        blocks: int | list[list[int]] = 1,
+    ) -> None:
+        self.log_density, self.reference, self.generator = log_density, reference, generator
+        self.u = start.clone()
+        self.log_ratio = log_density(self.u) - reference.log_density(self.u)
+        self.evaluations, self.iterations = 1, 0
+        self.blocks = blocks
+        self.fixed = None if isinstance(blocks, int) else [torch.as_tensor(b, dtype=torch.long) for b in blocks]
+
+    def step(self) -> None:
+        """One sweep: a slice update per block."""
+        for block in self.fixed or _random_partition(self.u.numel(), self.blocks, self.generator):
+            self.u, self.log_ratio, used = _slice_step(
+                self.log_density, self.reference, self.u, self.log_ratio, self.generator, block
+            )
+            self.evaluations += used
+        self.iterations += 1
+
+    def state(self) -> Tensor:
+        """θ."""
+        return self.u
+
+    def to_theta(self, states: Tensor) -> Tensor:
+        """The states are θ already."""
+        return states
+
+    def statistics(self) -> ChainStatistics:
+        """Every iteration moves (acceptance 1); evaluations per iteration; blocks per sweep."""
+        count = len(self.fixed) if self.fixed is not None else self.blocks
+        return ChainStatistics(
+            acceptance=1.0,
+            divergences=0,
+            step_size=math.nan,
+            evaluations=self.evaluations / max(self.iterations, 1),
+            blocks=count,
+        )
 
 
 def elliptical_chain(
@@ -156,45 +277,15 @@ def elliptical_chain(
     thinning: int,
     generator: torch.Generator,
     blocks: int | list[list[int]] = 1,
-    hook: Callable[[str, int], None] | None = None,
-) -> EllipticalRun:
-    """Run one elliptical slice chain on ``log_density`` from ``start``.
-
-    Args:
-        log_density: ``θ ↦ log p(θ)`` (a float, up to a constant; ``−∞`` outside the support).
-        reference: The Gaussian the ellipses are drawn from.
-        start: ``(d,)`` the first state.
-        warmup_steps: Iterations discarded first (there is nothing to adapt: burn-in only).
-        num_samples: Draws kept.
-        thinning: Iterations per kept draw after warm-up.
-        generator: The chain's only source of randomness.
-        blocks: An int ``k``: each iteration updates the coordinates in ``k`` blocks of a fresh
-            random partition (``1``: one ellipse through all of them); or a fixed partition,
-            a list of coordinate lists (as `check_blocks` returns it).
-        hook: Called as ``hook(stage, iteration)`` after every iteration, Pyro's way: each stage
-            (``"Warmup"``, ``"Sample"``) counted from 0.
+) -> tuple[Tensor, ChainStatistics]:
+    """One elliptical slice chain on any ``log_density``, by the runner's loop.
 
     Returns:
-        The `EllipticalRun`.
+        ``(num_samples, d)`` draws and the chain's `ChainStatistics`.
     """
-    u = start.clone()
-    log_ratio = log_density(u) - reference.log_density(u)
-    evaluations = 1
-    kept = []
-    total = warmup_steps + num_samples * thinning
-    fixed = None if isinstance(blocks, int) else [torch.as_tensor(block, dtype=torch.long) for block in blocks]
-    for iteration in range(total):
-        for block in fixed or _random_partition(u.numel(), blocks, generator):
-            u, log_ratio, used = _slice_step(log_density, reference, u, log_ratio, generator, block)
-            evaluations += used
-        sampling = iteration >= warmup_steps
-        if sampling and (iteration - warmup_steps) % thinning == thinning - 1:
-            kept.append(u)
-        if hook is not None:
-            hook("Sample" if sampling else "Warmup", iteration - warmup_steps if sampling else iteration)
-    draws = torch.stack(kept) if kept else start.new_zeros((0, start.numel()))
-    count = len(fixed) if fixed is not None else blocks
-    return EllipticalRun(draws=draws, evaluations=evaluations / max(total, 1), blocks=count)
+    stepper = EllipticalStepper(log_density, reference, start, generator, blocks)
+    draws = run_steps(stepper, warmup_steps, num_samples, thinning)
+    return draws, stepper.statistics()
 
 
 def _random_partition(dimension: int, blocks: int, generator: torch.Generator) -> list[Tensor | None]:

@@ -1,4 +1,4 @@
-r"""MCMC on a reward posterior: Pyro's NUTS or HMC over an unconstrained, whitened θ, or elliptical slices.
+r"""MCMC on a reward posterior: a kernel's chains (NUTS, HMC, elliptical slices) over the posterior's θ.
 
 The log posterior is continuous and piecewise smooth in θ (smooth inside each optimality
 region), and its gradient is the one-solve adjoint of [`OptimalQ`][torch_mapirl.OptimalQ], cheap on
@@ -21,21 +21,20 @@ from __future__ import annotations
 
 import sys
 import time
+from dataclasses import asdict
 
 import torch
 from torch import Tensor
 
-from torch_mapirl._arguments import as_generator, check_fraction, check_int
+from torch_mapirl._arguments import as_generator, check_int
 from torch_mapirl._posterior import LogPosterior
 from torch_mapirl.errors import ArgumentError
-from torch_mapirl.inference._chains import counted_chain, iteration_hook, parallel_chains, sum_caches
-from torch_mapirl.inference._elliptical import check_blocks, check_elliptical_prior
+from torch_mapirl.inference._chains import ChainPlan, callback_hook, counted_chain, parallel_chains, sum_caches
+from torch_mapirl.inference._kernels import Kernel, check_kernel
 from torch_mapirl.inference._potential import ParameterSpace, WhitenedPotential, parameter_space
 from torch_mapirl.inference._samples import PosteriorSamples
 
 __all__ = ["sample_posterior", "whitened_potential"]
-
-KERNELS = ("nuts", "hmc", "elliptical")
 
 
 # Eigenvalues of the u-space precision below this fraction of the largest are floored there:
@@ -48,65 +47,41 @@ def sample_posterior(
     num_samples: int,
     *,
     warmup_steps: int,
+    kernel: Kernel | None = None,
     num_chains: int = 4,
-    kernel: str = "nuts",
-    generator: torch.Generator | None = None,
-    initial: Tensor | None = None,
-    whiten: bool = True,
-    target_accept: float = 0.8,
-    max_tree_depth: int = 10,
-    num_steps: int = 10,
-    thinning: int = 1,
-    blocks=None,
-    adapt_mass_matrix: bool = True,
-    dense_mass: bool = False,
+    generator: torch.Generator | int | None = None,
     processes: int = 1,
-    progress: bool | None = None,
+    progress: bool | str | None = None,
     callback=None,
     warn: bool = True,
 ) -> PosteriorSamples:
-    r"""Draw from ``P(θ | X)`` with Pyro's NUTS (or HMC) on the whitened unconstrained θ.
+    r"""Draw from ``P(θ | X)`` with a kernel: NUTS (default), HMC, elliptical slices or PolicyWalk.
+
+    Every kernel's chains run through one loop. Where the kernel asks for it
+    (``kernel.needs_mode``; NUTS and HMC do), the ``u``-space mode is searched from the
+    posterior's current parameters first and, with ``kernel.needs_whitening``, ``u`` is
+    whitened by the Laplace covariance there; each chain then starts from its own draw of that
+    Gaussian (so R-hat compares dispersed starts).
 
     Args:
         posterior: The posterior; a proper prior is needed (a box, or a Gaussian/Laplace prior).
         num_samples: Draws kept per chain after warm-up.
         warmup_steps: Warm-up iterations per chain (NUTS/HMC: step-size and mass adaptation;
             elliptical: burn-in only).
-        num_chains: Independent chains, each started from its own draw of the whitened
-            Laplace approximation (so R-hat compares dispersed starts).
-        kernel: ``"nuts"``, ``"hmc"`` (Pyro's), or ``"elliptical"``: elliptical slice sampling
-            (Murray, Adams & MacKay 2010), with no gradient and no step size. Use it
-            where NUTS's step size collapses (a sharp likelihood, β ≥ 10 at γ = 0.99): each
-            iteration costs a few likelihood solves and always moves. Its ellipses are drawn
-            from the prior (an unbounded Gaussian prior exactly, a boxed prior through a
-            Gaussian of its moments), so it suits posteriors no narrower than the prior by
-            orders of magnitude; warm-up is burn-in only.
+        kernel: [`NUTS`][torch_mapirl.inference.NUTS] (``None``: ``NUTS()``),
+            [`HMC`][torch_mapirl.inference.HMC],
+            [`EllipticalSlice`][torch_mapirl.inference.EllipticalSlice] or
+            [`PolicyWalk`][torch_mapirl.inference.PolicyWalk], with its own settings
+            (thinning, blocks, target acceptance, ...).
+        num_chains: Independent chains.
         generator: The only source of randomness: a ``torch.Generator`` or an int seed (a fresh
             seed-0 generator when omitted).
-        initial: θ ``(d,)`` from which the ``u``-space mode is searched; the posterior's current
-            parameters when omitted.
-        whiten: Whiten with the ``u``-space Laplace covariance (recommended; without it the
-            mode is still found but ``W = I``).
-        target_accept: NUTS/HMC target acceptance probability for step-size adaptation.
-        max_tree_depth: NUTS tree-depth cap (at most ``2^depth`` leapfrog steps per draw).
-        num_steps: HMC leapfrog steps per draw.
-        thinning: Iterations per kept draw after warm-up (``num_samples · thinning`` are run).
-        blocks (int | Sequence[Sequence[int]] | None): The elliptical sampler only: each
-            iteration sweeps the coordinates in this many blocks of a fresh random partition,
-            one ellipse per block with the rest held; or in the blocks of a fixed partition given
-            as coordinate lists (e.g. the features of one region each). ``None`` (default):
-            ``round(√d)`` random blocks, which on the toy-text posteriors gave the worst coordinate
-            3–26× the effective draws per evaluation of one ellipse through all ``d`` (``1``),
-            whose moves must clear every wall of a sharp likelihood at once.
-        adapt_mass_matrix: Adapt a diagonal mass matrix for ``z`` during warm-up (on top of
-            the whitening).
-        dense_mass: Adapt a dense rather than diagonal mass matrix (Pyro's ``full_mass``).
         processes: Run chains in this many spawned worker processes (1: one after another
             here). Draws are the same either way; each worker starts with an empty region
             cache, and ``callback.on_iteration`` is not called from workers.
-        progress (bool | str | None): ``True``: Pyro's progress bar; ``"lines"``: a line every
-            10 s per chain with the time left (`progress_lines`);
-            ``False``: nothing; ``None`` (default): the bar on a terminal, lines elsewhere.
+        progress: ``True``: a progress bar per chain; ``"lines"``: a line every 10 s per chain
+            with the time left (`progress_lines`); ``False``: nothing; ``None`` (default): the
+            bar on a terminal, lines elsewhere.
         callback (object | None): An object with ``on_iteration(chain, iteration, step_size)`` and/or
             ``on_end(samples)`` (e.g. [`MCMCLogger`][torch_mapirl.fitting.MCMCLogger]).
         warn: After sampling, raise a [`SamplerWarning`][torch_mapirl.errors.SamplerWarning] that names
@@ -122,10 +97,11 @@ def sample_posterior(
         SamplerWarning: The draws are not reliable yet (with ``warn=True``).
 
     Raises:
-        ArgumentError: A count is not a positive int, the kernel is unknown, or the prior is
-            flat (``None``), which leaves the posterior improper in directions the data ignore,
-            or ``kernel="elliptical"`` meets a prior that is neither an unbounded Gaussian nor
-            boxed.
+        ArgumentError: A count is not a positive int, ``kernel`` is not a kernel object (a
+            kernel's name is refused with the object to write instead), the prior is flat
+            (``None``), which leaves the posterior improper in directions the data ignore, or the
+            kernel refuses the posterior (`EllipticalSlice` meets a prior that is neither an
+            unbounded Gaussian nor boxed).
         NonFiniteError: The log posterior became non-finite during sampling.
     """
     if not isinstance(posterior, LogPosterior):
@@ -134,70 +110,44 @@ def sample_posterior(
     check_int(warmup_steps, "warmup_steps", minimum=0)
     check_int(num_chains, "num_chains")
     check_int(processes, "processes")
-    if kernel not in KERNELS:
-        raise ArgumentError(f"kernel must be one of {KERNELS}; got {kernel!r}")
+    kernel = check_kernel(kernel)
     if posterior.prior is None:
         raise ArgumentError(
             "sample_posterior needs a proper prior: posterior.prior is None (flat and improper); "
             "use a UniformPrior box or a Gaussian/Laplace prior"
         )
-    if kernel == "elliptical":
-        check_elliptical_prior(posterior.prior)
-    elif blocks is not None:
-        raise ArgumentError(f"blocks applies to kernel='elliptical' only; got blocks={blocks!r} with kernel={kernel!r}")
-    target_accept = check_fraction(target_accept, "target_accept")
-    check_int(max_tree_depth, "max_tree_depth")
-    check_int(thinning, "thinning")
     generator = as_generator(0 if generator is None else generator)
     if progress not in (None, True, False, "lines"):
         raise ArgumentError(f"progress must be True, False, 'lines' or None; got {progress!r}")
     progress = (True if sys.stderr.isatty() else "lines") if progress is None else progress
     start = time.perf_counter()
     space = parameter_space(posterior)
-    blocks = check_blocks(blocks, space.dimension) if kernel == "elliptical" else 1
-    initial = posterior.theta().detach() if initial is None else torch.as_tensor(initial, dtype=space.dtype)
-    potential = whitened_potential(posterior, space, initial.reshape(-1), whiten)
+    kernel = kernel.check(posterior, space.dimension)
+    if kernel.needs_mode:
+        potential = whitened_potential(posterior, space, posterior.theta().detach(), kernel.needs_whitening)
+    else:
+        potential = WhitenedPotential(posterior, space, torch.zeros(space.dimension, dtype=space.dtype), None)
     seeds = [int(torch.randint(0, 2**62, (1,), generator=generator)) for _ in range(num_chains)]
-    options = {
-        "kernel": kernel,
-        "num_samples": num_samples,
-        "warmup_steps": warmup_steps,
-        "target_accept_prob": target_accept,
-        "adapt_mass_matrix": adapt_mass_matrix,
-        "full_mass": dense_mass,
-        "max_tree_depth": max_tree_depth,
-        "num_steps": num_steps,
-        "thinning": thinning,
-        "blocks": blocks,
-        "progress": progress,
-        "num_chains": num_chains,
-    }
+    plan = ChainPlan(warmup_steps, num_samples, num_chains, progress)
     if processes > 1:
-        runs = parallel_chains(posterior, potential, seeds, options, processes)
+        runs = parallel_chains(posterior, potential, kernel, seeds, plan, processes)
     else:
         runs = [
-            counted_chain(potential, seed, {**options, "chain": i}, iteration_hook(callback, i))
-            for i, seed in enumerate(seeds)
+            counted_chain(kernel, potential, seed, plan, i, callback_hook(callback, i)) for i, seed in enumerate(seeds)
         ]
-    chains = [run[0] for run in runs]
+    statistics = [run[0].statistics for run in runs]
     samples = PosteriorSamples(
-        samples=torch.stack([c.theta for c in chains]),
-        kernel=kernel,
-        acceptance=torch.tensor([c.acceptance for c in chains], dtype=torch.float64),
-        divergences=torch.tensor([c.divergences for c in chains], dtype=torch.int64),
-        step_size=torch.tensor([c.step_size for c in chains], dtype=torch.float64),
+        samples=torch.stack([run[0].theta for run in runs]),
+        kernel=kernel.name,
+        acceptance=torch.tensor([c.acceptance for c in statistics], dtype=torch.float64),
+        divergences=torch.tensor([c.divergences for c in statistics], dtype=torch.int64),
+        step_size=torch.tensor([c.step_size for c in statistics], dtype=torch.float64),
         elapsed=time.perf_counter() - start,
         potential_calls=sum(run[1] for run in runs),
         cache=sum_caches([run[2] for run in runs]),
         warmup_steps=warmup_steps,
         seed=seeds[0],
-        extra={
-            "chain_seeds": seeds,
-            "whitened": whiten,
-            "max_tree_depth": max_tree_depth,
-            "thinning": thinning,
-        }
-        | (_slice_costs(chains) if kernel == "elliptical" else {}),
+        extra=_settings(kernel, seeds, statistics),
     )
     if warn:
         samples.warn_if_unreliable("sample_posterior")
@@ -206,9 +156,12 @@ def sample_posterior(
     return samples
 
 
-def _slice_costs(chains) -> dict:
-    """The elliptical sampler's cost per chain: evaluations per iteration, and slice updates in one."""
-    return {"evaluations_per_iteration": [c.evaluations for c in chains], "blocks": chains[0].blocks}
+def _settings(kernel: Kernel, seeds: list[int], statistics: list) -> dict:
+    """``PosteriorSamples.extra``: the chains' seeds, the kernel's settings and its costs."""
+    out = {"chain_seeds": seeds, "whitened": kernel.needs_whitening, **asdict(kernel)}
+    if kernel.name == "elliptical":  # evaluations per iteration, and slice updates in one
+        out |= {"evaluations_per_iteration": [c.evaluations for c in statistics], "blocks": statistics[0].blocks}
+    return out
 
 
 def whitened_potential(

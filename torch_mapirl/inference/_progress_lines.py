@@ -16,7 +16,9 @@ import time
 from collections.abc import Callable
 from typing import TextIO
 
-__all__ = ["ProgressLines", "PROGRESS_INTERVAL_SECONDS"]
+from torch_mapirl._optional import require
+
+__all__ = ["ProgressLines", "ProgressBar", "PROGRESS_INTERVAL_SECONDS"]
 
 #: Seconds between two progress lines of one chain.
 PROGRESS_INTERVAL_SECONDS = 10.0
@@ -76,3 +78,35 @@ class ProgressLines:
             f"sample_posterior: chain {self.chain + 1}/{self.num_chains}, {phase} {count}/{of}, "
             f"{step}{elapsed:.0f} s so far, about {left:.0f} s left in this chain"
         )
+
+
+class ProgressBar:
+    """A chain's progress bar on a terminal (tqdm's, which the ``mcmc`` extra installs with Pyro).
+
+    Args:
+        chain: The chain's index (0-based).
+        num_chains: How many chains the run has.
+        iterations: The chain's iterations, warm-up included.
+        then: Another hook to call on every iteration (or ``None``).
+    """
+
+    def __init__(self, chain: int, num_chains: int, iterations: int, then: Callable | None = None) -> None:
+        tqdm = require("tqdm", "mcmc", "sample_posterior's progress bar (progress=True)").tqdm
+        self.name = f"chain {chain + 1}/{num_chains}"
+        self.bar = tqdm(total=iterations, desc=f"{self.name} warm-up", leave=True)
+        self.then = then
+
+    def __call__(self, kernel, params, stage, iteration) -> None:
+        """Pyro's hook signature: advance the bar; name the stage and the step size."""
+        if self.then is not None:
+            self.then(kernel, params, stage, iteration)
+        if iteration == 0:
+            self.bar.set_description(f"{self.name} {'warm-up' if stage == 'Warmup' else 'sampling'}")
+        step_size = float(kernel.step_size)
+        if not math.isnan(step_size):
+            self.bar.set_postfix(step_size=f"{step_size:.3g}", refresh=False)
+        self.bar.update()
+
+    def close(self) -> None:
+        """Close the bar (the runner does, also when a chain fails)."""
+        self.bar.close()
