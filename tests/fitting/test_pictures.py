@@ -9,7 +9,7 @@ from tensorboard.backend.event_processing.event_accumulator import EventAccumula
 import torch_mapirl as mi
 from tests.helpers import gridworld_problem
 from torch_mapirl import envs
-from torch_mapirl.fitting._logger import MCMCLogger
+from torch_mapirl.inference import MCMCLogger
 
 
 def test_value_map_colours_each_cell_and_arrows_point_along_the_moves():

@@ -177,7 +177,7 @@ def test_bad_inputs_are_named(generator):
 def test_mcmc_logger_writes_step_sizes_and_diagnostics(generator, tmp_path):
     from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
 
-    from torch_mapirl.fitting._logger import MCMCLogger
+    from torch_mapirl.inference import MCMCLogger
 
     _, posterior = _flat_likelihood_posterior(generator, mi.GaussianPrior(loc=0.0, scale=1.0), features=2)
     _sample(posterior, num_samples=20, warmup_steps=10, callback=MCMCLogger(tmp_path, every=5))

@@ -9,8 +9,9 @@ r"""The MAP fit: [`fit_map`][torch_mapirl.fitting.fit_map] and the parts a user 
 * Optimizers: [`default_optimizer`][torch_mapirl.fitting.default_optimizer] (L-BFGS with projection onto
   the prior's box), [`BoundedLBFGS`][torch_mapirl.fitting.BoundedLBFGS] and the shared
   [`LBFGS_DEFAULTS`][torch_mapirl.fitting.LBFGS_DEFAULTS].
-* Logging, as callbacks: [`TensorBoardLogger`][torch_mapirl.fitting.TensorBoardLogger] and
-  ``MCMCLogger`` (imported on first use, so that ``import torch_mapirl`` does not load TensorBoard).
+* Logging, as a callback: [`TensorBoardLogger`][torch_mapirl.fitting.TensorBoardLogger] (imported on
+  first use, so that ``import torch_mapirl`` does not load TensorBoard); the sampler's logger is
+  [`MCMCLogger`][torch_mapirl.inference.MCMCLogger], beside the samplers.
 
 Checkpoints (``checkpoint=``), restarts (``restarts=``) and the stationarity certificate are
 arguments of ``fit_map``; their machinery stays private to this room.
@@ -33,12 +34,12 @@ from torch_mapirl.fitting._stopping import (
 )
 
 if TYPE_CHECKING:  # for type checkers and the API docs; at run time they load on first use
-    from torch_mapirl.fitting._logger import MCMCLogger, TensorBoardLogger
+    from torch_mapirl.fitting._logger import TensorBoardLogger
 
 
 def __getattr__(name: str):
     # the logger is imported lazily so that `import torch_mapirl` does not load tensorboard
-    if name in ("TensorBoardLogger", "MCMCLogger", "write_series"):
+    if name in ("TensorBoardLogger", "write_series"):
         from torch_mapirl.fitting import _logger
 
         return getattr(_logger, name)
@@ -51,7 +52,6 @@ __all__ = [
     "BoundedLBFGS",
     "LBFGS_DEFAULTS",
     "TensorBoardLogger",
-    "MCMCLogger",
     "MAPResult",
     "MAPStatus",
     "StepInfo",

@@ -11,6 +11,7 @@ from torch_mapirl.inference._estimates import Estimates, estimate
 from torch_mapirl.inference._kernels import HMC, NUTS, ChainStatistics, ChainStepper, Kernel
 from torch_mapirl.inference._laplace import LaplacePosterior, laplace
 from torch_mapirl.inference._mcmc import sample_posterior, whitened_potential
+from torch_mapirl.inference._mcmc_logger import MCMCLogger
 from torch_mapirl.inference._policy_walk import PolicyWalk, PolicyWalkStepper
 from torch_mapirl.inference._potential import ParameterSpace, log_posterior_function, parameter_space
 from torch_mapirl.inference._samples import PosteriorSamples
@@ -30,6 +31,7 @@ __all__ = [
     "PolicyWalkStepper",
     "run_steps",
     "ChainStatistics",
+    "MCMCLogger",
     "whitened_potential",
     "PosteriorSamples",
     "ParameterSpace",

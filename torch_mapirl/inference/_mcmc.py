@@ -83,7 +83,7 @@ def sample_posterior(
             with the time left (`progress_lines`); ``False``: nothing; ``None`` (default): the
             bar on a terminal, lines elsewhere.
         callback (object | None): An object with ``on_iteration(chain, iteration, step_size)`` and/or
-            ``on_end(samples)`` (e.g. [`MCMCLogger`][torch_mapirl.fitting.MCMCLogger]).
+            ``on_end(samples)`` (e.g. [`MCMCLogger`][torch_mapirl.inference.MCMCLogger]).
         warn: After sampling, raise a [`SamplerWarning`][torch_mapirl.errors.SamplerWarning] that names
             every problem [`PosteriorSamples.problems`][] finds (R-hat > 1.01, bulk ESS
             below 100 per chain, divergences, a collapsed step size, trees at the depth cap,
