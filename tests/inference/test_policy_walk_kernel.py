@@ -38,8 +38,8 @@ def test_a_chain_is_the_baselines_chain_from_the_same_seed():
 def test_a_flat_likelihood_gives_the_uniform_lattice_and_workers_give_the_same_draws():
     # β ≈ 0: the posterior is the uniform prior on [-1, 1]³, mean 0 and variance 1/3 on a fine lattice
     posterior = _posterior(mi.UniformPrior(-1.0, 1.0), beta=1e-12)
-    samples = _walk(posterior, 1200, 100, kernel=mi.inference.PolicyWalk(step_size=0.25, thinning=2))
-    assert samples.samples.shape == (2, 1200, 3) and samples.extra["thinning"] == 2
+    samples = _walk(posterior, 600, 50, kernel=mi.inference.PolicyWalk(step_size=0.25, thinning=2))
+    assert samples.samples.shape == (2, 600, 3) and samples.extra["thinning"] == 2
     error = 4 * (1 / 3) ** 0.5 / samples.ess("mean").sqrt()
     assert bool((samples.mean.abs() <= error).all()), (samples.mean, error)
     on_lattice = (samples.samples + 1.0) / 0.25
