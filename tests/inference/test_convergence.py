@@ -12,7 +12,15 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 import torch_mapirl as mi
-from torch_mapirl.inference._convergence import ess_bulk, ess_mean, ess_tail, mcse_mean, mcse_sd, rhat_rank
+from torch_mapirl.inference._convergence import (
+    convergence_columns,
+    ess_bulk,
+    ess_mean,
+    ess_tail,
+    mcse_mean,
+    mcse_sd,
+    rhat_rank,
+)
 
 
 def _ar1(phi: float, chains: int, draws: int, d: int, seed: int) -> np.ndarray:
@@ -83,6 +91,12 @@ def test_every_statistic_agrees_with_arviz(case):
         expected = np.asarray(reference[key], dtype=float)
         # atol: ArviZ's sd of a constant coordinate is ~1e-18, not 0
         np.testing.assert_allclose(ours[key], expected, rtol=1e-8, atol=1e-15, equal_nan=True, err_msg=key)
+    # the one-pass table is the functions' numbers exactly
+    draws = torch.from_numpy(x)
+    single = {"mcse_mean": mcse_mean, "mcse_sd": mcse_sd, "ess_bulk": ess_bulk, "ess_tail": ess_tail}
+    single["r_hat"] = rhat_rank
+    for key, column in convergence_columns(draws).items():
+        torch.testing.assert_close(column, single[key](draws), rtol=0, atol=0, equal_nan=True, msg=key)
 
 
 def test_the_antithetic_chains_that_broke_the_old_estimator_get_a_bounded_positive_ess():
@@ -104,8 +118,9 @@ def test_one_chain_has_no_rhat_and_a_constant_coordinate_has_the_draw_count_as_i
 def test_a_non_finite_draw_is_refused_with_its_place(bad):
     draws = torch.randn(2, 20, 3, dtype=torch.float64)
     draws[1, 7, 2] = bad
-    for function in (ess_bulk, ess_tail, ess_mean, rhat_rank, mcse_mean, mcse_sd):
-        with pytest.raises(mi.errors.ArgumentError, match=rf"draws\[1, 7, 2\] is {bad}: .* need finite draws"):
+    refusal = rf"draws\[1, 7, 2\] is {bad}: posterior draws must be finite"
+    for function in (ess_bulk, ess_tail, ess_mean, rhat_rank, mcse_mean, mcse_sd, convergence_columns):
+        with pytest.raises(mi.errors.ArgumentError, match=refusal):
             function(draws)
     # ArviZ answers NaN for a NaN draw, which says nothing of where it is
     if math.isnan(bad):

@@ -72,7 +72,7 @@ def run_steps(
     for iteration in range(num_samples * thinning):
         stepper.step()
         if iteration % thinning == thinning - 1:
-            kept.append(stepper.state().clone())
+            kept.append(stepper.state())
         if hook is not None:
             hook(stepper, None, "Sample", iteration)
     return stepper.to_theta(torch.stack(kept))

@@ -39,7 +39,17 @@ from torch import Tensor
 
 from torch_mapirl.errors import ArgumentError
 
-__all__ = ["check_draws", "ess_bulk", "ess_tail", "ess_mean", "rhat_rank", "mcse_mean", "mcse_sd", "MIN_DRAWS"]
+__all__ = [
+    "check_draws",
+    "ess_bulk",
+    "ess_tail",
+    "ess_mean",
+    "rhat_rank",
+    "mcse_mean",
+    "mcse_sd",
+    "convergence_columns",
+    "MIN_DRAWS",
+]
 
 #: The estimators need at least this many draws per chain (two per split half).
 MIN_DRAWS = 4
@@ -49,35 +59,36 @@ TAIL_PROBABILITIES = (0.05, 0.95)
 _CONSTANT = 1e-15
 
 
-def check_draws(draws: Tensor, name: str = "draws") -> Tensor:
+def check_draws(draws: Tensor, name: str = "draws", *, min_draws: int = MIN_DRAWS) -> Tensor:
     """``draws`` as float64 ``(chains, draws, d)``, or a clear refusal.
 
     Args:
         draws: ``(chains, draws, d)`` MCMC draws.
         name: The argument's name in messages.
+        min_draws: The fewest draws per chain accepted (the estimators need `MIN_DRAWS`; a
+            [`PosteriorSamples`][torch_mapirl.PosteriorSamples] may hold fewer).
 
     Returns:
         The draws in float64 (detached).
 
     Raises:
-        ArgumentError: Not a 3-D floating tensor, fewer than 4 draws per chain, no chain or no
-            coordinate, or a NaN or infinite draw (its chain, draw and coordinate are named).
+        ArgumentError: Not a 3-D floating tensor, no chain, draw or coordinate, fewer than
+            ``min_draws`` draws per chain, or a NaN or infinite draw (its chain, draw and
+            coordinate are named).
     """
     if not isinstance(draws, Tensor) or draws.dim() != 3 or not draws.is_floating_point():
         found = f"a {type(draws).__name__}" if not isinstance(draws, Tensor) else f"shape {tuple(draws.shape)}"
         raise ArgumentError(f"{name} must be a floating (chains, draws, d) tensor; got {found}")
-    chains, n, d = draws.shape
-    if chains == 0 or d == 0:
-        raise ArgumentError(f"{name} must hold at least one chain and one coordinate; got shape {tuple(draws.shape)}")
-    if n < MIN_DRAWS:
-        raise ArgumentError(f"{name}: the convergence diagnostics need at least {MIN_DRAWS} draws per chain; got {n}")
+    if 0 in draws.shape:
+        raise ArgumentError(f"{name} must hold at least one chain, draw and coordinate; got {tuple(draws.shape)}")
+    if draws.shape[1] < min_draws:
+        raise ArgumentError(
+            f"{name}: the convergence diagnostics need at least {min_draws} draws per chain; got {draws.shape[1]}"
+        )
     finite = torch.isfinite(draws)
     if not bool(finite.all()):
-        chain, draw, coordinate = (int(i) for i in (~finite).nonzero()[0])
-        raise ArgumentError(
-            f"{name}[{chain}, {draw}, {coordinate}] is {float(draws[chain, draw, coordinate])}: the convergence "
-            "diagnostics need finite draws (a sampler that produced it has failed)"
-        )
+        index = [int(i) for i in (~finite).nonzero()[0]]
+        raise ArgumentError(f"{name}{index} is {float(draws[tuple(index)])}: posterior draws must be finite")
     return draws.detach().double()
 
 
@@ -165,13 +176,7 @@ def ess_tail(draws: Tensor) -> Tensor:
     Raises:
         ArgumentError: As [`check_draws`][].
     """
-    draws = check_draws(draws)
-    flat = draws.reshape(-1, draws.shape[-1])
-    sizes = []
-    for probability in TAIL_PROBABILITIES:
-        quantile = torch.quantile(flat, probability, dim=0)
-        sizes.append(_ess(_split((draws <= quantile).double())))
-    return torch.minimum(*sizes)
+    return _ess_tail(check_draws(draws))
 
 
 def ess_mean(draws: Tensor) -> Tensor:
@@ -187,6 +192,91 @@ def ess_mean(draws: Tensor) -> Tensor:
         ArgumentError: As [`check_draws`][].
     """
     return _ess(_split(check_draws(draws)))
+
+
+def rhat_rank(draws: Tensor) -> Tensor:
+    """Rank-normalized split R-hat: the larger of the bulk and the folded (tail) split R-hat.
+
+    Args:
+        draws: ``(chains, draws, d)``, at least 4 draws per chain, finite.
+
+    Returns:
+        ``(d,)``; ≈ 1 when the chains agree. NaN with one chain (ArviZ's convention: R-hat compares
+        chains) and for a coordinate that never moved.
+
+    Raises:
+        ArgumentError: As [`check_draws`][].
+    """
+    draws = check_draws(draws)
+    split = _split(draws)
+    return _rhat(draws.shape[0], split, _rank_normalize(split))
+
+
+def mcse_mean(draws: Tensor) -> Tensor:
+    """Monte Carlo standard error of the posterior mean: ``sd / √ESS_mean``.
+
+    Args:
+        draws: ``(chains, draws, d)``, at least 4 draws per chain, finite.
+
+    Returns:
+        ``(d,)``; 0 for a coordinate that never moved.
+
+    Raises:
+        ArgumentError: As [`check_draws`][].
+    """
+    draws = check_draws(draws)
+    return _mcse_mean(draws, _ess(_split(draws)))
+
+
+def mcse_sd(draws: Tensor) -> Tensor:
+    """Monte Carlo standard error of the posterior standard deviation (the delta method on the variance).
+
+    Args:
+        draws: ``(chains, draws, d)``, at least 4 draws per chain, finite.
+
+    Returns:
+        ``(d,)``; NaN for a coordinate that never moved (as ArviZ).
+
+    Raises:
+        ArgumentError: As [`check_draws`][].
+    """
+    draws = check_draws(draws)
+    return _mcse_sd(draws, _ess(_split(draws)))
+
+
+def convergence_columns(draws: Tensor) -> dict[str, Tensor]:
+    """``mcse_mean``, ``mcse_sd``, ``ess_bulk``, ``ess_tail`` and ``r_hat`` of the draws, in one pass.
+
+    The same numbers as the functions of those names, with the draws checked, split and
+    rank-normalized once (bulk ESS and R-hat share the normalized draws, both MCSEs the mean ESS).
+
+    Args:
+        draws: ``(chains, draws, d)``, at least 4 draws per chain, finite.
+
+    Returns:
+        The five ``(d,)`` columns.
+
+    Raises:
+        ArgumentError: As [`check_draws`][].
+    """
+    draws = check_draws(draws)
+    split = _split(draws)
+    normalized = _rank_normalize(split)
+    mean_ess = _ess(split)
+    return {
+        "mcse_mean": _mcse_mean(draws, mean_ess),
+        "mcse_sd": _mcse_sd(draws, mean_ess),
+        "ess_bulk": _ess(normalized),
+        "ess_tail": _ess_tail(draws),
+        "r_hat": _rhat(draws.shape[0], split, normalized),
+    }
+
+
+def _ess_tail(draws: Tensor) -> Tensor:
+    """Tail ESS of checked draws."""
+    flat = draws.reshape(-1, draws.shape[-1])
+    quantiles = torch.quantile(flat, torch.tensor(TAIL_PROBABILITIES, dtype=flat.dtype), dim=0)
+    return torch.minimum(*(_ess(_split((draws <= quantile).double())) for quantile in quantiles))
 
 
 def _split_rhat(draws: Tensor) -> Tensor:
@@ -208,61 +298,25 @@ def _median(flat: Tensor) -> Tensor:
     return ordered[middle] if flat.shape[0] % 2 else (ordered[middle - 1] + ordered[middle]) / 2.0
 
 
-def rhat_rank(draws: Tensor) -> Tensor:
-    """Rank-normalized split R-hat: the larger of the bulk and the folded (tail) split R-hat.
-
-    Args:
-        draws: ``(chains, draws, d)``, at least 4 draws per chain, finite.
-
-    Returns:
-        ``(d,)``; ≈ 1 when the chains agree. NaN with one chain (ArviZ's convention: R-hat compares
-        chains) and for a coordinate that never moved.
-
-    Raises:
-        ArgumentError: As [`check_draws`][].
-    """
-    draws = check_draws(draws)
-    if draws.shape[0] < 2:
-        return torch.full((draws.shape[-1],), math.nan, dtype=draws.dtype)
-    split = _split(draws)
-    bulk = _split_rhat(_rank_normalize(split))
+def _rhat(chains: int, split: Tensor, normalized: Tensor) -> Tensor:
+    """R-hat of ``chains`` chains from their split draws and those draws rank-normalized."""
+    if chains < 2:
+        return torch.full((split.shape[-1],), math.nan, dtype=split.dtype)
+    bulk = _split_rhat(normalized)
     folded = (split - _median(split.reshape(-1, split.shape[-1]))).abs()
     tail = _split_rhat(_rank_normalize(folded))
-    # ArviZ takes max(bulk, tail) in Python: a NaN tail (folded draws all equal) leaves the bulk
-    return torch.where(torch.isnan(tail), bulk, torch.where(torch.isnan(bulk), bulk, torch.maximum(bulk, tail)))
+    # ArviZ takes max(bulk, tail) in Python: a NaN tail (folded draws all equal) leaves the bulk,
+    # and torch.maximum keeps a NaN bulk
+    return torch.where(torch.isnan(tail), bulk, torch.maximum(bulk, tail))
 
 
-def mcse_mean(draws: Tensor) -> Tensor:
-    """Monte Carlo standard error of the posterior mean: ``sd / √ESS_mean``.
-
-    Args:
-        draws: ``(chains, draws, d)``, at least 4 draws per chain, finite.
-
-    Returns:
-        ``(d,)``; 0 for a coordinate that never moved.
-
-    Raises:
-        ArgumentError: As [`check_draws`][].
-    """
-    draws = check_draws(draws)
-    return draws.reshape(-1, draws.shape[-1]).std(dim=0) / ess_mean(draws).sqrt()
+def _mcse_mean(draws: Tensor, mean_ess: Tensor) -> Tensor:
+    return draws.reshape(-1, draws.shape[-1]).std(dim=0) / mean_ess.sqrt()
 
 
-def mcse_sd(draws: Tensor) -> Tensor:
-    """Monte Carlo standard error of the posterior standard deviation (the delta method on the variance).
-
-    Args:
-        draws: ``(chains, draws, d)``, at least 4 draws per chain, finite.
-
-    Returns:
-        ``(d,)``; NaN for a coordinate that never moved (as ArviZ).
-
-    Raises:
-        ArgumentError: As [`check_draws`][].
-    """
-    draws = check_draws(draws)
+def _mcse_sd(draws: Tensor, mean_ess: Tensor) -> Tensor:
     flat = draws.reshape(-1, draws.shape[-1])
     squared = (flat - flat.mean(dim=0)) ** 2
     variance = squared.mean(dim=0)
-    variance_of_variance = ((squared**2).mean(dim=0) - variance**2) / ess_mean(draws)
+    variance_of_variance = ((squared**2).mean(dim=0) - variance**2) / mean_ess
     return torch.sqrt(variance_of_variance / variance / 4.0)

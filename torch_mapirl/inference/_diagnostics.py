@@ -30,14 +30,7 @@ import torch
 from torch import Tensor
 
 from torch_mapirl.errors import ArgumentError
-from torch_mapirl.inference._convergence import (
-    MIN_DRAWS,
-    ess_bulk,
-    ess_tail,
-    mcse_mean,
-    mcse_sd,
-    rhat_rank,
-)
+from torch_mapirl.inference._convergence import MIN_DRAWS, convergence_columns, ess_bulk, rhat_rank
 
 __all__ = [
     "sampler_problems",
@@ -176,7 +169,7 @@ def coordinate_summary(draws: Tensor) -> dict[str, Tensor]:
     Raises:
         ArgumentError: Fewer than 4 draws per chain or a non-finite draw (named).
     """
-    rhat = rhat_rank(draws)  # checks the draws first
+    columns = convergence_columns(draws)  # checks the draws first
     draws = draws.detach().double()
     flat = draws.reshape(-1, draws.shape[-1])
     quantiles = torch.quantile(flat, torch.tensor([0.05, 0.5, 0.95], dtype=flat.dtype), dim=0)
@@ -186,11 +179,7 @@ def coordinate_summary(draws: Tensor) -> dict[str, Tensor]:
         "5%": quantiles[0],
         "50%": quantiles[1],
         "95%": quantiles[2],
-        "mcse_mean": mcse_mean(draws),
-        "mcse_sd": mcse_sd(draws),
-        "ess_bulk": ess_bulk(draws),
-        "ess_tail": ess_tail(draws),
-        "r_hat": rhat,
+        **columns,
     }
 
 

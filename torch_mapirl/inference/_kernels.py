@@ -65,7 +65,10 @@ class ChainStepper(ABC):
 
     @abstractmethod
     def state(self) -> Tensor:
-        """The current state, in the stepper's own coordinates (kept for each draw)."""
+        """The current state, in the stepper's own coordinates (kept for each draw).
+
+        The runner keeps the tensor itself, so a stepper must replace its state, never write into it.
+        """
 
     @abstractmethod
     def to_theta(self, states: Tensor) -> Tensor:

@@ -20,7 +20,7 @@ from torch import Tensor
 from torch_mapirl._arguments import check_int
 from torch_mapirl._optional import require
 from torch_mapirl.errors import ArgumentError, SamplerWarning
-from torch_mapirl.inference._convergence import ess_bulk, ess_mean, ess_tail, mcse_mean, rhat_rank
+from torch_mapirl.inference._convergence import check_draws, ess_bulk, ess_mean, ess_tail, mcse_mean, rhat_rank
 from torch_mapirl.inference._sample_files import read_samples_file, write_samples_file
 from torch_mapirl.mdp import TabularMDP, near_best
 from torch_mapirl.qstar import CacheInfo, OptimalQ
@@ -83,17 +83,7 @@ class PosteriorSamples:
         return self.samples.reshape(-1, self.samples.shape[-1]).std(0)
 
     def __post_init__(self) -> None:
-        samples = self.samples
-        if not isinstance(samples, Tensor) or samples.dim() != 3 or not samples.is_floating_point():
-            found = f"shape {tuple(samples.shape)}" if isinstance(samples, Tensor) else f"a {type(samples).__name__}"
-            raise ArgumentError(f"samples must be a floating (chains, draws, d) tensor; got {found}")
-        if 0 in samples.shape:
-            shape = tuple(samples.shape)
-            raise ArgumentError(f"samples must hold at least one chain, draw and coordinate; got {shape}")
-        finite = torch.isfinite(samples)
-        if not bool(finite.all()):
-            index = tuple(int(i) for i in (~finite).nonzero()[0])
-            raise ArgumentError(f"samples{list(index)} is {float(samples[index])}: posterior draws must be finite")
+        check_draws(self.samples, "samples", min_draws=1)  # the estimators refuse fewer than 4 themselves
 
     def ess(self, method: str = "bulk") -> Tensor:
         """``(d,)`` effective sample size of each coordinate over all chains.
