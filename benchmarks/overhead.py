@@ -15,7 +15,7 @@ kernels, the autograd engine. Two calls are timed:
 Problem: the gridworld of Table 2 with one feature per state (ValueWalk's setting at 12²: d = S),
 10 × 50 expert demonstrations, ``BoltzmannLikelihood(beta=10)``, ``GaussianPrior(0, 0.1)`` on [−1, 1].
 Both calls are timed on both paths, alternating pass after pass in one run (the fastest pass of
-each is kept): the generic one (modules, checks and autograd's graph) and the lean one (value
+each is kept): the generic one (modules, checks and autograd's graph) and the closed-form one (value
 and gradient in one pass, one autograd node; the HVP's closed form), which ``fit_map``,
 ``laplace`` and ``sample_posterior`` use. One thread::
 
@@ -33,7 +33,7 @@ from scipy.sparse.linalg._dsolve import _superlu
 
 import torch_mapirl as mi
 from torch_mapirl import envs
-from torch_mapirl.inference import lean_hessian_vector_product, lean_log_posterior, log_posterior_function
+from torch_mapirl.inference import PosteriorEvaluation, log_posterior_function
 
 
 class SuperLUClock:
@@ -103,15 +103,15 @@ def problem(size: int, block: int):
 
 
 def potential_passes(posterior, center, scale, calls: int, clock: SuperLUClock, passes: int) -> dict:
-    """Per-call seconds of value + gradient at ``calls`` points ``θ̂ + 0.5·σ ⊙ z``, generic and lean.
+    """Per-call seconds of value + gradient at ``calls`` points ``θ̂ + 0.5·σ ⊙ z``, generic and closed-form.
 
     The generic path is the modules, their checks and autograd's graph (what a user's own reward
-    model takes); the lean one is value and gradient in one pass behind one autograd node (what
+    model takes); the closed-form one is value and gradient in one pass behind one autograd node (what
     ``fit_map`` and NUTS's potential take). The two alternate, pass after pass, each pass from an
     empty region cache warmed on three points; the fastest pass of each is reported, as these
     shared machines drift by ±20% from one pass to the next.
     """
-    functions = {"generic": log_posterior_function(posterior), "lean": lean_log_posterior(posterior)}
+    functions = {"generic": log_posterior_function(posterior), "closed": PosteriorEvaluation(posterior).function()}
     generator = torch.Generator().manual_seed(1)
     points = [
         center + 0.5 * scale * torch.randn(center.shape, generator=generator, dtype=center.dtype) for _ in range(calls)
@@ -133,18 +133,18 @@ def potential_passes(posterior, center, scale, calls: int, clock: SuperLUClock, 
 
 
 def hvp_passes(posterior, center, calls: int, clock: SuperLUClock, passes: int) -> dict:
-    """Per-call seconds of a Hessian-vector product at the MAP, generic and lean, alternating.
+    """Per-call seconds of a Hessian-vector product at the MAP, generic and closed-form, alternating.
 
     Generic: forward-over-reverse through the modules (``torch.func.jvp`` of ``torch.func.grad``).
-    Lean: the closed form, one plain and one transposed solve with the region's factors.
+    Closed form:, one plain and one transposed solve with the region's factors.
     """
     generator = torch.Generator().manual_seed(2)
     directions = [torch.randn(center.shape, generator=generator, dtype=center.dtype) for _ in range(calls)]
     gradient = torch.func.grad(log_posterior_function(posterior))
-    product = lean_hessian_vector_product(posterior)
+    product = PosteriorEvaluation(posterior).hessian_vector_product
     functions = {
         "generic": lambda direction: torch.func.jvp(gradient, (center,), (direction,))[1],
-        "lean": lambda direction: product(center, direction),
+        "closed": lambda direction: product(center, direction),
     }
 
     def one_pass(hvp):
@@ -212,8 +212,8 @@ def main(argv=None) -> list[dict]:
                     f"{row['factorizations_per_call']:.2f} | {row['solves_per_call']:.2f} |",
                     flush=True,
                 )
-            speedup = paths["generic"]["ms_per_call"] / paths["lean"]["ms_per_call"]
-            print(f"| {call}: lean {speedup:.2f}× faster than generic | | | | | | | | |", flush=True)
+            speedup = paths["generic"]["ms_per_call"] / paths["closed"]["ms_per_call"]
+            print(f"| {call}: closed form {speedup:.2f}× faster than generic | | | | | | | | |", flush=True)
     return rows
 
 

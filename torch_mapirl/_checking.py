@@ -6,8 +6,8 @@ the reward a likelihood or ``OptimalQ`` is given (NaN, ±∞, a size whose value
 and the log-likelihood it returns (an overflowed term). Those checks are cheap (a reduction
 or two), on by default, and name what is wrong; [`validate_args`][] turns them off in a block,
 for a user's own loop over inputs known to be good. The library's own loops already skip them
-where the inputs are theirs: ``fit_map``, ``laplace`` and ``sample_posterior`` evaluate the
-library's pieces on the lean path, which builds ``R = Φθ`` itself and checks θ only.
+where the inputs are theirs: ``fit_map``, ``laplace`` and ``sample_posterior`` evaluate through
+the posterior's evaluation (``torch_mapirl._evaluation``), which builds ``R = Φθ`` itself and checks θ only.
 """
 
 from __future__ import annotations

@@ -70,14 +70,42 @@ class LinearReward(nn.Module):
         return self.reward_at(self.weight)
 
     def reward_at(self, weight: Tensor) -> Tensor:
-        """``Φ weight`` for any weight ``(K,)`` (e.g. the true one), without touching ``self.weight``."""
+        """``Φ weight`` for any weight ``(K,)`` (e.g. the true one), without touching ``self.weight``.
+
+        The reward model's map, stated once: [`forward`][] is ``reward_at(self.weight)``, and the
+        closed-form evaluation calls it on a detached θ (no graph is then built).
+        """
         features = self.features
         weight = weight.to(dtype=features.dtype, device=features.device)
-        if features.dim() == 3:
+        if features.layout != torch.sparse_csr:
             return features @ weight
-        if features.layout == torch.sparse_csr:  # differentiable under torch.func too
-            return csr.product(features, weight, self._features_t)
-        return features @ weight
+        if weight.requires_grad or torch._C._functorch.is_functorch_wrapped_tensor(weight):
+            return csr.product(features, weight, self._features_t)  # differentiable, under torch.func too
+        # a detached weight (the closed-form evaluation): the product's own kernel, without its
+        # autograd node, whose argument binding costs more than the product at these sizes
+        return csr.multiply(features, weight)
+
+    def pull_back(self, grad_reward: Tensor) -> Tensor:
+        """``(∂R/∂w)ᵀ g = Φᵀ g``: the gradient in ``w`` of a function whose reward gradient is ``g``.
+
+        Args:
+            grad_reward: ``(S,)`` or ``(S, A)``, shaped like the reward.
+
+        Returns:
+            ``(K,)``.
+        """
+        features = self.features
+        if features.dim() == 3:
+            return torch.einsum("sak,sa->k", features, grad_reward)
+        if features.layout == torch.sparse_csr:
+            return self._features_t @ grad_reward
+        return features.t() @ grad_reward
+
+    def reward_jacobian(self) -> Tensor:
+        """``∂R/∂w_k`` for every k, stacked and dense: ``(K, S)`` or ``(K, S, A)`` (the columns of Φ)."""
+        features = self.features
+        dense = features.to_dense() if features.layout == torch.sparse_csr else features
+        return dense.movedim(-1, 0)
 
     def _apply(self, fn, recurse=True):
         # Module.to() would widen a CSR matrix's int32 indices; move it by hand instead.
@@ -139,3 +167,12 @@ class TabularReward(nn.Module):
     def reward_at(self, weight: Tensor) -> Tensor:
         """The reward for another parameter value: the value itself."""
         return weight.to(self.weight.dtype)
+
+    def pull_back(self, grad_reward: Tensor) -> Tensor:
+        """``(∂R/∂w)ᵀ g = g``: the reward gradient is the parameter's gradient."""
+        return grad_reward.to(self.weight.dtype)
+
+    def reward_jacobian(self) -> Tensor:
+        """``∂R/∂w_k`` for every entry k of the reward, stacked: ``(d, *weight.shape)``, the identity."""
+        weight = self.weight
+        return torch.eye(weight.numel(), dtype=weight.dtype, device=weight.device).view(-1, *weight.shape)

@@ -9,6 +9,7 @@ import torch
 
 import torch_mapirl as mi
 from mapirl_paper import build_posterior, make_problem
+from torch_mapirl._evaluation import PosteriorEvaluation
 from torch_mapirl.baselines import PolicyWalk
 
 
@@ -79,11 +80,11 @@ def test_bad_arguments():
     assert PolicyWalk(posterior).log_posterior(torch.tensor([2.0, 0.5])) == -math.inf
 
 
-def test_the_lean_likelihood_walks_the_chain_of_the_modules():
-    lean = PolicyWalk(_chain_posterior(), num_samples=400, generator=5)
-    assert lean._lean is not None  # the library's own pieces: the lean path
+def test_the_closed_form_likelihood_walks_the_chain_of_autograds():
+    closed = PolicyWalk(_chain_posterior(), num_samples=400, generator=5)
+    assert closed._evaluation.closed_form  # the library's own pieces
     generic = PolicyWalk(_chain_posterior(), num_samples=400, generator=5)
-    generic._lean = None  # the modules' forward, the reference
-    a, b = lean.run(warn=False), generic.run(warn=False)
+    generic._evaluation = PosteriorEvaluation(generic.posterior, closed_forms=False)  # the modules' forward
+    a, b = closed.run(warn=False), generic.run(warn=False)
     assert torch.equal(a.trace, b.trace)
     torch.testing.assert_close(a.log_posterior, b.log_posterior, rtol=1e-12, atol=1e-12)

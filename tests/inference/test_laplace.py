@@ -3,12 +3,14 @@
 from __future__ import annotations
 
 import dataclasses
+import functools
 
 import pytest
 import torch
 
 import torch_mapirl as mi
 from tests.helpers import random_mdp
+from torch_mapirl._evaluation import PosteriorEvaluation
 from torch_mapirl.inference import log_posterior_function
 
 
@@ -129,9 +131,10 @@ def test_the_closed_form_hessian_gives_the_autograd_precision(generator, monkeyp
         mi.BoltzmannLikelihood(mdp, demos, beta=10.0),
     )
     result = mi.fit_map(posterior)
-    lean = mi.laplace(posterior, result)
-    monkeypatch.setattr(_laplace, "lean_hessian", lambda posterior, theta: None)  # autograd's Hessian
+    closed = mi.laplace(posterior, result)
+    autograd = functools.partial(PosteriorEvaluation, closed_forms=False)
+    monkeypatch.setattr(_laplace, "PosteriorEvaluation", autograd)  # autograd's Hessian
     generic = mi.laplace(posterior, result)
-    assert torch.equal(lean.free, generic.free)
+    assert torch.equal(closed.free, generic.free)
     scale = float(generic.precision.abs().max())
-    torch.testing.assert_close(lean.precision, generic.precision, rtol=1e-10, atol=1e-11 * scale)
+    torch.testing.assert_close(closed.precision, generic.precision, rtol=1e-10, atol=1e-11 * scale)

@@ -160,7 +160,7 @@ def test_bad_inputs_are_named(generator):
     with pytest.raises(mi.errors.ArgumentError, match="needs a proper prior"):
         mi.sample_posterior(flat, 10, warmup_steps=10)
     # (a likelihood that turns NaN is refused by the likelihood itself; poison the prior here, in
-    # a subclass, which the generic path evaluates: the lean path writes a Gaussian prior out)
+    # a subclass whose forward autograd differentiates: the closed form is the library's own prior's)
     calls = {"n": 0}
 
     class PoisonedPrior(mi.GaussianPrior):

@@ -9,7 +9,7 @@ from torch_mapirl import envs
 from torch_mapirl.mdp import _csr as csr
 from torch_mapirl.mdp import _policies
 from torch_mapirl.mdp._linalg import PermutedFactorization, SparseLU
-from torch_mapirl.mdp._policies import tie_threshold, tie_threshold_value
+from torch_mapirl.mdp._policies import tie_threshold, tie_threshold_float
 
 
 @pytest.fixture(scope="module")
@@ -21,9 +21,9 @@ def test_tie_threshold_value_is_the_tie_threshold(generator):
     for _ in range(300):
         scale = 10.0 ** float(torch.randint(-6, 9, (1,), generator=generator))
         q = torch.randn(20, 4, generator=generator) * scale + torch.randn((), generator=generator) * 1e3
-        assert tie_threshold_value(q) == float(tie_threshold(q))
+        assert tie_threshold_float(q) == float(tie_threshold(q))
     q32 = torch.randn(5, 3, generator=generator, dtype=torch.float32)
-    assert tie_threshold_value(q32) == float(tie_threshold(q32))
+    assert tie_threshold_float(q32) == float(tie_threshold(q32))
 
 
 def test_policy_rows_gathered_in_numpy_factor_the_same_system(grid, generator):

@@ -19,7 +19,7 @@ from torch import Tensor
 
 from torch_mapirl import inference
 from torch_mapirl._arguments import as_generator, check_int
-from torch_mapirl._lean import LeanEvaluator
+from torch_mapirl._evaluation import PosteriorEvaluation
 from torch_mapirl._posterior import LogPosterior
 from torch_mapirl.errors import ArgumentError
 from torch_mapirl.inference import PolicyWalkStepper, PosteriorSamples, run_steps
@@ -104,8 +104,8 @@ class PolicyWalk:
             raise ArgumentError("PolicyWalk needs a reward model with reward_at(weight), e.g. LinearReward")
         check_int(num_samples, "num_samples")
         self.posterior = posterior
-        # the library's own pieces: the likelihood from one solve, without the modules (torch_mapirl._lean)
-        self._lean = LeanEvaluator(posterior) if LeanEvaluator.supports(posterior) else None
+        # the likelihood from one solve, in closed form where the pieces state it
+        self._evaluation = PosteriorEvaluation(posterior)
         theta = posterior.theta().detach()
         self.dimension, self.dtype = theta.numel(), theta.dtype
         lattice = inference.PolicyWalk(step_size=step_size).lattice(posterior.prior, self.dimension, self.dtype)
@@ -124,10 +124,7 @@ class PolicyWalk:
         log_prior = float(self.posterior.prior(weight))
         if log_prior == -math.inf:
             return log_prior
-        if self._lean is not None:
-            return log_prior + float(self._lean.log_likelihood(weight.reshape(-1)))
-        reward = self.posterior.reward_model.reward_at(weight)
-        return log_prior + float(self.posterior.likelihood(reward))
+        return log_prior + float(self._evaluation.log_likelihood(weight.reshape(-1)))
 
     def _start(self) -> Tensor | None:
         """``initial`` snapped to the lattice (``None``: the stepper draws a uniform lattice point)."""

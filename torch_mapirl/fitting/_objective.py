@@ -1,8 +1,9 @@
 r"""The objective of a [`fit_map`][torch_mapirl.fit_map] fit and the evaluation of each point.
 
 [`Objective`][] is ``−log posterior`` with its gradient, memoized on the exact parameter
-values, computed on the lean path (``torch_mapirl._lean``: one pass, no autograd graph) when the
-posterior is made of the library's own reward, prior and likelihood, else through autograd:
+values, computed by the posterior's one evaluation (``torch_mapirl._evaluation``: closed forms where
+the pieces state them, autograd elsewhere) when θ is the reward model's parameters, else through
+the module's forward and autograd:
 ``fit_map`` evaluates each new point for its stopping rules and callbacks, and the
 optimizer's first closure call of the next step then costs nothing. [`evaluate`][] turns one
 evaluation into a [`StepInfo`][], checking that it is finite; errors raised while evaluating
@@ -16,7 +17,7 @@ import math
 import torch
 from torch import Tensor
 
-from torch_mapirl._lean import LeanEvaluator
+from torch_mapirl._evaluation import PosteriorEvaluation
 from torch_mapirl._posterior import LogPosterior, flat_parameters
 from torch_mapirl.errors import NonFiniteError
 from torch_mapirl.fitting._optimizers import feasible_ascent
@@ -35,7 +36,7 @@ class Objective:
 
     def __init__(self, posterior: LogPosterior, parameters: list[Tensor]) -> None:
         self.posterior, self.parameters = posterior, parameters
-        self._lean = _lean_evaluator(posterior, parameters)
+        self._evaluation = _evaluation_of(posterior, parameters)
         self._key: list[Tensor] | None = None
         self._loss: Tensor | None = None
         self._grads: list[Tensor | None] = []
@@ -63,8 +64,8 @@ class Objective:
         for p in self.parameters:
             p.grad = None
         self.evaluations += 1
-        if self._lean is not None:
-            loss = self._lean_loss()
+        if self._evaluation is not None:
+            loss = self._evaluated_loss()
         else:
             loss = -self.posterior()
             loss.backward()
@@ -73,23 +74,34 @@ class Objective:
         self._loss = loss.detach()
         return self._loss
 
-    def _lean_loss(self) -> Tensor:
-        """``−log P`` and ``.grad`` from the lean path (value and gradient in one pass, no graph)."""
-        (parameter,) = self.parameters
-        value, grad, log_likelihood, log_prior = self._lean(parameter.detach().reshape(-1))
-        parameter.grad = grad.neg().reshape(parameter.shape).to(parameter.dtype)  # of the loss −log P
-        self.posterior.last_log_likelihood, self.posterior.last_log_prior = log_likelihood, log_prior
-        return -value
+    def _evaluated_loss(self) -> Tensor:
+        """``−log P`` and ``.grad`` from the posterior's evaluation (value and gradient in one pass)."""
+        theta = torch.cat([p.detach().reshape(-1) for p in self.parameters])
+        result = self._evaluation(theta)
+        grads = self._evaluation.space.unflatten(result.gradient.neg())  # of the loss −log P
+        for parameter, grad in zip(self.parameters, grads.values(), strict=True):
+            parameter.grad = grad.to(parameter.dtype)
+        self.posterior.last_log_likelihood, self.posterior.last_log_prior = result.log_likelihood, result.log_prior
+        return -result.log_posterior
 
 
-def _lean_evaluator(posterior: LogPosterior, parameters: list[Tensor]) -> LeanEvaluator | None:
-    """The lean path when the posterior is made of the library's pieces and θ is its reward's one weight."""
-    if not LeanEvaluator.supports(posterior):
+def _evaluation_of(posterior: LogPosterior, parameters: list[Tensor]) -> PosteriorEvaluation | None:
+    """The posterior's evaluation at a flat θ, when θ is its reward model's parameters and the pieces go apart.
+
+    ``None`` (the module's own forward, in place) when the posterior has a learnable prior or
+    likelihood parameter, which the flat θ does not hold, or the optimizer holds another set, and
+    for a posterior the evaluation takes whole through autograd (a subclass of ``LogPosterior``
+    or a user's hook: its ``forward`` is what the user asked for).
+    """
+    reward_parameters = [p for p in posterior.reward_model.parameters() if p.requires_grad]
+    trainable = [p for p in posterior.parameters() if p.requires_grad]
+    same = len(parameters) == len(reward_parameters) and all(
+        p is q for p, q in zip(parameters, reward_parameters, strict=False)
+    )
+    if not same or len(trainable) != len(reward_parameters):
         return None
-    weights = [p for p in posterior.parameters() if p.requires_grad]
-    if len(parameters) != 1 or len(weights) != 1 or parameters[0] is not posterior.reward_model.weight:
-        return None  # a learnable prior or likelihood parameter: autograd sees them all
-    return LeanEvaluator(posterior)
+    evaluation = PosteriorEvaluation(posterior)
+    return None if evaluation.generic else evaluation
 
 
 def add_note(error: BaseException, note: str) -> None:

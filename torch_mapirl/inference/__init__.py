@@ -1,13 +1,14 @@
-"""The posterior beyond its mode: Laplace approximations and MCMC kernels under one runner (layer 5).
+"""The posterior beyond its mode: Laplace approximations, MCMC kernels under one runner, the evidence (layer 5).
 
 Pyro is imported only when a chain runs or a diagnostic is computed, so ``import torch_mapirl``
 does not load it.
 """
 
-from torch_mapirl._lean import lean_hessian, lean_hessian_vector_product, lean_log_posterior  # noqa: F401 (seams)
+from torch_mapirl._evaluation import Evaluation, PosteriorEvaluation
 from torch_mapirl.inference._chains import run_steps
 from torch_mapirl.inference._elliptical import EllipticalSlice
 from torch_mapirl.inference._estimates import Estimates, estimate
+from torch_mapirl.inference._evidence import Evidence, log_evidence
 from torch_mapirl.inference._kernels import HMC, NUTS, ChainStatistics, ChainStepper, Kernel
 from torch_mapirl.inference._laplace import LaplacePosterior, laplace
 from torch_mapirl.inference._mcmc import sample_posterior, whitened_potential
@@ -21,6 +22,8 @@ __all__ = [
     "Estimates",
     "laplace",
     "LaplacePosterior",
+    "log_evidence",
+    "Evidence",
     "sample_posterior",
     "Kernel",
     "NUTS",
@@ -34,6 +37,8 @@ __all__ = [
     "MCMCLogger",
     "whitened_potential",
     "PosteriorSamples",
+    "PosteriorEvaluation",
+    "Evaluation",
     "ParameterSpace",
     "parameter_space",
     "log_posterior_function",

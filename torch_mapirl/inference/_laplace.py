@@ -15,7 +15,7 @@ import torch
 from torch import Tensor
 
 from torch_mapirl._arguments import as_generator, check_fraction, check_int
-from torch_mapirl._lean import lean_hessian
+from torch_mapirl._evaluation import PosteriorEvaluation
 from torch_mapirl._posterior import LogPosterior
 from torch_mapirl.errors import ArgumentError, MapIRLError, NotPositiveDefiniteError
 from torch_mapirl.fitting import MAPResult, MAPStatus, fit_map
@@ -184,10 +184,7 @@ def laplace(posterior: LogPosterior, result: MAPResult | None = None) -> Laplace
         raise ArgumentError(f"result has {theta.numel()} parameters; the posterior has {space.dimension}")
     _check_mode(posterior, result, theta, space)
     free = _free_coordinates(theta, space)
-    hessian = lean_hessian(posterior, theta)  # the closed form for the library's own pieces
-    if hessian is None:
-        hessian = torch.autograd.functional.hessian(log_posterior_function(posterior, space), theta)
-    hessian = (hessian + hessian.T) / 2
+    hessian = PosteriorEvaluation(posterior).hessian(theta)  # closed where the pieces state their curvature
     precision = -hessian[free][:, free]
     scale_tril = _covariance_factor(precision)
     return LaplacePosterior(theta, precision, free, scale_tril, space.low, space.high)

@@ -13,10 +13,10 @@ from torch_mapirl._arguments import as_tensor
 from torch_mapirl._checking import validating
 from torch_mapirl.data import Demonstrations
 from torch_mapirl.errors import ArgumentError, MDPTypeError, NonFiniteError
-from torch_mapirl.mdp import TabularMDP
+from torch_mapirl.mdp import TabularMDP, check_reward
 from torch_mapirl.qstar import DEFAULT_CACHE_BYTES, CacheInfo, OptimalQ
 
-__all__ = ["Likelihood", "check_positive", "mass_difference", "AGGREGATES"]
+__all__ = ["Likelihood", "check_positive", "mass_difference", "through_action_values", "AGGREGATES"]
 
 #: How a likelihood aggregates its data: ``"sum"`` over the demonstrations (the log likelihood
 #: of all of them, which grows with the data) or ``"mean"`` per trajectory.
@@ -123,7 +123,50 @@ class Likelihood(nn.Module):
 
     def forward(self, reward: Tensor) -> Tensor:  # pragma: no cover - abstract
         """The log-likelihood: 0-dim for a reward ``(S,)``/``(S, A)``, ``(...)`` for a batch."""
-        raise NotImplementedError
+        raise NotImplementedError(f"{type(self).__name__} must implement forward(reward)")
+
+    def value_and_gradient(
+        self, reward: Tensor, *, gradient: bool = True, check: bool = True
+    ) -> tuple[Tensor, Tensor | None]:
+        """The log-likelihood of one reward and its gradient ``∂L/∂R``, without keeping a graph.
+
+        The library's likelihoods write the gradient out from their one solve (the cotangents of
+        ``Q*`` and ``V*`` back through the adjoint of Theorem 3, one transposed solve); this
+        default, for a likelihood of the user's own, differentiates [`forward`][] by autograd.
+
+        Args:
+            reward: One reward ``(S,)`` or ``(S, A)``.
+            gradient: ``False``: the value alone (the gradient is ``None``; no adjoint solve).
+            check: ``False`` when the caller built ``reward`` as one finite tensor of the MDP's
+                shape and dtype (a reward model's map of a finite θ).
+
+        Returns:
+            ``(value, gradient)``: 0-dim, and shaped like ``reward`` (or ``None``).
+        """
+        reward, _ = self.one_reward(reward, check)
+        if not gradient:
+            with torch.no_grad():
+                return self(reward), None
+        with torch.enable_grad():
+            leaf = reward.detach().requires_grad_(True)
+            value = self(leaf)
+            grad = torch.autograd.grad(value, leaf, allow_unused=True)[0] if value.requires_grad else None
+        return value.detach(), torch.zeros_like(leaf) if grad is None else grad
+
+    def one_reward(self, reward: Tensor, check: bool = True) -> tuple[Tensor, bool]:
+        """``reward`` as one detached ``(S,)`` or ``(S, A)`` tensor of the MDP's dtype, and whether it is per state.
+
+        Raises:
+            ArgumentError: ``reward`` is a batch (with ``check``).
+        """
+        if not check:
+            return reward.detach(), reward.dim() == 1
+        checked = check_reward(self.mdp, as_tensor(reward).detach())
+        if checked.batch != torch.Size():
+            raise ArgumentError(
+                f"value_and_gradient takes one reward (S,) or (S, A); got a batch of shape {tuple(checked.batch)}"
+            )
+        return checked.tensor, checked.state_only
 
     def _apply(self, fn, recurse=True):
         # Moving the module moves its MDP and data with its buffers, and keeps the MDP shared
@@ -174,7 +217,7 @@ def _refuse_overflow(module: Likelihood, args: tuple, output):
     return None
 
 
-#: The forward hooks every likelihood registers on itself (the lean path knows what they do).
+#: The forward hooks every likelihood registers on itself (the evaluation knows what they do).
 LIBRARY_HOOKS = (_tensors_from_numpy, _refuse_overflow)
 
 
@@ -193,3 +236,23 @@ def mass_difference(data_mass: float, model_mass: float) -> float:
     difference = data_mass - model_mass
     resolution = 64 * sys.float_info.epsilon * max(abs(data_mass), abs(model_mass))
     return 0.0 if abs(difference) <= resolution else difference
+
+
+def through_action_values(likelihood: Likelihood, reward: Tensor, gradient: bool, check: bool, of_q) -> tuple:
+    """The closed form of a likelihood of ``Q*`` alone: one solve, ``of_q``, one transposed solve.
+
+    Args:
+        likelihood: A likelihood invariant to a constant added to the reward (``Q*``'s solver
+            centres the reward, once).
+        reward: One reward ``(S,)`` or ``(S, A)``.
+        gradient: Whether the gradient is wanted.
+        check: Whether ``reward`` must be checked.
+        of_q: ``(q, gradient) ↦ (L, ∂L/∂Q* or None)``, the likelihood's formula in ``Q*``.
+
+    Returns:
+        ``(L, ∂L/∂R = Jᵀ ∂L/∂Q*)`` (the gradient ``None`` without ``gradient``).
+    """
+    reward, _ = likelihood.one_reward(reward, check)
+    solution = likelihood.optimal_q.solve(reward, check=False)
+    value, grad_q = of_q(solution.q, gradient)
+    return value, solution.linearization().adjoint(grad_q, None) if gradient else None

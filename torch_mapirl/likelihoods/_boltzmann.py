@@ -8,13 +8,17 @@ the adjoint of [`OptimalQ`][torch_mapirl.OptimalQ], i.e. ``c(s, a) = β[n(s, a) 
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import torch
 from torch import Tensor
 
+from torch_mapirl.likelihoods._base import through_action_values
 from torch_mapirl.likelihoods._choice import ChoiceLikelihood
 from torch_mapirl.mdp import without_offset
+from torch_mapirl.qstar import Linearization
 
-__all__ = ["BoltzmannLikelihood"]
+__all__ = ["BoltzmannLikelihood", "BoltzmannCurvature"]
 
 
 class BoltzmannLikelihood(ChoiceLikelihood):
@@ -41,4 +45,72 @@ class BoltzmannLikelihood(ChoiceLikelihood):
             ``(..., S, A)`` log choice probabilities (what robust standard errors score).
         """
         q = self.optimal_q(without_offset(self.mdp, reward))  # shift-invariant: solve without it
+        return self.log_policy(q)
+
+    def log_policy(self, q: Tensor) -> Tensor:
+        """``log softmax_a(β Q)`` of given action values (max-shifted: stable for large ``β·Q``)."""
         return torch.log_softmax(self.beta * q, dim=-1)
+
+    def value_and_gradient(
+        self, reward: Tensor, *, gradient: bool = True, check: bool = True
+    ) -> tuple[Tensor, Tensor | None]:
+        """``L`` and ``∂L/∂R = Jᵀ c`` with ``c = ∂L/∂Q* = β(n − N_s p_β)``, from one solve and one transposed solve.
+
+        See [`Likelihood.value_and_gradient`][torch_mapirl.likelihoods.Likelihood.value_and_gradient] for the arguments.
+        """
+        return through_action_values(self, reward, gradient, check, self._of_q)
+
+    def _of_q(self, q: Tensor, gradient: bool) -> tuple[Tensor, Tensor | None]:
+        log_policy = self.log_policy(q)
+        if not gradient:
+            return self.choice_total(log_policy), None
+        counts = self.data_scale * self.counts
+        return self.choice_total(log_policy), self.beta * (counts - counts.sum(-1, keepdim=True) * log_policy.exp())
+
+    def curvature(self, reward: Tensor, *, check: bool = True) -> BoltzmannCurvature:
+        """The second derivative of ``L`` in the reward at ``reward``, inside its optimality region.
+
+        Inside a region ``Q*`` is linear in the reward (``J``), so only the log-softmax curves:
+        ``∇²_R L = Jᵀ (∂²L/∂Q²) J``. The returned object applies it to directions.
+        """
+        reward, _ = self.one_reward(reward, check)
+        solution = self.optimal_q.solve(reward, check=False)  # centred inside, once: the softmax is shift-invariant
+        probabilities = torch.softmax(self.beta * solution.q, dim=-1)
+        totals = (self.data_scale * self.counts).sum(-1, keepdim=True)
+        weights = (self.beta * self.beta) * totals * probabilities
+        return BoltzmannCurvature(probabilities, weights, solution.linearization())
+
+
+@dataclass(frozen=True)
+class BoltzmannCurvature:
+    """``∇²_R L`` of the Boltzmann likelihood at one reward: ``−Jᵀ W (I − Π) J`` per state.
+
+    Attributes:
+        probabilities: ``(S, A)`` the Boltzmann policy ``p_β``.
+        weights: ``(S, A)`` ``β² N_s p_β(a|s)`` (``N_s`` the state's count, data scale included).
+        linearization: ``J`` of the reward's region.
+    """
+
+    probabilities: Tensor
+    weights: Tensor
+    linearization: Linearization
+
+    def _centred(self, dq: Tensor) -> Tensor:
+        # centred per state first: the actions of a state share most of their J (the values they
+        # lead to), and Σπg² − (Σπg)² would cancel those digits away
+        return dq - (self.probabilities * dq).sum(-1, keepdim=True)
+
+    def product(self, direction: Tensor) -> Tensor:
+        """``∇²_R L · u`` for a reward direction ``u`` (one plain and one transposed solve)."""
+        dq, _ = self.linearization.tangent(direction)
+        return self.linearization.adjoint(-self.weights * self._centred(dq), None)
+
+    def matrix(self, directions: Tensor) -> Tensor:
+        """``Dᵀ ∇²_R L D`` ``(d, d)`` for reward directions ``D`` ``(d, S)`` or ``(d, S, A)`` (one multi-column solve).
+
+        With ``G = J D`` and its per-state mean ``m_s = Σ_a π(a|s) G_sa``, this is
+        ``−Σ_{s,a} w_sa (G_sa − m_s)(G_sa − m_s)ᵀ``. Memory: ``d·S·A`` numbers.
+        """
+        g, _ = self.linearization.tangent(directions)
+        centred = self._centred(g).reshape(g.shape[0], -1)
+        return -(centred * self.weights.reshape(-1)) @ centred.t()

@@ -43,4 +43,8 @@ class ChoiceLikelihood(Likelihood):
         Returns:
             ``(...)``: one value per reward (0-dim for a single reward).
         """
-        return self.data_scale * (self.counts * self.log_choice_probabilities(reward)).sum(dim=(-2, -1))
+        return self.choice_total(self.log_choice_probabilities(reward))
+
+    def choice_total(self, log_probabilities: Tensor) -> Tensor:
+        """``Σ_{s,a} n(s, a) log π(a|s)`` of given log choice probabilities ``(..., S, A)`` (the formula, once)."""
+        return (self.data_scale * self.counts * log_probabilities).sum(dim=(-2, -1))

@@ -60,7 +60,22 @@ class GameLikelihood(Likelihood):
         Returns:
             ``(...)`` in ``reward``'s dtype: one value per reward (0-dim for a single reward).
         """
-        value = self.data_scale * self.beta * self.game_value(reward)
+        value = self._scaled(self.game_value(reward))
         state_only = check_reward(self.mdp, reward).state_only
         anchor = reward.sum(dim=-1) if state_only else reward.sum(dim=(-2, -1))
         return value.to(reward.dtype) + 0.0 * anchor
+
+    def _scaled(self, game_value: Tensor) -> Tensor:
+        """``β f_G`` (with the data's scale) of a game value."""
+        return self.data_scale * self.beta * game_value
+
+    def value_and_gradient(
+        self, reward: Tensor, *, gradient: bool = True, check: bool = True
+    ) -> tuple[Tensor, Tensor | None]:
+        """``β f_G(R)`` and its gradient, exactly zero: the game value is piecewise constant in ``R``.
+
+        See [`Likelihood.value_and_gradient`][torch_mapirl.likelihoods.Likelihood.value_and_gradient] for the arguments.
+        """
+        reward, _ = self.one_reward(reward, check)
+        value = self._scaled(self.game_value(reward)).to(reward.dtype)
+        return value, torch.zeros_like(reward) if gradient else None

@@ -76,33 +76,35 @@ class MaxEntLikelihood(Likelihood):
         state_only = check_reward(self.mdp, reward).state_only
         # f_E(r + c) = f_E(r) + c·(Σρ̂_E − Σ_t γ^t): solve the centred reward, add the offset's share
         centred, offset = split_offset(self.mdp, reward)
-        sa_reward = state_action(centred, self.mdp.num_actions, state_only)
-        empirical = (self.occupancy * sa_reward).sum(dim=(-2, -1))
-        value = self.beta * (empirical - self.soft_value(centred) + offset * self.offset_slope())
-        return self.data_scale * value  # the formula is per trajectory (mean feature counts)
+        return self._dual(centred, offset, state_only, self.soft_value(centred))
 
-    def value_and_gradient(self, reward: Tensor) -> tuple[Tensor, Tensor]:
+    def _dual(self, centred: Tensor, offset: Tensor, state_only: bool, soft_value: Tensor) -> Tensor:
+        """``β(Σ ρ̂_E R − αᵀV_soft(R))`` from the centred reward, its offset and ``αᵀV_soft`` (the formula, once)."""
+        empirical = (self.occupancy * state_action(centred, self.mdp.num_actions, state_only)).sum(dim=(-2, -1))
+        # the data's scale: the formula is per trajectory (mean feature counts)
+        return self.data_scale * self.beta * (empirical - soft_value + offset * self.offset_slope())
+
+    def value_and_gradient(
+        self, reward: Tensor, *, gradient: bool = True, check: bool = True
+    ) -> tuple[Tensor, Tensor | None]:
         """``β f_E(R)`` of one reward and its gradient ``β(ρ̂_E − D_sa)``, in one pass without autograd.
 
         What [`forward`][] and its backward compute (the same backups and forward pass), for
-        callers that need both at once: the lean evaluation of ``fit_map`` and the samplers.
-
-        Args:
-            reward: ``(S,)`` or ``(S, A)``, one reward.
+        callers that need both at once: ``fit_map`` and the samplers. See
+        [`Likelihood.value_and_gradient`][torch_mapirl.likelihoods.Likelihood.value_and_gradient] for the arguments.
 
         Returns:
-            ``(value, gradient)``: 0-dim, and shaped like ``reward``.
+            ``(value, gradient)``: 0-dim, and shaped like ``reward`` (``None`` without ``gradient``).
         """
-        checked = check_reward(self.mdp, reward.detach())
-        centred, offset = split_offset(self.mdp, checked.tensor)
-        start_values, log_policy = _soft_policy(self, CheckedReward(centred, checked.state_only, checked.batch))
-        sa_reward = state_action(centred, self.mdp.num_actions, checked.state_only)
-        empirical = (self.occupancy * sa_reward).sum(dim=(-2, -1))
-        soft = (start_values @ self.mdp.initial).reshape(checked.batch)
-        scale = self.data_scale * self.beta
-        value = scale * (empirical - soft + offset * self.offset_slope())
-        gradient = scale * (self.occupancy - _expected_occupancy(self, log_policy, checked.batch))
-        return value, gradient.sum(-1) if checked.state_only else gradient
+        reward, state_only = self.one_reward(reward, check)
+        centred, offset = split_offset(self.mdp, reward)
+        start_values, log_policy = _soft_policy(self, CheckedReward(centred, state_only, torch.Size()))
+        value = self._dual(centred, offset, state_only, (start_values @ self.mdp.initial).reshape(()))
+        if not gradient:
+            return value, None
+        expected = _expected_occupancy(self, log_policy, torch.Size())
+        gradient = self.data_scale * self.beta * (self.occupancy - expected)
+        return value, gradient.sum(-1) if state_only else gradient
 
     def offset_slope(self) -> float:
         """``k`` with ``f_E(R + c) = f_E(R) + k·c``: the data's discounted mass minus the model's.

@@ -9,7 +9,7 @@ from __future__ import annotations
 import torch
 from torch import Tensor
 
-from torch_mapirl.likelihoods._base import Likelihood, check_positive
+from torch_mapirl.likelihoods._base import Likelihood, check_positive, through_action_values
 from torch_mapirl.mdp import without_offset
 
 __all__ = ["PolicyMatchingLikelihood"]
@@ -39,7 +39,20 @@ class PolicyMatchingLikelihood(Likelihood):
     def boltzmann_policy(self, reward: Tensor) -> Tensor:
         """``J(s, a; R) = softmax_a(β_J Q*(s, a))``."""
         q = self.optimal_q(without_offset(self.mdp, reward))  # shift-invariant: solve without it
+        return self.policy_of(q)
+
+    def policy_of(self, q: Tensor) -> Tensor:
+        """``softmax_a(β_J Q)`` of given action values."""
         return torch.softmax(self.policy_beta * q, dim=-1)
+
+    def matching(self, policy: Tensor) -> Tensor:
+        """``−β Σ_{s,a} μ̂_E(s) (J − π̂_E)²`` of a given policy ``J`` ``(..., S, A)`` (the formula, once)."""
+        gap = policy - self.empirical_policy
+        return -(self._weights() * gap * gap).sum(dim=(-2, -1))
+
+    def _weights(self) -> Tensor:
+        """``β μ̂_E(s)`` per state, as a column ``(S, 1)`` (with the data's scale)."""
+        return (self.data_scale * self.beta) * self.visitation[:, None]
 
     def forward(self, reward: Tensor) -> Tensor:
         """``β f_J(R) = −β Σ_{s,a} μ̂_E(s) (J(s, a; R) − π̂_E(s, a))²``.
@@ -50,8 +63,23 @@ class PolicyMatchingLikelihood(Likelihood):
         Returns:
             ``(...)``: one value per reward (0-dim for a single reward).
         """
-        gap = self.boltzmann_policy(reward) - self.empirical_policy
-        return -self.data_scale * self.beta * (self.visitation[:, None] * gap * gap).sum(dim=(-2, -1))
+        return self.matching(self.boltzmann_policy(reward))
+
+    def value_and_gradient(
+        self, reward: Tensor, *, gradient: bool = True, check: bool = True
+    ) -> tuple[Tensor, Tensor | None]:
+        """``L`` and ``∂L/∂R = Jᵀ c``: ``c = β_J J ⊙ (g − (J·g)_s)`` with ``g = ∂L/∂J = −2βμ̂(J − π̂)``.
+
+        See [`Likelihood.value_and_gradient`][torch_mapirl.likelihoods.Likelihood.value_and_gradient] for the arguments.
+        """
+        return through_action_values(self, reward, gradient, check, self._of_q)
+
+    def _of_q(self, q: Tensor, gradient: bool) -> tuple[Tensor, Tensor | None]:
+        policy = self.policy_of(q)
+        if not gradient:
+            return self.matching(policy), None
+        g = -2.0 * self._weights() * (policy - self.empirical_policy)
+        return self.matching(policy), self.policy_beta * policy * (g - (policy * g).sum(-1, keepdim=True))
 
     def extra_repr(self) -> str:
         """β, the number of trajectories and β_J."""

@@ -14,7 +14,7 @@ import torch
 from torch import Tensor
 
 from torch_mapirl.errors import ArgumentError
-from torch_mapirl.likelihoods._base import Likelihood, mass_difference, state_action
+from torch_mapirl.likelihoods._base import Likelihood, mass_difference
 from torch_mapirl.mdp import check_reward, split_offset
 
 __all__ = ["ValueLikelihood"]
@@ -47,8 +47,21 @@ class ValueLikelihood(Likelihood):
         # f_V(r + c) = f_V(r) + c·(Σρ̂_E − 1/(1−γ)): solve the centred reward, add the offset's share
         centred, offset = split_offset(self.mdp, reward)
         _, values = self.optimal_q(centred, return_values=True)
-        empirical = (self.occupancy * state_action(centred, self.mdp.num_actions, state_only)).sum(dim=(-2, -1))
+        return self._gap(centred, offset, values, state_only)
+
+    def _gap(self, centred: Tensor, offset: Tensor, values: Tensor, state_only: bool) -> Tensor:
+        """``f_V`` from the centred reward, its offset and ``V*`` of the centred reward (the formula, once)."""
+        occupancy = self._occupancy(state_only)
+        empirical = (occupancy * centred).sum(dim=-1 if state_only else (-2, -1))
         return empirical - values @ self.mdp.initial + offset * self.offset_slope()
+
+    def _occupancy(self, state_only: bool) -> Tensor:
+        """``ρ̂_E`` as the reward is laid out: per state for a state reward, per state-action otherwise."""
+        return self.occupancy.sum(-1) if state_only else self.occupancy
+
+    def _of_gap(self, gap: Tensor) -> Tensor:
+        """``−β ξ^q`` with ``ξ = max(0, −f_V)``."""
+        return -self.data_scale * self.beta * torch.clamp(-gap, min=0.0) ** self.power
 
     def offset_slope(self) -> float:
         """``k`` with ``f_V(R + c) = f_V(R) + k·c``: the data's discounted mass minus ``1/(1 − γ)``.
@@ -68,8 +81,29 @@ class ValueLikelihood(Likelihood):
         Returns:
             ``(...)``: one value per reward (0-dim for a single reward).
         """
-        slack = torch.clamp(-self.value_gap(reward), min=0.0)
-        return -self.data_scale * self.beta * slack**self.power
+        return self._of_gap(self.value_gap(reward))
+
+    def value_and_gradient(
+        self, reward: Tensor, *, gradient: bool = True, check: bool = True
+    ) -> tuple[Tensor, Tensor | None]:
+        """``L`` and ``∂L/∂R``: ``∂f_V/∂R = ρ̂_E − Jᵀ(0, α)``, through the slack where it is active.
+
+        See [`Likelihood.value_and_gradient`][torch_mapirl.likelihoods.Likelihood.value_and_gradient] for the arguments.
+        """
+        reward, state_only = self.one_reward(reward, check)
+        centred, offset = split_offset(self.mdp, reward)
+        solution = self.optimal_q.solve(centred, check=False)
+        gap = self._gap(centred, offset, solution.values, state_only)
+        value = self._of_gap(gap)
+        if not gradient:
+            return value, None
+        # torch's clamp passes the gradient at the bound too, and dξ^q/dξ = q ξ^(q−1)
+        slack = torch.clamp(-gap, min=0.0)
+        scale = self.data_scale * self.beta
+        d_gap = scale * self.power * slack ** (self.power - 1) if bool(gap <= 0) else slack.new_zeros(())
+        S, A = self.mdp.num_states, self.mdp.num_actions
+        through_values = solution.linearization().adjoint(reward.new_zeros(S, A), -d_gap * self.mdp.initial)
+        return value, through_values + d_gap * self._occupancy(state_only)
 
     def extra_repr(self) -> str:
         """β, the number of trajectories and the slack power q."""

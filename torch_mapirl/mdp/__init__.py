@@ -25,7 +25,7 @@ from torch_mapirl.mdp._checks import (
     check_reward,
     reward_columns,
     split_offset,
-    tie_tolerance,
+    tie_rtol,
     without_offset,
 )
 from torch_mapirl.mdp._linalg import (
@@ -45,7 +45,7 @@ from torch_mapirl.mdp._occupancy import (
 )
 from torch_mapirl.mdp._policies import (
     PolicyValues,
-    evaluate_policy,
+    factored_policy_values,
     factorize_policy,
     greedy_policy,
     near_best,
@@ -53,9 +53,9 @@ from torch_mapirl.mdp._policies import (
     policy_reward,
     policy_system,
     q_from_values,
-    q_values,
+    q_of_checked,
     tie_threshold,
-    tie_threshold_value,
+    tie_threshold_float,
 )
 from torch_mapirl.mdp._soft import (
     soft_backups,

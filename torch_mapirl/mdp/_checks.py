@@ -38,7 +38,7 @@ __all__ = [
     "CheckedReward",
     "check_reward",
     "check_policy",
-    "tie_tolerance",
+    "tie_rtol",
     "CenteredReward",
     "center_reward",
     "split_offset",
@@ -53,7 +53,7 @@ __all__ = [
 _TIE_RTOL = {torch.float64: 1e-9, torch.float32: 1e-4}
 
 
-def tie_tolerance(dtype: torch.dtype) -> float:
+def tie_rtol(dtype: torch.dtype) -> float:
     """Tolerance, relative to the spread of the action values, under which two count as tied."""
     return _TIE_RTOL[dtype]
 

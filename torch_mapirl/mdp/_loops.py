@@ -18,11 +18,11 @@ from torch_mapirl.mdp._linalg import Factorization
 from torch_mapirl.mdp._numpy_loop import NumpyLoop
 from torch_mapirl.mdp._policies import (
     PolicyValues,
-    evaluate_policy,
+    factored_policy_values,
     factorize_policy,
     greedy_policy,
     shared_ordering,
-    tie_threshold_value,
+    tie_threshold_float,
 )
 from torch_mapirl.mdp._tabular import TabularMDP
 
@@ -47,7 +47,7 @@ class TorchLoop:
         mdp = self.mdp
         for iteration in range(1, max_iterations + 1):
             factorization = factorize_policy(mdp, policy, self.backend, validate=False)
-            evaluated = evaluate_policy(mdp, reward, policy, factorization)
+            evaluated = factored_policy_values(mdp, reward, policy, factorization)
             improved = greedy_policy(evaluated.q, current=policy)
             if torch.equal(improved, policy):
                 return evaluated, policy, factorization, iteration, True
@@ -56,9 +56,9 @@ class TorchLoop:
 
     def test(self, reward: CheckedReward, policy: Tensor, factorization) -> tuple[PolicyValues, float, float]:
         """``(evaluated, max(Q^π − V^π), tie threshold)``: the region holds the reward when the second ≤ the third."""
-        evaluated = evaluate_policy(self.mdp, reward, policy, factorization)
+        evaluated = factored_policy_values(self.mdp, reward, policy, factorization)
         violation = float((evaluated.q - evaluated.values[:, None]).max())
-        return evaluated, violation, tie_threshold_value(evaluated.q)
+        return evaluated, violation, tie_threshold_float(evaluated.q)
 
     def greedy(self, q: Tensor, current: Tensor) -> Tensor:
         """The greedy policy of ``q``, keeping ``current`` on ties."""

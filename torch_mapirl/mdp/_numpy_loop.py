@@ -9,7 +9,7 @@ arithmetic on the NumPy views of the same buffers, where an op costs about a mic
 * the policy's rows of the pre-permuted system are gathered and handed to SuperLU directly
   (``SparseLU.from_canonical``: they are canonical already, which ``splu`` would check again);
 * ``T V`` stays torch's CSR mat-vec (a zero-copy view each way), so ``Q`` has the same bits as
-  ``q_values``; every other step is an elementwise op or a reduction whose result does not
+  ``q_of_checked``; every other step is an elementwise op or a reduction whose result does not
   depend on the order of summation, so the loop returns bit for bit what the torch loop
   returns (tested), and the torch loop stays the reference.
 
@@ -24,7 +24,7 @@ import numpy as np
 import torch
 from torch import Tensor
 
-from torch_mapirl.mdp._checks import tie_tolerance
+from torch_mapirl.mdp._checks import tie_rtol
 from torch_mapirl.mdp._factorization import _finite
 from torch_mapirl.mdp._sparse_lu import PermutedFactorization, SparseLU
 
@@ -51,7 +51,7 @@ class NumpyLoop:
     def __init__(self, mdp, plan: tuple[Tensor, Tensor, Tensor]) -> None:
         permuted, order, position = plan
         self.num_states, self.num_actions, self.discount = mdp.num_states, mdp.num_actions, mdp.discount
-        self.matrix = mdp._matrix  # (A·S, S) CSR: torch's mat-vec keeps Q's bits those of q_values
+        self.matrix = mdp._matrix  # (A·S, S) CSR: torch's mat-vec keeps Q's bits those of q_of_checked
         self.matrix_t = mdp.transition_matrix_t
         self.crow = permuted.crow_indices().numpy().astype(np.int64)
         self.col = permuted.col_indices().numpy().astype(np.intc)
@@ -59,7 +59,7 @@ class NumpyLoop:
         self.order, self.position = order, position
         self.order_np, self.position_np = order.numpy(), position.numpy()
         self.states = np.arange(self.num_states)
-        self.rtol = tie_tolerance(mdp.dtype)
+        self.rtol = tie_rtol(mdp.dtype)
 
     @classmethod
     def of(cls, mdp, plan: tuple[Tensor, Tensor, Tensor]) -> NumpyLoop:
@@ -103,7 +103,7 @@ class NumpyLoop:
         return q, values
 
     def threshold(self, q: np.ndarray) -> float:
-        """``tie_threshold_value`` of ``q``, the same float."""
+        """``tie_threshold_float`` of ``q``, the same float."""
         low, high = float(q.min()), float(q.max())
         return max((high - low) * self.rtol, max(abs(low), abs(high)) * _RESOLUTION)
 

@@ -5,7 +5,7 @@ Policy evaluation: the values of a fixed policy, and action values from state va
 ``V^π = (I − γT^π)^{-1} R^π`` by one linear solve per policy and
 ``Q(s, a) = R(s, a) + γ Σ_{s'} P(s'|s, a) V(s')`` (the paper's Eq. 1). These are the seam other
 rooms use: policy iteration, the region test of [`OptimalQ`][torch_mapirl.OptimalQ] and the metrics
-all evaluate through [`evaluate_policy`][], so a cached factorization gives bit-identical
+all evaluate through [`factored_policy_values`][], so a cached factorization gives bit-identical
 values to the solver that made it.
 
 The policy-evaluation system ``I − γT^π`` and its factorization.
@@ -39,7 +39,7 @@ from torch import Tensor
 
 from torch_mapirl.errors import ArgumentError
 from torch_mapirl.mdp import _csr as csr
-from torch_mapirl.mdp._checks import CheckedReward, check_policy, check_reward, tie_tolerance
+from torch_mapirl.mdp._checks import CheckedReward, check_policy, check_reward, tie_rtol
 from torch_mapirl.mdp._linalg import DenseLU, Factorization, SparseLU, factorize
 from torch_mapirl.mdp._numpy_loop import NumpyLoop
 from torch_mapirl.mdp._tabular import TabularMDP
@@ -47,9 +47,9 @@ from torch_mapirl.mdp._tabular import TabularMDP
 __all__ = [
     "PolicyValues",
     "policy_reward",
-    "q_values",
+    "q_of_checked",
     "q_from_values",
-    "evaluate_policy",
+    "factored_policy_values",
     "policy_evaluation",
     "policy_system",
     "factorize_policy",
@@ -89,7 +89,7 @@ def policy_reward(reward: CheckedReward, policy: Tensor) -> Tensor:
     return (reward.tensor * policy).sum(-1)
 
 
-def q_values(mdp: TabularMDP, reward: CheckedReward, values: Tensor) -> Tensor:
+def q_of_checked(mdp: TabularMDP, reward: CheckedReward, values: Tensor) -> Tensor:
     """``R + γ T V`` for a checked reward and values on the MDP's device and dtype.
 
     Args:
@@ -121,10 +121,10 @@ def q_from_values(mdp: TabularMDP, reward: Tensor, values: Tensor) -> Tensor:
     checked = check_reward(mdp, reward)
     if values.shape[-1:] != (mdp.num_states,):
         raise ArgumentError(f"values must have shape (..., {mdp.num_states}); got {tuple(values.shape)}")
-    return q_values(mdp, checked, values.to(device=mdp.device, dtype=mdp.dtype))
+    return q_of_checked(mdp, checked, values.to(device=mdp.device, dtype=mdp.dtype))
 
 
-def evaluate_policy(
+def factored_policy_values(
     mdp: TabularMDP, reward: CheckedReward, policy: Tensor, factorization: Factorization
 ) -> PolicyValues:
     """``Q^π`` and ``V^π`` of one deterministic policy with a factorization of its system.
@@ -139,7 +139,7 @@ def evaluate_policy(
         The [`PolicyValues`][].
     """
     values = factorization.solve(policy_reward(reward, policy))
-    return PolicyValues(q_values(mdp, reward, values), values)
+    return PolicyValues(q_of_checked(mdp, reward, values), values)
 
 
 def policy_evaluation(mdp: TabularMDP, reward: Tensor, policy: Tensor, *, backend: str = "auto") -> Tensor:
@@ -304,19 +304,19 @@ def tie_threshold(q: Tensor, rtol: float | None = None) -> Tensor:
     Args:
         q: ``(..., S, A)`` action values.
         rtol: Tolerance relative to the values' spread;
-            `tie_tolerance` by default.
+            `tie_rtol` by default.
 
     Returns:
         ``(..., 1, 1)`` thresholds, broadcastable against ``q``.
     """
-    rtol = tie_tolerance(q.dtype) if rtol is None else rtol
+    rtol = tie_rtol(q.dtype) if rtol is None else rtol
     q = q.detach()
     spread = q.amax(dim=(-2, -1), keepdim=True) - q.amin(dim=(-2, -1), keepdim=True)
     resolution = q.abs().amax(dim=(-2, -1), keepdim=True) * (_RESOLUTION_ULPS * torch.finfo(q.dtype).eps)
     return torch.maximum(spread * rtol, resolution)
 
 
-def tie_threshold_value(q: Tensor) -> float:
+def tie_threshold_float(q: Tensor) -> float:
     """[`tie_threshold`][] of one ``(S, A)`` table as a float, with one reduction for float64.
 
     The region cache tests every scanned region against it; the spread and the largest
@@ -327,7 +327,7 @@ def tie_threshold_value(q: Tensor) -> float:
         return float(tie_threshold(q))
     low, high = (float(v) for v in torch.aminmax(q.detach()))
     resolution = max(abs(low), abs(high)) * (_RESOLUTION_ULPS * torch.finfo(torch.float64).eps)
-    return max((high - low) * tie_tolerance(torch.float64), resolution)
+    return max((high - low) * tie_rtol(torch.float64), resolution)
 
 
 def near_best(q: Tensor, rtol: float | None = None) -> Tensor:
@@ -341,7 +341,7 @@ def near_best(q: Tensor, rtol: float | None = None) -> Tensor:
         ``(..., S, A)`` boolean mask.
     """
     if rtol is None and q.dim() == 2:  # one table, the solvers' case: the threshold as a float
-        return q >= q.amax(-1, keepdim=True) - tie_threshold_value(q)
+        return q >= q.amax(-1, keepdim=True) - tie_threshold_float(q)
     return q >= q.amax(-1, keepdim=True) - tie_threshold(q, rtol)
 
 

@@ -39,7 +39,7 @@ from torch_mapirl.mdp._loops import policy_loop
 from torch_mapirl.mdp._policies import (
     PolicyValues,
     greedy_policy,
-    q_values,
+    q_of_checked,
 )
 from torch_mapirl.mdp._tabular import TabularMDP
 
@@ -160,7 +160,7 @@ def value_iteration(
             stacklevel=2,
         )
     values = values.t().reshape(*checked.batch, S)
-    q = q_values(mdp, centered.reward, values)
+    q = q_of_checked(mdp, centered.reward, values)
     policy = greedy_policy(q)
     return SolveResult(centered.restore_values(q), centered.restore_values(values), policy, iteration, converged)
 

@@ -11,7 +11,8 @@ Hyperparameters are buffers (they move with ``.to()``) and are validated like
 ``low < high`` everywhere, and everything must be finite.
 """
 
-from torch_mapirl.priors._priors import GaussianPrior, LaplacePrior, Prior, UniformPrior
+from torch_mapirl.priors._location_scale import GaussianPrior, LaplacePrior
+from torch_mapirl.priors._priors import Prior, UniformPrior
 from torch_mapirl.priors._truncated import TRUNCATION_MODES, sample_truncated_normal, truncate
 
 __all__ = ["Prior", "UniformPrior", "GaussianPrior", "LaplacePrior"]

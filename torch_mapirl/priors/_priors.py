@@ -10,9 +10,9 @@ from torch.distributions import Distribution, constraints
 
 from torch_mapirl._arguments import as_tensor
 from torch_mapirl.errors import ArgumentError
-from torch_mapirl.priors._truncated import TRUNCATION_MODES, sample_truncated_normal, truncate
+from torch_mapirl.priors._truncated import TRUNCATION_MODES
 
-__all__ = ["Prior", "UniformPrior", "GaussianPrior", "LaplacePrior"]
+__all__ = ["Prior", "UniformPrior"]
 
 _HYPERPARAMETERS = ("low", "high", "loc", "scale")
 
@@ -196,8 +196,23 @@ class Prior(nn.Module, Distribution):
                 ) from error
 
     def log_density(self, theta: Tensor) -> Tensor:
-        """Per-coordinate untruncated log density."""
-        raise NotImplementedError
+        """Per-coordinate untruncated log density (a subclass states it)."""
+        raise NotImplementedError(f"{type(self).__name__} must implement log_density(theta)")
+
+    def log_kernel(self, theta: Tensor) -> Tensor:
+        """Per-coordinate θ-dependent part of [`log_density`][] (it less a constant): a closed form's per-call work."""
+        return self.log_density(theta)
+
+    def log_density_gradient(self, theta: Tensor) -> Tensor:
+        """Per-coordinate ``∂/∂θ`` of [`log_density`][] in closed form (the library's priors state it).
+
+        A prior of the user's own need not: the evaluation then differentiates its ``forward``.
+        """
+        raise NotImplementedError(f"{type(self).__name__} states no log_density_gradient: autograd differentiates it")
+
+    def log_density_curvature(self, theta: Tensor) -> Tensor:
+        """Per-coordinate ``∂²/∂θ²`` of [`log_density`][] (the log density is a sum, so its Hessian is diagonal)."""
+        raise NotImplementedError(f"{type(self).__name__} states no log_density_curvature: autograd differentiates it")
 
     def coordinate_log_normalizer(self) -> Tensor:
         """Per-coordinate ``log P(low ≤ x ≤ high)`` under the untruncated density, of [`batch_shape`][]."""
@@ -243,6 +258,18 @@ class UniformPrior(Prior):
         """Zeros like ``theta``: the density is constant on the box."""
         return torch.zeros_like(theta)
 
+    def log_kernel(self, theta: Tensor) -> Tensor:
+        """Zeros like ``theta``."""
+        return torch.zeros_like(theta)
+
+    def log_density_gradient(self, theta: Tensor) -> Tensor:
+        """Zeros like ``theta``."""
+        return torch.zeros_like(theta)
+
+    def log_density_curvature(self, theta: Tensor) -> Tensor:
+        """Zeros like ``theta``."""
+        return torch.zeros_like(theta)
+
     def coordinate_log_normalizer(self) -> Tensor:
         """Per-coordinate ``log(high − low)``."""
         return torch.log(self.high - self.low)
@@ -263,123 +290,3 @@ class UniformPrior(Prior):
     def extra_repr(self) -> str:
         """The box."""
         return f"low={self.low.tolist()}, high={self.high.tolist()}"
-
-
-class _LocationScalePrior(Prior):
-    """Shared construction of the location-scale priors."""
-
-    def __init__(self, loc, scale, low, high) -> None:
-        super().__init__(low, high)
-        self.register_buffer("loc", _buffer(loc, "loc"))
-        scale = _buffer(scale, "scale")
-        _check_positive(scale, "scale")
-        self.register_buffer("scale", scale)
-
-    @property
-    def arg_constraints(self) -> dict[str, constraints.Constraint]:
-        """``loc`` real, ``scale`` positive, and the box's ``low`` and ``high`` real when there is one."""
-        return {"loc": constraints.real, "scale": constraints.positive, **super().arg_constraints}
-
-    def extra_repr(self) -> str:
-        box = "" if self.low is None else f", low={self.low.tolist()}, high={self.high.tolist()}"
-        return f"loc={self.loc.tolist()}, scale={self.scale.tolist()}{box}"
-
-
-class GaussianPrior(_LocationScalePrior):
-    """``N(loc, scale²)`` per coordinate, optionally truncated to ``[low, high]``.
-
-    Args:
-        loc (float | Tensor): Mean.
-        scale (float | Tensor): Standard deviation (> 0). The paper's "variance 0.1" is read as
-            ``scale = 0.1`` because Table 2's error scale ≈ 0.1·√d matches it (docs/math.md, Gaussian).
-        low (float | Tensor | None): Optional lower bound of the truncation box.
-        high (float | Tensor | None): Optional upper bound.
-    """
-
-    def __init__(self, loc=0.0, scale=1.0, low=None, high=None) -> None:
-        super().__init__(loc, scale, low, high)
-
-    def log_density(self, theta: Tensor) -> Tensor:
-        """Per-coordinate ``log N(θ; loc, scale²)``."""
-        z = (theta - self.loc) / self.scale
-        return -0.5 * z * z - torch.log(self.scale) - 0.5 * math.log(2 * math.pi)
-
-    def coordinate_log_normalizer(self) -> Tensor:
-        """Per-coordinate ``log P(low ≤ x ≤ high)`` for ``x ~ N(loc, scale²)``."""
-        normal = torch.distributions.Normal(self.loc, self.scale)
-        return torch.log(normal.cdf(self.high) - normal.cdf(self.low))
-
-    def sample(self, shape=None, generator=None, *, truncation: str = "reject") -> Tensor:
-        """Draw θ of ``shape``, truncated to the box when there is one.
-
-        Args:
-            shape (Sequence[int] | None): The shape; ``None``: [`batch_shape`][torch_mapirl.priors.Prior.batch_shape].
-            generator (torch.Generator | None): Source of randomness.
-            truncation: ``"reject"`` (redraw outside the box) or ``"clip"``.
-        """
-        self._check_truncation(truncation)
-        shape = self.batch_shape if shape is None else shape
-        if self.low is None:
-            noise = torch.randn(shape, generator=generator, dtype=self.loc.dtype, device=self.loc.device)
-            return self.loc + self.scale * noise
-        return sample_truncated_normal(
-            tuple(shape),
-            self.loc,
-            self.scale,
-            self.low,
-            self.high,
-            generator=generator,
-            mode=truncation,
-            dtype=self.loc.dtype,
-        )
-
-
-class LaplacePrior(_LocationScalePrior):
-    """``Laplace(loc, scale)`` per coordinate (``−|x − μ|/b − log 2b``), optionally truncated.
-
-    The gradient at ``x = μ`` is taken as 0 (docs/math.md, Laplace).
-
-    Args:
-        loc (float | Tensor): Location μ.
-        scale (float | Tensor): Scale b (> 0).
-        low (float | Tensor | None): Optional lower bound.
-        high (float | Tensor | None): Optional upper bound.
-    """
-
-    def __init__(self, loc=0.0, scale=1.0, low=None, high=None) -> None:
-        super().__init__(loc, scale, low, high)
-
-    def log_density(self, theta: Tensor) -> Tensor:
-        """Per-coordinate ``−|θ − μ|/b − log 2b`` (subgradient 0 at ``θ = μ``)."""
-        # torch's abs has subgradient 0 at 0 (docs/math.md, Laplace)
-        return -(theta - self.loc).abs() / self.scale - torch.log(2 * self.scale)
-
-    def coordinate_log_normalizer(self) -> Tensor:
-        """Per-coordinate ``log P(low ≤ x ≤ high)`` for ``x ~ Laplace(loc, scale)``."""
-        laplace = torch.distributions.Laplace(self.loc, self.scale)
-        return torch.log(laplace.cdf(self.high) - laplace.cdf(self.low))
-
-    def sample(self, shape=None, generator=None, *, truncation: str = "reject", max_rounds: int = 1000) -> Tensor:
-        """Draw θ of ``shape`` by inverse CDF, truncated to the box when there is one.
-
-        Args:
-            shape (Sequence[int] | None): The shape; ``None``: [`batch_shape`][torch_mapirl.priors.Prior.batch_shape].
-            generator (torch.Generator | None): Source of randomness.
-            truncation: ``"reject"`` (redraw outside the box) or ``"clip"``.
-            max_rounds: Rejection rounds before giving up.
-        """
-        self._check_truncation(truncation)
-        shape = self.batch_shape if shape is None else shape
-
-        def draw() -> Tensor:
-            return self.loc + self.scale * _standard_laplace(shape, generator, self.loc)
-
-        if self.low is None:
-            return draw()
-        return truncate(draw, self.low, self.high, mode=truncation, max_rounds=max_rounds)
-
-
-def _standard_laplace(shape, generator, like: Tensor) -> Tensor:
-    """Laplace(0, 1) by inverse CDF from one uniform draw per coordinate."""
-    u = torch.rand(shape, generator=generator, dtype=like.dtype, device=like.device) - 0.5
-    return -torch.sign(u) * torch.log1p(-2 * u.abs())

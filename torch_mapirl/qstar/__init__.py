@@ -24,22 +24,23 @@ The three cache modes give bit-identical values and gradients away from region f
 policy) and ``"cold"`` (policy iteration from scratch every call: the paper's baseline).
 [`CacheInfo`][torch_mapirl.qstar.CacheInfo] counts hits, misses and factorizations.
 
-The rooms inside: ``_module`` (the module and its Function), ``_adjoint`` (the linear maps of any
+The rooms inside: ``_module`` (the module, its public ``solve`` and its Function), ``_solution``
+(what a solve returns, and its linearization ``J``), ``_adjoint`` (the linear maps of any
 order), ``_region_cache`` (the LRU of regions), ``_presweep`` (value-iteration sweeps before a
 miss's policy iteration).
 """
 
+from torch_mapirl.qstar._adjoint import Linearization
 from torch_mapirl.qstar._module import (
     CACHE_MODES,
     DEFAULT_CACHE_BYTES,
     OptimalQ,
-    adjoint_of,
-    linearization_of,
     optimal_q,
 )
 from torch_mapirl.qstar._region_cache import (
     CACHE_COUNTERS,
     CacheInfo,
 )
+from torch_mapirl.qstar._solution import Solution
 
-__all__ = ["OptimalQ", "optimal_q", "CacheInfo", "CACHE_MODES"]
+__all__ = ["OptimalQ", "optimal_q", "Solution", "Linearization", "CacheInfo", "CACHE_MODES"]

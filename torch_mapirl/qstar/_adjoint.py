@@ -40,7 +40,7 @@ class Linearization:
         batch: The rewards' batch shape (``count = prod(batch)``).
         state_only: Whether the rewards are ``(..., S)`` rather than ``(..., S, A)``.
         reward_dtype: The rewards' dtype (gradients are returned in it).
-        vmap_levels: The ``torch.func.vmap`` levels (see [`vmap_level`][]) whose dims are the first
+        vmap_levels: The ``torch.func.vmap`` levels (see `vmap_level`) whose dims are the first
             ``len(vmap_levels)`` batch dims, outermost first: rewards vmapped into ``Q*``. Cotangents
             and directions batched at one of these levels carry the batch there; at any other level
             (a ``jacrev``'s basis, a ``vmap`` over directions) their dim is an extra leading dim.

@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
-
 import torch
 from torch import Tensor, nn
 
@@ -14,17 +12,17 @@ from torch_mapirl.mdp import (
     BACKENDS,
     CenteredReward,
     CheckedReward,
-    PolicyValues,
     TabularMDP,
     center_reward,
     check_reward,
-    evaluate_policy,
+    factored_policy_values,
     improve_policy,
     policy_loop,
 )
-from torch_mapirl.qstar._adjoint import Adjoint, Linearization, Tangent, vmap_level
+from torch_mapirl.qstar._adjoint import Adjoint, Tangent, vmap_level
 from torch_mapirl.qstar._presweep import presweep_policy
 from torch_mapirl.qstar._region_cache import CACHE_COUNTERS, CacheInfo, Region, RegionCache, policy_key
+from torch_mapirl.qstar._solution import Solution, Solved
 
 __all__ = ["OptimalQ", "optimal_q", "CACHE_MODES"]
 
@@ -126,12 +124,12 @@ class OptimalQ(nn.Module):
     def policy(self, reward: Tensor) -> Tensor:
         """The optimal policy ``(..., S)`` of ``reward`` (a cache hit or a solve, counted as usual)."""
         with torch.no_grad():
-            return self._solve_all(reward).policies
+            return self.solve(reward).policies
 
     def region(self, reward: Tensor) -> Region:
         """The `Region` (policy and factorization) of one reward ``(S,)`` or ``(S, A)``."""
         with torch.no_grad():
-            regions = self._solve_all(reward).regions
+            regions = self.solve(reward).regions
         if len(regions) != 1:
             raise ArgumentError(f"region() takes one reward, not a batch of {len(regions)}")
         return regions[0]
@@ -174,16 +172,25 @@ class OptimalQ(nn.Module):
         )
 
     # ------------------------------------------------------------------ the solve
-    def _solve_all(self, reward: Tensor, *, trusted: bool = False) -> _BatchSolution:
-        """Solve every batch element of ``reward``.
+    def solve(self, reward: Tensor, *, check: bool = True) -> Solution:
+        """Solve every batch element of ``reward``, without a graph: ``Q*``, ``V*``, policies and regions.
 
-        ``trusted``: the caller built ``reward`` as one finite ``(S,)`` or ``(S, A)`` tensor of
-        the MDP's dtype (the lean path), so it is not checked again.
+        The reward is checked (shape, dtype, finiteness) and centred here, once on every route:
+        [`forward`][] and every closed-form evaluation come through this method.
+
+        Args:
+            reward: ``(..., S)`` or ``(..., S, A)``.
+            check: ``False`` when the caller built ``reward`` as one finite ``(S,)`` or
+                ``(S, A)`` tensor of the MDP's dtype (a reward model's map of a finite θ), so
+                that it is not checked again.
+
+        Returns:
+            The [`Solution`][torch_mapirl.qstar.Solution]; its ``linearization()`` is ``J``.
         """
-        if trusted:
-            checked = CheckedReward(reward.detach().to(self.mdp.dtype), reward.dim() == 1, torch.Size())
+        if check:
+            checked = check_reward(self.mdp, as_tensor(reward))
         else:
-            checked = check_reward(self.mdp, reward)
+            checked = CheckedReward(reward.detach().to(self.mdp.dtype), reward.dim() == 1, torch.Size())
         if checked.tensor.requires_grad:
             checked = CheckedReward(checked.tensor.detach(), checked.state_only, checked.batch)
         outputs = [self._solve_one(r) for r in checked.unbatched()]
@@ -192,9 +199,9 @@ class OptimalQ(nn.Module):
         q = torch.stack([o.q for o in outputs]).reshape(*batch, S, A)
         values = torch.stack([o.values for o in outputs]).reshape(*batch, S)
         policies = torch.stack([o.region.policy for o in outputs]).reshape(*batch, S)
-        return _BatchSolution(q, values, policies, [o.region for o in outputs], checked.state_only)
+        return Solution(self.mdp, q, values, policies, [o.region for o in outputs], checked.state_only)
 
-    def _solve_one(self, reward: CheckedReward) -> _Solved:
+    def _solve_one(self, reward: CheckedReward) -> Solved:
         # Every test and solve sees the reward without its mid-range, so its offset moves no
         # tie and a cached region answers exactly as a fresh solve would (mdp.centering).
         centered = center_reward(reward, self.mdp.discount)
@@ -229,12 +236,12 @@ class OptimalQ(nn.Module):
         if self.mode == "cached":
             held = self.cache.insert(region)
             if held is not region:  # an equal region was held but not scanned: reuse its factors
-                evaluated = evaluate_policy(self.mdp, centered.reward, held.policy, held.factorization)
-                return _Solved.of(centered, evaluated, held)
+                evaluated = factored_policy_values(self.mdp, centered.reward, held.policy, held.factorization)
+                return Solved.of(centered, evaluated, held)
         self._previous = policy
-        return _Solved.of(centered, evaluated, region)
+        return Solved.of(centered, evaluated, region)
 
-    def _scan_regions(self, centered: CenteredReward) -> tuple[_Solved | None, Tensor | None, Tensor | None]:
+    def _scan_regions(self, centered: CenteredReward) -> tuple[Solved | None, Tensor | None, Tensor | None]:
         """Test the most recent regions (Corollary 1) for the centred reward.
 
         Returns:
@@ -250,7 +257,7 @@ class OptimalQ(nn.Module):
             if violation <= threshold:
                 self._counts["hits"] += 1
                 self.cache.touch(region)
-                return _Solved.of(centered, evaluated, region), None, None
+                return Solved.of(centered, evaluated, region), None, None
             if best_violation is None or violation < best_violation:
                 best_violation, start = violation, loop.greedy(evaluated.q, region.policy)
                 start_values = evaluated.values
@@ -277,33 +284,6 @@ def _auto_presweeps(num_states: int) -> int:
     return PRESWEEP_MAX if num_states >= PRESWEEP_MIN_STATES else 0
 
 
-@dataclass(frozen=True)
-class _BatchSolution:
-    """``Q*``, ``V*``, policies and regions of a batch of rewards."""
-
-    q: Tensor
-    values: Tensor
-    policies: Tensor
-    regions: list[Region]
-    state_only: bool
-    #: the ``torch.func.vmap`` levels whose dims lead the batch, outermost first (see `vmap_level`)
-    vmap_levels: list = field(default_factory=list)
-
-
-@dataclass(frozen=True)
-class _Solved:
-    """``Q*``, ``V*`` and the optimality region of one reward."""
-
-    q: Tensor
-    values: Tensor
-    region: Region
-
-    @classmethod
-    def of(cls, centered: CenteredReward, evaluated: PolicyValues, region: Region) -> _Solved:
-        """The solution of the original reward from the values of its centred one."""
-        return cls(centered.restore_values(evaluated.q), centered.restore_values(evaluated.values), region)
-
-
 class _OptimalQ(torch.autograd.Function):
     """``reward ↦ (Q*, V*)``; backward is the adjoint of Theorem 3, itself differentiable.
 
@@ -322,14 +302,14 @@ class _OptimalQ(torch.autograd.Function):
         which autograd passes through untouched, so that `setup_context` receives it with the
         call's other outputs instead of through a side channel on the solver.
         """
-        solution = solver._solve_all(reward)
+        solution = solver.solve(reward)
         return solution.q, solution.values, solution
 
     @staticmethod
     def setup_context(ctx, inputs, output) -> None:
         """Keep the regions of the solve as the linearization ``J``."""
         reward, solver = inputs
-        ctx.linearization = linearization_of(solver, output[2], reward.dtype)
+        ctx.linearization = output[2].linearization(reward.dtype)
 
     @staticmethod
     def backward(ctx, grad_q: Tensor | None, grad_values: Tensor | None, _solution=None):
@@ -352,35 +332,6 @@ class _OptimalQ(torch.autograd.Function):
         # the rules of outer levels ran inside that call and put their dims first: this one follows
         solution.vmap_levels.append(level)
         return (q, values, solution), (0, 0, None)
-
-
-def adjoint_of(solver: OptimalQ, solution: _BatchSolution, reward_dtype: torch.dtype, grad_q: Tensor) -> Tensor:
-    """``Jᵀ ∂L/∂Q`` for a solution of ``solver``, without autograd (the lean path's backward).
-
-    Args:
-        solver: The ``OptimalQ`` that solved.
-        solution: What its ``_solve_all`` returned.
-        reward_dtype: The rewards' dtype (the gradient is returned in it).
-        grad_q: ``(*batch, S, A)`` cotangent of ``Q*``.
-
-    Returns:
-        ``∂L/∂R`` shaped like the rewards.
-    """
-    return linearization_of(solver, solution, reward_dtype).adjoint(grad_q, None)
-
-
-def linearization_of(solver: OptimalQ, solution: _BatchSolution, reward_dtype: torch.dtype) -> Linearization:
-    """The linear map ``J`` of a solution's regions."""
-    return Linearization(
-        mdp=solver.mdp,
-        policies=solution.policies.reshape(-1, solver.mdp.num_states),
-        factorizations=[region.factorization for region in solution.regions],
-        batch=solution.policies.shape[:-1],
-        state_only=solution.state_only,
-        reward_dtype=reward_dtype,
-        # the list itself: the vmap rules of outer levels append to it after setup_context ran
-        vmap_levels=solution.vmap_levels,
-    )
 
 
 def optimal_q(mdp: TabularMDP, reward: Tensor, *, return_values: bool = False, mode: str = "cold"):

@@ -19,7 +19,7 @@ from __future__ import annotations
 import torch
 from torch import Tensor
 
-from torch_mapirl.mdp import CheckedReward, TabularMDP, greedy_policy, q_values
+from torch_mapirl.mdp import CheckedReward, TabularMDP, greedy_policy, q_of_checked
 
 __all__ = ["presweep_policy", "PRESWEEP_CHUNK"]
 
@@ -56,7 +56,7 @@ def presweep_policy(
             else:
                 values = (reward_rows + gamma * backed_up).amax(0)
             sweeps += 1
-        improved = greedy_policy(q_values(mdp, reward, values), current=policy)
+        improved = greedy_policy(q_of_checked(mdp, reward, values), current=policy)
         if torch.equal(improved, policy):
             break
         policy = improved

@@ -1,4 +1,4 @@
-"""``fit_map`` on the lean path (value and gradient in one pass) ends where the autograd path ends."""
+"""``fit_map`` on the closed forms (value and gradient in one pass) ends where the autograd path ends."""
 
 from __future__ import annotations
 
@@ -34,13 +34,13 @@ def _posterior(model: str, prior: str) -> mi.LogPosterior:
 def _fit(posterior, lean: bool, monkeypatch) -> mi.MAPResult:
     with monkeypatch.context() as patch:
         if not lean:
-            patch.setattr(_objective, "_lean_evaluator", lambda posterior, parameters: None)
+            patch.setattr(_objective, "_evaluation_of", lambda posterior, parameters: None)
         return mi.fit_map(posterior, max_steps=300)
 
 
 @pytest.mark.parametrize("prior", PRIORS)
 @pytest.mark.parametrize("model", ["linear", "linear_csr", "tabular"])
-def test_the_lean_fit_reaches_the_autograd_fits_maximum(model, prior, monkeypatch):
+def test_the_closed_form_fit_reaches_the_autograd_fits_maximum(model, prior, monkeypatch):
     lean, generic = (
         _fit(_posterior(model, prior), True, monkeypatch),
         _fit(_posterior(model, prior), False, monkeypatch),
@@ -48,7 +48,7 @@ def test_the_lean_fit_reaches_the_autograd_fits_maximum(model, prior, monkeypatc
     kinked = prior == "laplace_box" and model == "tabular"
     if not kinked:
         assert lean.status == generic.status and lean.steps == generic.steps, (lean, generic)
-    # The paths differ by rounding only (values and gradients agree to 1e-12, tests/test_lean.py).
+    # The paths differ by rounding only (values and gradients agree to 1e-12, tests/test_evaluation.py).
     # A Laplace prior's kink at 0 on every coordinate of a tabular reward makes the end point
     # sensitive to it: there the two fits stop up to 3e-5 apart (relative) in log posterior.
     rtol, atol = (1e-4, 1e-2) if kinked else (1e-8, 1e-5)
@@ -58,16 +58,22 @@ def test_the_lean_fit_reaches_the_autograd_fits_maximum(model, prior, monkeypatc
     torch.testing.assert_close(lean.weight, generic.weight, rtol=0, atol=atol)
 
 
-def test_the_lean_path_is_taken_only_for_the_librarys_own_pieces():
+def test_the_fit_evaluates_in_closed_form_what_the_pieces_state_and_the_modules_otherwise():
     posterior = _posterior("linear", "gaussian_box")
     parameters = [posterior.reward_model.weight]
-    assert _objective._lean_evaluator(posterior, parameters) is not None
+    assert _objective._evaluation_of(posterior, parameters).closed_form
 
-    class Scaled(mi.GaussianPrior):  # a user's prior: autograd differentiates it
+    class Scaled(mi.GaussianPrior):  # a user's prior: autograd differentiates it, the likelihood stays closed
         pass
 
     custom = mi.LogPosterior(posterior.reward_model, Scaled(0.0, 0.1), posterior.likelihood)
-    assert _objective._lean_evaluator(custom, parameters) is None
+    evaluation = _objective._evaluation_of(custom, parameters)
+    assert not evaluation.prior.closed and evaluation.likelihood.closed and evaluation.reward.closed
     learnable = mi.LogPosterior(posterior.reward_model, mi.GaussianPrior(0.0, 0.1), posterior.likelihood)
-    learnable.extra = torch.nn.Parameter(torch.ones(1))  # a second trainable parameter
-    assert _objective._lean_evaluator(learnable, parameters) is None
+    learnable.extra = torch.nn.Parameter(torch.ones(1))  # a second trainable parameter: the module's own forward
+    assert _objective._evaluation_of(learnable, parameters) is None
+
+    class Logged(mi.LogPosterior):  # a user's posterior: its forward is what the fit runs
+        pass
+
+    assert _objective._evaluation_of(Logged(posterior.reward_model, None, posterior.likelihood), parameters) is None
