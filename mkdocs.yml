@@ -34,6 +34,7 @@ nav:
       - Priors: api/priors.md
       - Rewards, posterior, fit_map: api/fitting.md
       - Inference: api/inference.md
+      - Estimation: api/estimation.md
       - Demonstrations: api/data.md
       - Baselines: api/baselines.md
       - Environments: api/envs.md

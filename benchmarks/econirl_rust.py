@@ -2,7 +2,7 @@
 
 Both estimate Table IX's model (90 mileage bins, keep cost −0.001·θ₁·x, replacement cost RC,
 logit shocks) on the same 4292 choices (every bus-month but each bus's first) with the same
-mileage-increment probabilities (estimated once, by ``torch_mapirl.data.estimate_transitions``),
+mileage-increment probabilities (estimated once, by ``torch_mapirl.estimation.estimate_transitions``),
 at β = 0.9999 and β = 0. Ours is ``fit_map`` on a flat-prior ``LogPosterior`` with
 ``SoftChoiceLikelihood`` plus ``mi.estimate`` (observed-information standard errors); econirl's
 is ``NFXPEstimator`` (BHHH outer loop, SA/NK polyalgorithm inner loop, its default standard
@@ -35,7 +35,7 @@ import torch
 
 import torch_mapirl as mi
 from mapirl_paper.rust1987 import NUM_BINS, bus_mdp, load_panel
-from torch_mapirl.data import estimate_transitions, increment_transitions
+from torch_mapirl.estimation import estimate_transitions, increment_transitions
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 PANEL = os.path.join(ROOT, "data", "rust1987", "rust_bus_original.csv")
@@ -65,7 +65,7 @@ def ours(choices, p, beta: float) -> dict:
     result = mi.fit_map(posterior)
     estimates = mi.estimate(posterior, result)
     seconds = time.perf_counter() - started
-    theta_1, rc = (float(v) for v in estimates.estimate)
+    theta_1, rc = (float(v) for v in estimates.theta)
     se_1, se_rc = (float(v) for v in estimates.standard_errors)
     return {
         "theta_1": theta_1, "RC": rc, "se_theta_1": se_1, "se_RC": se_rc,

@@ -2,9 +2,13 @@
 
 Every cell draws ``sample_posterior`` (NUTS, the default kernel, 4 chains × (``--warmup`` +
 ``--draws``)), estimates ``log P(X)`` with ``mi.inference.log_evidence`` and compares it with the
-trapezoid rule on a grid over the prior's box (``--points`` per axis), which is exact to far below
-the Monte Carlo error here. It reports the gap in units of the reported standard error and the
-seconds of sampling and of the bridge. Also: the log Bayes factor between two β on the chain, by
+trapezoid rule on grids over the prior's box (``--points`` per axis and 1.5 times as fine),
+Richardson-extrapolated in the squared spacing: Q* has kinks, so the rule converges only at second
+order (on the gridworld at β = 2 the 41-point rule is off by 0.04, more than three standard errors
+of the bridge; 21/41/61/81 points give −239.964, −240.072, −240.094, −240.102, extrapolated
+−240.112). The table gives the extrapolation's own error (its distance from the finer rule). It
+reports the gap in units of the reported standard error and the seconds of sampling and of the
+bridge. Also: the log Bayes factor between two β on the chain, by
 both methods. Cells:
 
 * the five-state chain of Figure 1 (β = 1.1; the uniform prior on [0, 1]², and a Gaussian
@@ -82,8 +86,23 @@ def quadrature(posterior: mi.LogPosterior, low: float, high: float, points: int)
     return float(torch.logsumexp(torch.cat(values) + weights.log(), 0))
 
 
+def reference(posterior: mi.LogPosterior, low: float, high: float, points: int) -> dict:
+    """The trapezoid rule at ``points`` and ``1.5·(points − 1) + 1`` nodes per axis, and its extrapolation."""
+    fine_points = 3 * (points - 1) // 2 + 1
+    coarse, fine = quadrature(posterior, low, high, points), quadrature(posterior, low, high, fine_points)
+    ratio = ((points - 1) / (fine_points - 1)) ** 2  # (h_fine / h_coarse)²
+    extrapolated = fine + (fine - coarse) * ratio / (1 - ratio)
+    return {
+        "quadrature": extrapolated,
+        "quadrature_error": abs(extrapolated - fine),
+        "quadrature_coarse": coarse,
+        "quadrature_fine": fine,
+        "quadrature_points": [points, fine_points],
+    }
+
+
 def run_cell(name: str, args) -> dict:
-    """Sample, bridge and integrate one cell."""
+    """Sample and bridge one cell."""
     posterior, low, high = CELLS[name]()
     started = time.perf_counter()
     samples = mi.sample_posterior(
@@ -92,19 +111,12 @@ def run_cell(name: str, args) -> dict:
     sampled = time.perf_counter()
     evidence = mi.inference.log_evidence(posterior, samples, generator=torch.Generator().manual_seed(args.seed))
     bridged = time.perf_counter()
-    points = args.points if posterior.theta().numel() == 2 else args.points_3d
-    reference = quadrature(posterior, low, high, points)
-    gap = evidence.log_evidence - reference
     overview = samples.overview()
     return {
         "cell": name,
         "dimension": posterior.theta().numel(),
         "log_evidence": evidence.log_evidence,
         "standard_error": evidence.standard_error,
-        "quadrature": reference,
-        "quadrature_points": points,
-        "gap": gap,
-        "gap_in_se": gap / evidence.standard_error,
         "rhat_max": overview["rhat_max"],
         "ess_bulk_min": overview["ess_min"],
         "effective_draws": evidence.effective_draws,
@@ -131,21 +143,28 @@ def main() -> None:
     out = Path(args.out)
     done = json.loads(out.read_text()) if out.exists() else {}
     for name in args.cells:
-        if name in done:
-            continue
-        done[name] = run_cell(name, args)
+        if name not in done:
+            done[name] = run_cell(name, args)
+        if "quadrature_error" not in done[name]:  # a result of an older version: its bridge kept
+            posterior, low, high = CELLS[name]()
+            done[name].update(
+                reference(posterior, low, high, args.points if done[name]["dimension"] == 2 else args.points_3d)
+            )
+            done[name]["gap"] = done[name]["log_evidence"] - done[name]["quadrature"]
+            done[name]["gap_in_se"] = done[name]["gap"] / done[name]["standard_error"]
         out.parent.mkdir(parents=True, exist_ok=True)
         out.write_text(json.dumps(done, indent=1))
     header = (
-        "| cell | d | log Z (bridge) | SE | log Z (quadrature) | gap / SE | R-hat max | ESS min | s sample | s bridge |"
+        "| cell | d | log Z (bridge) | SE | log Z (quadrature) | quadrature error | gap / SE | R-hat max | ESS min "
+        "| s sample | s bridge |"
     )
     print(header)
-    print("|---|---|---|---|---|---|---|---|---|---|")
+    print("|---|---|---|---|---|---|---|---|---|---|---|")
     for name in args.cells:
         r = done[name]
         print(
             f"| {name} | {r['dimension']} | {r['log_evidence']:.4f} | {r['standard_error']:.4f} "
-            f"| {r['quadrature']:.4f} "
+            f"| {r['quadrature']:.4f} | {r['quadrature_error']:.4f} "
             f"| {r['gap_in_se']:+.2f} | {r['rhat_max']:.4f} | {r['ess_bulk_min']:.0f} | {r['sampling_seconds']:.1f} "
             f"| {r['bridge_seconds']:.1f} |"
         )

@@ -22,8 +22,8 @@ import torch
 
 import torch_mapirl as mi
 from mapirl_paper.provenance import check_sha256
-from torch_mapirl.data import estimate_transitions, increment_transitions
 from torch_mapirl.errors import FileFormatError
+from torch_mapirl.estimation import estimate_transitions, increment_transitions
 from torch_mapirl.studies import atomic_write_csv, atomic_write_text
 
 __all__ = [
@@ -184,13 +184,13 @@ def estimate_rust(panel: dict[str, np.ndarray], sample: str, beta: float, transi
     choices = _choices(panel)
     posterior = mi.LogPosterior(mi.LinearReward(mdp), None, mi.SoftChoiceLikelihood(mdp, choices))
     result = mi.fit_map(posterior)
-    observed = mi.estimate(posterior, result)
-    robust = mi.estimate(posterior, result, covariance="robust")
-    opg = mi.estimate(posterior, result, covariance="opg", cluster=None)
+    observed = mi.estimate(posterior, result)  # one Laplace fit and one batch of scores serve all three
+    robust = observed.with_covariance("robust")
+    opg = observed.with_covariance("opg", cluster=None)
     seconds = time.perf_counter() - start
     (t1, rc), (o1, orc), (r1, rrc), (g1, grc) = (
         tuple(float(v) for v in x)
-        for x in (observed.estimate, observed.standard_errors, robust.standard_errors, opg.standard_errors)
+        for x in (observed.theta, observed.standard_errors, robust.standard_errors, opg.standard_errors)
     )
     return RustRow(
         sample, beta, transitions, t1, rc, o1, orc, r1, rrc, g1, grc,

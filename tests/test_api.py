@@ -107,6 +107,7 @@ LAYERS = {
     "baselines": 5,
     "envs": 5,
     "inference": 5,
+    "estimation": 5,
     "studies": 6,
 }
 CONFINED = {

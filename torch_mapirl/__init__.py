@@ -12,8 +12,10 @@ lives in subpackages, one room each:
   ``value_iteration``, ``policy_iteration``, ``policy_evaluation``, are also here).
 * [`torch_mapirl.likelihoods`][], [`torch_mapirl.priors`][]: the framework's pieces.
 * [`torch_mapirl.fitting`][]: the MAP loop's parts (stopping criteria, records, the logger).
-* [`torch_mapirl.inference`][]: Laplace, NUTS, estimates with standard errors, their diagnostics.
-* [`torch_mapirl.data`][]: demonstrations from rollouts, pairs or panel tables; estimated transitions.
+* [`torch_mapirl.inference`][]: Laplace, the samplers, their diagnostics, the evidence.
+* [`torch_mapirl.estimation`][]: dynamic discrete choice: the soft-choice likelihood, estimated
+  transitions, estimates with many covariances from one fit.
+* [`torch_mapirl.data`][]: demonstrations from rollouts, pairs or panel tables.
 * [`torch_mapirl.baselines`][]: PolicyWalk, MMP, MaxEnt, PlainPM, NatPM, LP-IRL, MWAL.
 * [`torch_mapirl.studies`][]: resumable sweeps on worker processes or Ray.
 * [`torch_mapirl.metrics`][], [`torch_mapirl.errors`][]: the paper's metrics; every exception and warning.
@@ -27,20 +29,20 @@ lives in subpackages, one room each:
     result = mi.policy_iteration(mdp, mdp.linear_reward(weight))
 """
 
-from torch_mapirl import data, errors, fitting, inference, likelihoods, mdp, metrics, priors, qstar  # noqa: F401
+from torch_mapirl import data, errors, estimation, fitting, inference, likelihoods, mdp, metrics, priors, qstar  # noqa: F401
 from torch_mapirl._checking import validate_args
 from torch_mapirl._posterior import LogPosterior
 from torch_mapirl._rewards import LinearReward, TabularReward
 from torch_mapirl.data import Demonstrations
+from torch_mapirl.estimation import SoftChoiceLikelihood, estimate
 from torch_mapirl.fitting import MAPResult, MAPStatus, StepInfo, fit_map
-from torch_mapirl.inference import LaplacePosterior, PosteriorSamples, estimate, laplace, sample_posterior
+from torch_mapirl.inference import LaplacePosterior, PosteriorSamples, laplace, sample_posterior
 from torch_mapirl.likelihoods import (
     BoltzmannLikelihood,
     GameLikelihood,
     Likelihood,
     MaxEntLikelihood,
     PolicyMatchingLikelihood,
-    SoftChoiceLikelihood,
     ValueLikelihood,
 )
 from torch_mapirl.mdp import SolveResult, TabularMDP, policy_evaluation, policy_iteration, value_iteration

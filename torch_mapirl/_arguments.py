@@ -74,6 +74,16 @@ def check_tolerance(value, name: str, *, positive: bool = False, allow_none: boo
     return float(value)
 
 
+def check_positive(value, name: str) -> float:
+    """Return ``value`` as a float, or raise unless it is a finite number > 0."""
+    if isinstance(value, bool) or not isinstance(value, numbers.Real):
+        raise ArgumentError(f"{name} must be a real number; got {type(value).__name__}")
+    value = float(value)
+    if not math.isfinite(value) or value <= 0:
+        raise ArgumentError(f"{name} must be a finite number > 0; got {value}")
+    return value
+
+
 def check_fraction(value, name: str) -> float:
     """Return ``value`` as a float if it is a real number strictly between 0 and 1.
 

@@ -8,7 +8,7 @@ import torch
 
 import torch_mapirl as mi
 from tests.helpers import random_mdp
-from torch_mapirl.data import estimate_transitions, increment_transitions
+from torch_mapirl.estimation import estimate_transitions, increment_transitions
 
 
 def _table():

@@ -7,7 +7,6 @@ does not load it.
 from torch_mapirl._evaluation import Evaluation, PosteriorEvaluation
 from torch_mapirl.inference._chains import run_steps
 from torch_mapirl.inference._elliptical import EllipticalSlice
-from torch_mapirl.inference._estimates import Estimates, estimate
 from torch_mapirl.inference._evidence import Evidence, log_evidence
 from torch_mapirl.inference._kernels import HMC, NUTS, ChainStatistics, ChainStepper, Kernel
 from torch_mapirl.inference._laplace import LaplacePosterior, laplace
@@ -18,8 +17,6 @@ from torch_mapirl.inference._potential import ParameterSpace, log_posterior_func
 from torch_mapirl.inference._samples import PosteriorSamples
 
 __all__ = [
-    "estimate",
-    "Estimates",
     "laplace",
     "LaplacePosterior",
     "log_evidence",

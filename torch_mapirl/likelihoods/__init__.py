@@ -7,7 +7,6 @@ from torch_mapirl.likelihoods._game import GameLikelihood
 from torch_mapirl.likelihoods._horizon import horizon_steps
 from torch_mapirl.likelihoods._maxent import MaxEntLikelihood
 from torch_mapirl.likelihoods._policy_matching import PolicyMatchingLikelihood
-from torch_mapirl.likelihoods._soft_choice import SoftChoiceLikelihood
 from torch_mapirl.likelihoods._value import ValueLikelihood
 
 __all__ = [
@@ -17,5 +16,4 @@ __all__ = [
     "PolicyMatchingLikelihood",
     "ValueLikelihood",
     "GameLikelihood",
-    "SoftChoiceLikelihood",
 ]

@@ -2,35 +2,23 @@
 
 from __future__ import annotations
 
-import math
-import numbers
 import sys
 
 import torch
 from torch import Tensor, nn
 
-from torch_mapirl._arguments import as_tensor
+from torch_mapirl._arguments import as_tensor, check_positive
 from torch_mapirl._checking import validating
 from torch_mapirl.data import Demonstrations
 from torch_mapirl.errors import ArgumentError, MDPTypeError, NonFiniteError
 from torch_mapirl.mdp import TabularMDP, check_reward
 from torch_mapirl.qstar import DEFAULT_CACHE_BYTES, CacheInfo, OptimalQ
 
-__all__ = ["Likelihood", "check_positive", "mass_difference", "through_action_values", "AGGREGATES"]
+__all__ = ["mass_difference", "through_action_values", "AGGREGATES"]
 
 #: How a likelihood aggregates its data: ``"sum"`` over the demonstrations (the log likelihood
 #: of all of them, which grows with the data) or ``"mean"`` per trajectory.
 AGGREGATES = ("sum", "mean")
-
-
-def check_positive(value, name: str) -> float:
-    """Return ``value`` as a float, or raise unless it is a finite number > 0."""
-    if isinstance(value, bool) or not isinstance(value, numbers.Real):
-        raise ArgumentError(f"{name} must be a real number; got {type(value).__name__}")
-    value = float(value)
-    if not math.isfinite(value) or value <= 0:
-        raise ArgumentError(f"{name} must be a finite number > 0; got {value}")
-    return value
 
 
 class Likelihood(nn.Module):

@@ -8,6 +8,7 @@ standard errors score (`estimates`).
 
 from __future__ import annotations
 
+import torch
 from torch import Tensor
 
 from torch_mapirl.likelihoods._base import Likelihood
@@ -33,6 +34,27 @@ class ChoiceLikelihood(Likelihood):
     def log_choice_probabilities(self, reward: Tensor) -> Tensor:  # pragma: no cover - abstract
         """``log π(a|s)`` of the reward: ``(..., S, A)``, differentiable."""
         raise NotImplementedError
+
+    def choice_jacobian(self, reward: Tensor, pairs: Tensor) -> Tensor:
+        """``∂ log π(a_k|s_k) / ∂reward`` for ``K`` flat pairs ``pairs[k] = s_k·A + a_k``, in one batch.
+
+        What per-choice scores pull back through the reward model (``mi.estimate``). The default
+        is ``torch.func.jacrev`` of [`log_choice_probabilities`][] (one vmapped backward pass,
+        which ``OptimalQ``'s adjoint takes as a batch of cotangents); a subclass with a cheaper
+        multi-right-hand-side form overrides it.
+
+        Args:
+            reward: One reward ``(S,)`` or ``(S, A)``.
+            pairs: ``(K,)`` int64 flat indices into ``(S, A)``.
+
+        Returns:
+            ``(K, *reward.shape)``, detached.
+        """
+
+        def chosen(r: Tensor) -> Tensor:
+            return self.log_choice_probabilities(r).reshape(-1)[pairs]
+
+        return torch.func.jacrev(chosen)(reward.detach()).detach()
 
     def forward(self, reward: Tensor) -> Tensor:
         """``Σ_{s,a} n(s, a) log π(a|s)`` (scaled by the data's count for ``aggregate="mean"``).

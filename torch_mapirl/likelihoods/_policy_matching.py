@@ -9,7 +9,8 @@ from __future__ import annotations
 import torch
 from torch import Tensor
 
-from torch_mapirl.likelihoods._base import Likelihood, check_positive, through_action_values
+from torch_mapirl._arguments import check_positive
+from torch_mapirl.likelihoods._base import Likelihood, through_action_values
 from torch_mapirl.mdp import without_offset
 
 __all__ = ["PolicyMatchingLikelihood"]

@@ -26,10 +26,9 @@ import warnings
 import torch
 from torch import Tensor
 
-from torch_mapirl._arguments import check_int, check_tolerance
+from torch_mapirl._arguments import check_int, check_positive, check_tolerance
 from torch_mapirl.errors import ConvergenceWarning, MapIRLError
-from torch_mapirl.likelihoods._base import check_positive
-from torch_mapirl.likelihoods._choice import ChoiceLikelihood
+from torch_mapirl.likelihoods import ChoiceLikelihood
 from torch_mapirl.mdp import (
     SWEEP_RTOL,
     check_reward,
@@ -110,6 +109,32 @@ class SoftChoiceLikelihood(ChoiceLikelihood):
         checked = check_reward(self.mdp, reward)
         sa_reward = checked.state_action(self.mdp.num_actions)
         return _SoftChoice.apply(sa_reward, self)
+
+    def choice_jacobian(self, reward: Tensor, pairs: Tensor) -> Tensor:
+        """``∂ log π(a_k|s_k) / ∂reward`` for ``K`` flat pairs by one multi-right-hand-side adjoint solve.
+
+        The backward's formula with the one-hot output gradients ``G_k = e_{s_k a_k}`` as the
+        ``K`` columns of one transposed solve with the soft policy's factorization.
+
+        Args:
+            reward: One reward ``(S,)`` or ``(S, A)``.
+            pairs: ``(K,)`` int64 flat indices into ``(S, A)``.
+
+        Returns:
+            ``(K, *reward.shape)``, detached.
+        """
+        mdp, sigma = self.mdp, self.temperature
+        S, A = mdp.num_states, mdp.num_actions
+        with torch.no_grad():
+            policy = self.log_choice_probabilities(reward.detach()).exp()
+            one_hot = torch.zeros(pairs.numel(), S * A, dtype=mdp.dtype, device=mdp.device)
+            one_hot[torch.arange(pairs.numel(), device=mdp.device), pairs] = 1.0
+            one_hot = one_hot.view(-1, S, A)
+            rhs = (mdp.discount * mdp.expected_previous(one_hot) - one_hot.sum(-1)) / sigma  # (K, S)
+            factorization = factorize_policy(mdp, policy, self.backend, validate=False)
+            y = factorization.solve(rhs.t().contiguous(), transpose=True).t()  # (K, S)
+            jacobian = one_hot / sigma + policy * y[:, :, None]
+        return (jacobian.sum(-1) if reward.dim() == 1 else jacobian).to(reward.dtype)
 
     def fixed_point(self, sa_reward: Tensor) -> tuple[Tensor, Tensor]:
         """``(Q, V)`` of one ``(S, A)`` reward (detached), warm-started from the previous call.

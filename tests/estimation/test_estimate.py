@@ -33,7 +33,7 @@ def fitted():
 def test_observed_information_is_the_inverse_finite_difference_hessian(fitted):
     posterior, result = fitted
     estimates = mi.estimate(posterior, result)
-    theta = estimates.estimate
+    theta = estimates.theta
 
     def gradient(point):
         point = point.clone().requires_grad_(True)
@@ -100,8 +100,8 @@ def test_summary_prints_like_an_estimation_package(fitted):
     ):
         assert piece in text
     lower, upper = estimates.confidence_interval(0.95)
-    torch.testing.assert_close(upper - estimates.estimate, 1.959963984540054 * estimates.standard_errors)
-    assert f"{float(estimates.estimate[0]):.4f}" in text and "speed" in text
+    torch.testing.assert_close(upper - estimates.theta, 1.959963984540054 * estimates.standard_errors)
+    assert f"{float(estimates.theta[0]):.4f}" in text and "speed" in text
     p = float(estimates.p_values[0])
     assert p == pytest.approx(math.erfc(abs(float(estimates.z_values[0])) / math.sqrt(2)))
 

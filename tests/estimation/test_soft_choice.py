@@ -127,7 +127,7 @@ def test_maximum_likelihood_recovers_the_reward_of_simulated_choices():
     demos = mi.Demonstrations.sample(mdp, policy, 400, 20, generator)
     posterior = mi.LogPosterior(mi.LinearReward(mdp), None, mi.SoftChoiceLikelihood(mdp, demos))
     estimates = mi.estimate(posterior, mi.fit_map(posterior))
-    assert ((estimates.estimate - truth).abs() <= 4 * estimates.standard_errors).all()
+    assert ((estimates.theta - truth).abs() <= 4 * estimates.standard_errors).all()
 
 
 def test_bad_arguments_name_the_rule():
