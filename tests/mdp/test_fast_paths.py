@@ -27,13 +27,15 @@ def test_tie_threshold_value_is_the_tie_threshold(generator):
 
 
 def test_policy_rows_gathered_in_numpy_factor_the_same_system(grid, generator):
-    permuted, order, position = _policies.shared_ordering(grid)
+    ordering = _policies.shared_ordering(grid)
+    permuted, order, position = ordering.permuted, ordering.order, ordering.position
     S = grid.num_states
     for _ in range(5):
         policy = torch.randint(0, grid.num_actions, (S,), generator=generator)
         rows = csr.gather_rows_csr(permuted, policy[order] * S + torch.arange(S))
         reference = PermutedFactorization(SparseLU(rows, ordering="natural"), order, position)
         fast = _policies.factorize_policy(grid, policy, validate=False)
+        assert fast.ordering is ordering  # the one order of the MDP, kept on it
         for rhs in (torch.randn(S, generator=generator), torch.randn(S, 3, generator=generator)):
             for transpose in (False, True):
                 slow = reference.inner.solve(rhs[order], transpose=transpose)[position]  # the torch gathers

@@ -34,10 +34,11 @@ from torch_mapirl.mdp._linalg import (
     Factorization,
     IterativeSolver,
     PermutedFactorization,
+    SharedOrdering,
     SparseLU,
     factorize,
 )
-from torch_mapirl.mdp._loops import made_numpy_loop, policy_loop
+from torch_mapirl.mdp._loops import numpy_loop_for, policy_loop
 from torch_mapirl.mdp._occupancy import (
     forward_visitation,
     state_action_occupancy,

@@ -25,7 +25,7 @@ from torch import Tensor
 from torch_mapirl.errors import ArgumentError, ConvergenceWarning, SolverError
 from torch_mapirl.mdp import _csr as csr
 from torch_mapirl.mdp._factorization import Factorization, _finite
-from torch_mapirl.mdp._sparse_lu import PermutedFactorization, SparseLU
+from torch_mapirl.mdp._sparse_lu import PermutedFactorization, SharedOrdering, SparseLU
 
 __all__ = [
     "Factorization",
@@ -33,6 +33,7 @@ __all__ = [
     "SparseLU",
     "IterativeSolver",
     "PermutedFactorization",
+    "SharedOrdering",
     "factorize",
     "BACKENDS",
 ]

@@ -40,8 +40,7 @@ from torch import Tensor
 from torch_mapirl.errors import ArgumentError
 from torch_mapirl.mdp import _csr as csr
 from torch_mapirl.mdp._checks import CheckedReward, check_policy, check_reward, tie_rtol
-from torch_mapirl.mdp._linalg import DenseLU, Factorization, SparseLU, factorize
-from torch_mapirl.mdp._numpy_loop import NumpyLoop
+from torch_mapirl.mdp._linalg import DenseLU, Factorization, SharedOrdering, SparseLU, factorize
 from torch_mapirl.mdp._tabular import TabularMDP
 
 __all__ = [
@@ -175,7 +174,6 @@ def policy_evaluation(mdp: TabularMDP, reward: Tensor, policy: Tensor, *, backen
 # Reuse the all-actions ordering when its pattern has at most this many times the non-zeros
 # of one policy's system; beyond that the per-policy minimum-degree ordering is kept.
 _SHARED_PATTERN_RATIO = 1.25
-_PLAN_KEY = "sparse_lu_plan"
 # A stochastic policy's system with more than S²/10 entries is built and factored dense.
 _DENSE_FILL_DIVISOR = 10
 
@@ -240,9 +238,9 @@ def factorize_policy(mdp: TabularMDP, policy: Tensor, backend: str = "auto", *, 
             return DenseLU(dense)
     on_cpu_lu = backend == "sparse_lu" or (backend == "auto" and mdp.device.type == "cpu")
     if on_cpu_lu and policy.dtype == torch.int64:
-        plan = shared_ordering(mdp)
-        if plan is not None:
-            return NumpyLoop.of(mdp, plan).factorize(policy.numpy())
+        ordering = shared_ordering(mdp)
+        if ordering is not None:
+            return ordering.factorize(policy.numpy())
     return factorize(_policy_system(mdp, policy), backend)
 
 
@@ -263,15 +261,15 @@ def _dense_stochastic_system(mdp: TabularMDP, policy: Tensor, *, force: bool) ->
     return system
 
 
-def shared_ordering(mdp: TabularMDP) -> tuple[Tensor, Tensor, Tensor] | None:
-    """The reusable ordering of a sparse MDP, computed once and kept in ``mdp.cache``.
+def shared_ordering(mdp: TabularMDP) -> SharedOrdering | None:
+    """The reusable ordering of a sparse MDP, computed once and kept on the MDP.
 
     Returns:
-        ``(permuted_system_rows, order, position)`` or ``None`` when policies' patterns differ
-        too much for one ordering to serve them all.
+        The [`SharedOrdering`][torch_mapirl.mdp.SharedOrdering], or ``None`` when policies' patterns
+        differ too much for one ordering to serve them all.
     """
-    if _PLAN_KEY in mdp.cache:
-        return mdp.cache[_PLAN_KEY]
+    if mdp._shared_ordering_known:
+        return mdp._shared_ordering
     S, A = mdp.num_states, mdp.num_actions
     uniform = torch.full((S, A), 1.0 / A, dtype=mdp.dtype, device=mdp.device)
     union = _policy_system(mdp, uniform)  # pattern of all actions together
@@ -289,8 +287,8 @@ def shared_ordering(mdp: TabularMDP) -> tuple[Tensor, Tensor, Tensor] | None:
             source.values(),
             (A * S, S),
         )
-        plan = (permuted, order, position)
-    mdp.cache[_PLAN_KEY] = plan
+        plan = SharedOrdering(permuted, order, position)
+    mdp._shared_ordering, mdp._shared_ordering_known = plan, True
     return plan
 
 

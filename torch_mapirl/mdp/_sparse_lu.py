@@ -3,7 +3,8 @@
 The one module of ``mdp`` that calls scipy. [`SparseLU`][] factors ``I − γT^π`` without pivoting
 in symmetric mode (the matrix is row diagonally dominant); [`PermutedFactorization`][] solves
 through the factorization of a symmetrically permuted copy, so that policies whose systems share
-a pattern share one ordering, computed once per MDP.
+a pattern share one ordering, computed once per MDP: the [`SharedOrdering`][], which also factors
+a policy's rows on NumPy arrays.
 """
 
 from __future__ import annotations
@@ -15,7 +16,7 @@ from torch import Tensor
 from torch_mapirl.errors import ArgumentError, SolverError
 from torch_mapirl.mdp._factorization import Factorization, _finite
 
-__all__ = ["SparseLU", "PermutedFactorization"]
+__all__ = ["SparseLU", "PermutedFactorization", "SharedOrdering"]
 
 _TORCH_DTYPES = {np.dtype(np.float64): torch.float64, np.dtype(np.float32): torch.float32}
 # What splu passes SuperLU for `_factor`'s no-pivoting, natural-order case.
@@ -181,10 +182,14 @@ class PermutedFactorization(Factorization):
         inner: Factorization of ``B``.
         order: ``(n,)`` int64, the original index of each row of ``B``.
         position: ``(n,)`` int64 inverse of ``order``.
+        ordering: The [`SharedOrdering`][] that made it, if one did (the NumPy loop's fast paths
+            take only the factorizations of their own ordering).
     """
 
-    def __init__(self, inner: Factorization, order: Tensor, position: Tensor) -> None:
-        self.inner, self.order, self.position = inner, order, position
+    def __init__(
+        self, inner: Factorization, order: Tensor, position: Tensor, *, ordering: SharedOrdering | None = None
+    ) -> None:
+        self.inner, self.order, self.position, self.ordering = inner, order, position, ordering
         self.size, self.dtype, self.device = inner.size, inner.dtype, inner.device
         on_numpy = isinstance(inner, SparseLU) and order.device.type == "cpu"
         self._numpy = (order.numpy(), position.numpy()) if on_numpy else None
@@ -200,3 +205,39 @@ class PermutedFactorization(Factorization):
         if self._numpy is not None and rhs.device.type == "cpu":
             return self.inner.solve_reordered(rhs, *self._numpy, transpose=transpose)
         return self.inner.solve(rhs[self.order], transpose=transpose)[self.position]
+
+
+class SharedOrdering:
+    r"""One fill-reducing order for every deterministic policy's ``I − γT^π`` of a sparse MDP.
+
+    Made once per MDP by ``shared_ordering`` (in ``_policies``) and kept on the MDP. Its
+    [`factorize`][] gathers a policy's rows of the pre-permuted system on NumPy arrays and hands
+    them to SuperLU directly (they are canonical already, which ``splu`` would check again).
+
+    Args:
+        permuted: ``(A·S, S)`` CSR system rows in the order's labels: row ``a·S + i`` is system
+            row ``a·S + order[i]`` with its columns relabelled by ``position``.
+        order: ``(S,)`` int64, the original index of each row of the permuted system.
+        position: ``(S,)`` int64 inverse of ``order``.
+    """
+
+    def __init__(self, permuted: Tensor, order: Tensor, position: Tensor) -> None:
+        self.permuted, self.order, self.position = permuted, order, position
+        self.num_states = int(order.numel())
+        self.crow = permuted.crow_indices().numpy().astype(np.int64)
+        self.col = permuted.col_indices().numpy().astype(np.intc)
+        self.values = permuted.values().numpy()
+        self.order_np, self.position_np = order.numpy(), position.numpy()
+        self.states = np.arange(self.num_states)
+
+    def factorize(self, policy: np.ndarray) -> PermutedFactorization:
+        """SuperLU of ``I − γT^π`` in this order; row ``i`` is row ``π(order[i])·S + i``."""
+        S, crow = self.num_states, self.crow
+        rows = policy[self.order_np] * S + self.states
+        starts = crow[rows]
+        counts = crow[rows + 1] - starts
+        out_crow = np.zeros(S + 1, dtype=np.intc)
+        np.cumsum(counts, out=out_crow[1:])
+        position = np.arange(int(out_crow[-1])) + np.repeat(starts - out_crow[:-1], counts)
+        inner = SparseLU.from_canonical(out_crow, self.col[position], self.values[position])
+        return PermutedFactorization(inner, self.order, self.position, ordering=self)

@@ -53,16 +53,12 @@ class TabularMDP:
         (2, 2)
     """
 
-    #: ``cache`` holds data derived from the model by higher layers (e.g. the sparse-LU
-    #: ordering of `_policies`); it is dropped by [`to`][].
-    cache: dict
-
     def __init__(self, transitions, discount, initial=None, features=None) -> None:
         matrix, num_states, num_actions = validated_transition_matrix(transitions)
         self._matrix = matrix
         self._matrix_t: Tensor | None = None
         self._system_rows: Tensor | None = None
-        self.cache: dict = {}
+        self._forget_derived()
         self.num_states = num_states
         self.num_actions = num_actions
         self.discount = check_discount(discount)
@@ -77,11 +73,19 @@ class TabularMDP:
     def _from_parts(cls, matrix, num_states, num_actions, discount, initial, features, kind):
         """Assemble an MDP from components that are already valid (used by [`to`][])."""
         mdp = cls.__new__(cls)
-        mdp._matrix, mdp._matrix_t, mdp._system_rows, mdp.cache = matrix, None, None, {}
+        mdp._matrix, mdp._matrix_t, mdp._system_rows = matrix, None, None
+        mdp._forget_derived()
         mdp.num_states, mdp.num_actions, mdp.discount = num_states, num_actions, discount
         mdp.initial, mdp._features, mdp._feature_kind = initial, features, kind
         mdp._features_t = _csr_transpose(features)
         return mdp
+
+    def _forget_derived(self) -> None:
+        # What the solvers derive from the model once and keep here (a copy made by `to` starts
+        # without them): the sparse-LU order every policy shares (`_policies.shared_ordering`;
+        # known to be None when the patterns differ) and the NumPy loop built on it (`_loops`).
+        self._shared_ordering, self._shared_ordering_known = None, False
+        self._numpy_loop = None
 
     def to(self, device: torch.device | str | None = None, dtype: torch.dtype | None = None) -> TabularMDP:
         """Return a copy on ``device`` and/or in ``dtype`` (float32 or float64); ``to(dtype)`` as for a tensor."""

@@ -24,7 +24,7 @@ from dataclasses import dataclass
 import torch
 from torch import Tensor
 
-from torch_mapirl.mdp import Factorization, TabularMDP, made_numpy_loop
+from torch_mapirl.mdp import Factorization, TabularMDP, numpy_loop_for
 
 __all__ = ["Linearization", "Tangent", "Adjoint"]
 
@@ -145,17 +145,16 @@ class Linearization:
         return grad.reshape(*extra, *self.batch, *self.reward_tail).to(self.reward_dtype)
 
     def _numpy_loop(self, tensors: tuple[Tensor, ...]):
-        """The NumPy loop of ``mdp._numpy_loop`` for one region and plain CPU ``tensors``, else ``None``.
+        """The NumPy loop that made the one region's factorization, for plain CPU ``tensors``; else ``None``.
 
         Not under autograd (a derivative of this map is asked for) or a ``torch.func`` transform.
         """
         if len(self.factorizations) != 1 or any(_traced(t) for t in tensors):
             return None
-        loop = made_numpy_loop(self.mdp)
-        return loop if loop is not None and loop.owns(self.factorizations[0]) else None
+        return numpy_loop_for(self.mdp, self.factorizations[0])
 
     def _numpy_adjoint(self, grad_q: Tensor | None, grad_values: Tensor | None) -> Tensor | None:
-        """[`adjoint`][] of one region and one cotangent on NumPy arrays (``mdp._numpy_loop``), when it applies."""
+        """[`adjoint`][] of one region and one cotangent on NumPy arrays (by the loop that factored it)."""
         if grad_q is None:
             return None
         loop = self._numpy_loop((grad_q,) if grad_values is None else (grad_q, grad_values))
