@@ -32,7 +32,7 @@ lives in subpackages, one room each:
 from torch_mapirl import data, errors, estimation, fitting, inference, likelihoods, mdp, metrics, priors, qstar  # noqa: F401
 from torch_mapirl._checking import validate_args
 from torch_mapirl._posterior import LogPosterior
-from torch_mapirl._rewards import LinearReward, TabularReward
+from torch_mapirl._rewards import LinearReward, ScaledReward, TabularReward
 from torch_mapirl.data import Demonstrations
 from torch_mapirl.estimation import SoftChoiceLikelihood, estimate
 from torch_mapirl.fitting import MAPResult, MAPStatus, StepInfo, fit_map
@@ -70,6 +70,7 @@ __all__ = [
     "optimal_q",
     "LinearReward",
     "TabularReward",
+    "ScaledReward",
     "Prior",
     "UniformPrior",
     "GaussianPrior",

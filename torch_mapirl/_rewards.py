@@ -1,12 +1,15 @@
 r"""Reward models: ``nn.Module``s whose ``forward()`` returns a reward tensor ``(S,)`` or ``(S, A)``.
 
 [`LinearReward`][] is ``R = Φw`` (docs/math.md, Shapes and conventions), the model of every experiment in the paper;
-[`TabularReward`][] holds the reward itself. Any other module whose ``forward()`` returns a
+[`TabularReward`][] holds the reward itself; [`ScaledReward`][] multiplies another model's reward by
+a learned ``β`` (the expert's rationality, sampled with θ). Any other module whose ``forward()`` returns a
 reward tensor (for example a small network over the features) works with
 [`LogPosterior`][torch_mapirl.LogPosterior] in the same way.
 """
 
 from __future__ import annotations
+
+import math
 
 import torch
 from torch import Tensor, nn
@@ -15,7 +18,7 @@ from torch_mapirl._arguments import check_int
 from torch_mapirl.errors import ArgumentError
 from torch_mapirl.mdp import TabularMDP, csr
 
-__all__ = ["LinearReward", "TabularReward"]
+__all__ = ["LinearReward", "TabularReward", "ScaledReward"]
 
 
 class LinearReward(nn.Module):
@@ -176,3 +179,58 @@ class TabularReward(nn.Module):
         """``∂R/∂w_k`` for every entry k of the reward, stacked: ``(d, *weight.shape)``, the identity."""
         weight = self.weight
         return torch.eye(weight.numel(), dtype=weight.dtype, device=weight.device).view(-1, *weight.shape)
+
+
+class ScaledReward(nn.Module):
+    r"""``R = β · R_base``, with ``log β`` learned beside the base model's parameters.
+
+    The Boltzmann likelihood is ``softmax(β Q*(R))`` and ``Q*`` is positively homogeneous,
+    ``β Q*(R) = Q*(β R)``, so the expert's rationality ``β`` is a scale of the reward: with
+    ``BoltzmannLikelihood(mdp, demos, beta=1.0)`` this model's ``β`` *is* the likelihood's ``β``,
+    and ``fit_map``, ``laplace`` and ``sample_posterior`` learn it jointly with θ at the cost of one
+    ``Q*`` solve per evaluation, as before (a step that changes ``β`` alone keeps the optimal policy,
+    so the region cache holds it). ``β`` is identified only through the prior on the base
+    parameters' scale (``β R`` and ``(cβ)(R/c)`` explain the data equally): give both a proper prior,
+    one ``loc`` and ``scale`` per coordinate (a Gaussian on ``log β`` is a log-normal ``β``)::
+
+        model = mi.ScaledReward(mi.LinearReward(mdp))
+        d = mdp.num_features
+        prior = mi.GaussianPrior(loc=[math.log(5.0)] + [0.0] * d, scale=[1.0] + [1.0] * d)
+        posterior = mi.LogPosterior(model, prior, mi.BoltzmannLikelihood(mdp, demos, beta=1.0))
+
+    (With another likelihood it is a plain scale of the reward: ``f_E``,
+    ``f_J``, ``f_V``, ``f_G`` and the soft choice are not homogeneous in that way.)
+
+    θ is ``(log β, base parameters…)``: ``log_beta`` is the first coordinate.
+
+    Args:
+        base (nn.Module): A reward model (``forward()`` returns ``(S,)`` or ``(S, A)``).
+        beta: The initial ``β > 0``.
+
+    Attributes:
+        base: The base model.
+        log_beta: ``nn.Parameter`` of shape ``(1,)``.
+    """
+
+    def __init__(self, base: nn.Module, beta: float = 1.0) -> None:
+        super().__init__()
+        if not isinstance(base, nn.Module):
+            raise ArgumentError(f"base must be a reward model (an nn.Module); got {type(base).__name__}")
+        if isinstance(base, ScaledReward):
+            raise ArgumentError("base is a ScaledReward already: one β per reward (β₁β₂ is not identified)")
+        if isinstance(beta, bool) or not isinstance(beta, (int, float)) or not math.isfinite(beta) or beta <= 0:
+            raise ArgumentError(f"beta must be a finite number > 0; got {beta!r}")
+        reference = next(base.parameters(), None)
+        dtype = torch.float64 if reference is None else reference.dtype
+        device = None if reference is None else reference.device
+        self.log_beta = nn.Parameter(torch.tensor([math.log(beta)], dtype=dtype, device=device))
+        self.base = base
+
+    @property
+    def beta(self) -> float:
+        """The current ``β = exp(log_beta)``."""
+        return float(self.log_beta.detach().exp())
+
+    def forward(self) -> Tensor:
+        """``exp(log_beta) · base()``, shaped like the base reward."""
+        return self.log_beta.exp() * self.base()

@@ -123,7 +123,7 @@ def test_bad_requests_name_the_rule(fitted):
     posterior, result = fitted
     with pytest.raises(mi.errors.ArgumentError, match="covariance must be one of"):
         mi.estimate(posterior, result, covariance="hc3")
-    with pytest.raises(mi.errors.ArgumentError, match="cluster must be 'trajectory' or None"):
+    with pytest.raises(mi.errors.ArgumentError, match="cluster must be 'unit', 'trajectory' or None"):
         mi.estimate(posterior, result, cluster="bus")
     with pytest.raises(mi.errors.ArgumentError, match="names must hold 2 names"):
         mi.estimate(posterior, result, names=("a",))

@@ -38,7 +38,7 @@ def test_every_covariance_comes_from_one_fit_and_one_batch_of_scores(fitted, mon
     assert calls == {"laplace": 1, "scores": 1}
     # the same numbers as a fresh estimate of each kind
     monkeypatch.undo()
-    for view, kind, cluster in ((robust, "robust", "trajectory"), (opg, "opg", None)):
+    for view, kind, cluster in ((robust, "robust", "unit"), (opg, "opg", None)):
         fresh = mi.estimate(posterior, result, covariance=kind, cluster=cluster)
         torch.testing.assert_close(view.covariance, fresh.covariance, rtol=1e-9, atol=1e-15)  # a fresh fit: warm starts
         assert view.covariance_type == fresh.covariance_type and view.num_clusters == fresh.num_clusters

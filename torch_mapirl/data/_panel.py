@@ -15,13 +15,14 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 import torch
+from torch import Tensor
 
 from torch_mapirl.errors import DemonstrationError
 
 if TYPE_CHECKING:  # pragma: no cover
     from torch_mapirl.data._types import Demonstrations
 
-__all__ = ["from_pairs", "from_table", "panel_columns"]
+__all__ = ["from_pairs", "from_table", "panel_columns", "checked_units"]
 
 
 def from_pairs(cls: type[Demonstrations], states, actions) -> Demonstrations:
@@ -62,7 +63,8 @@ def from_table(
     Rows are ordered by ``(unit, period)``; each unit's rows become one trajectory, split where
     its periods skip (a missing period means the move between them was not observed, so the
     pieces are separate trajectories). Without ``unit`` the table is one unit; without
-    ``period`` the rows are taken in their given order.
+    ``period`` each unit's rows are taken in their given order (also when they interleave with
+    another unit's rows) and form one trajectory.
 
     Args:
         cls: The [`Demonstrations`][] class to build.
@@ -94,9 +96,11 @@ def from_table(
     breaks = ~(same_unit & (periods[1:] == periods[:-1] + 1))
     starts = np.concatenate([[0], np.nonzero(breaks)[0] + 1, [len(states)]])
     runs = list(zip(starts[:-1], starts[1:], strict=True))
+    _, unit_index = np.unique(units, return_inverse=True)  # the pieces of a unit split at a gap share it
     return cls(
         [torch.from_numpy(states[a:b]) for a, b in runs],
         [torch.from_numpy(actions[a:b]) for a, b in runs],
+        units=torch.from_numpy(unit_index.reshape(-1)[starts[:-1]].astype(np.int64)),
     )
 
 
@@ -114,15 +118,45 @@ def panel_columns(table, *, state: str, action: str, unit: str | None, period: s
     actions = _integer_column(columns[action], f"column {action!r}")
     size = states.shape[0]
     units = np.zeros(size, dtype=np.int64) if unit is None else np.asarray(columns[unit])
-    periods = (
-        np.arange(size, dtype=np.int64) if period is None else _integer_column(columns[period], f"column {period!r}")
-    )
+    periods = _given_order(units) if period is None else _integer_column(columns[period], f"column {period!r}")
     for name, values in ((action, actions), (unit, units), (period, periods)):
         if values.shape != (size,):
             raise DemonstrationError(
                 f"column {name!r} has {values.shape[0] if values.ndim else 0} rows but column {state!r} has {size}"
             )
     return states, actions, units, periods
+
+
+def checked_units(units, count: int, device) -> Tensor:
+    """``units`` as an ``(M,)`` int64 tensor of integers ≥ 0, or ``arange(M)`` when ``None``."""
+    if units is None:
+        return torch.arange(count, device=device)
+    tensor = torch.as_tensor(units)
+    if tensor.dtype in (torch.bool,) or tensor.is_floating_point() or tensor.is_complex():
+        raise DemonstrationError(f"units must be integers; got dtype {tensor.dtype}")
+    if tuple(tensor.shape) != (count,):
+        raise DemonstrationError(
+            f"units must hold one index per trajectory, shape ({count},); got {tuple(tensor.shape)}"
+        )
+    negative = (tensor < 0).nonzero()
+    if negative.shape[0]:
+        m = int(negative[0, 0])
+        raise DemonstrationError(f"units[{m}] = {int(tensor[m])} is negative; unit indices must be >= 0")
+    return tensor.to(device=device, dtype=torch.int64)
+
+
+def _given_order(units: np.ndarray) -> np.ndarray:
+    """Each row's place among its own unit's rows, in the table's order: the periods when none are given.
+
+    (A running row number would split a unit whose rows interleave with another unit's.)
+    """
+    order = np.argsort(units, kind="stable")
+    grouped = units[order]
+    first = np.concatenate([[True], grouped[1:] != grouped[:-1]]) if grouped.size else np.zeros(0, dtype=bool)
+    start = np.maximum.accumulate(np.where(first, np.arange(grouped.size), 0)) if grouped.size else first
+    periods = np.empty(units.shape[0], dtype=np.int64)
+    periods[order] = np.arange(grouped.size) - start
+    return periods
 
 
 def _columns(table) -> Mapping:

@@ -1,8 +1,9 @@
 """The on-disk format of demonstrations: one ``torch.save`` dict, readable with ``weights_only=True``.
 
 The dict holds ``format`` (``"torch_mapirl.Demonstrations"``), ``version`` (2), the padded
-``states``, ``actions`` and ``lengths`` tensors on the CPU, exactly as the container stores them,
-and a ``checksum`` of that content (version 1 files, without one, are still read).
+``states``, ``actions``, ``lengths`` and ``units`` tensors on the CPU, exactly as the container
+stores them, and a ``checksum`` of that content (version 1 files, without one, and version 2
+files, without units, are still read: each trajectory is then its own unit).
 """
 
 from __future__ import annotations
@@ -21,7 +22,7 @@ if TYPE_CHECKING:
 __all__ = ["FORMAT", "VERSION", "save", "load_padded"]
 
 FORMAT = "torch_mapirl.Demonstrations"
-VERSION = 2  # 2: with a content checksum
+VERSION = 3  # 2: with a content checksum; 3: with the trajectories' units
 
 
 def save(demonstrations: Demonstrations, path: str | os.PathLike) -> None:
@@ -37,25 +38,30 @@ def save(demonstrations: Demonstrations, path: str | os.PathLike) -> None:
         "states": demonstrations.states.cpu(),
         "actions": demonstrations.actions.cpu(),
         "lengths": demonstrations.lengths.cpu(),
+        "units": demonstrations.units.cpu(),
     }
     atomic_torch_save(with_checksum(payload), path)
 
 
-def load_padded(path: str | os.PathLike) -> tuple[Tensor, Tensor, Tensor]:
+def load_padded(path: str | os.PathLike) -> tuple[Tensor, Tensor, Tensor, Tensor | None]:
     """Read the tensors written by [`save`][] (``torch.load(weights_only=True)``).
 
     Args:
         path: A file written by [`save`][].
 
     Returns:
-        ``(states, actions, lengths)``: the padded ``(M, H_max)`` tensors and the ``(M,)``
-        lengths, unvalidated; pass them to ``Demonstrations(states, actions, lengths=lengths)``.
+        ``(states, actions, lengths, units)``: the padded ``(M, H_max)`` tensors, the ``(M,)``
+        lengths and units (``None`` in a file older than version 3), unvalidated; pass them to
+        ``Demonstrations(states, actions, lengths=lengths, units=units)``.
 
     Raises:
         FileNotFoundError: The file does not exist.
         FileFormatError: The file is empty, damaged, of another kind or version, lacks an
             entry, or does not match its checksum (the file and the problem are named).
     """
-    payload = read_torch_file(path, "demonstrations", FORMAT, (1, VERSION), checksummed_from=2)
-    require_entries(payload, {"states": Tensor, "actions": Tensor, "lengths": Tensor}, path, "demonstrations")
-    return payload["states"], payload["actions"], payload["lengths"]
+    payload = read_torch_file(path, "demonstrations", FORMAT, (1, 2, VERSION), checksummed_from=2)
+    entries = {"states": Tensor, "actions": Tensor, "lengths": Tensor}
+    if payload["version"] >= 3:
+        entries["units"] = Tensor
+    require_entries(payload, entries, path, "demonstrations")
+    return payload["states"], payload["actions"], payload["lengths"], payload.get("units")

@@ -37,21 +37,26 @@ class Demonstrations:
         lengths (Tensor | None): Optional ``(M,)`` integer lengths for padded ``(M, H)`` tensors: trajectory
             ``m`` is then ``states[m, :lengths[m]]`` and entries past it are ignored. Without it,
             every row of a tensor is a full trajectory.
+        units (Tensor | Sequence[int] | None): Optional ``(M,)`` unit index of each trajectory
+            (integers ≥ 0): the pieces of one panel unit that a gap split apart share one, and a
+            covariance clustered by unit adds their scores (``from_table`` sets it). Default:
+            each trajectory its own unit.
 
     Raises:
         DemonstrationError: No trajectories, an empty trajectory, mismatched states/actions,
             non-integer dtype, negative indices, or ``lengths`` that are not M integers in
-            ``[1, H]`` for tensors. Ranges against an MDP are checked by [`check_mdp`][] and
-            by every statistic.
+            ``[1, H]`` for tensors, or ``units`` that are not M integers ≥ 0. Ranges against an
+            MDP are checked by [`check_mdp`][] and by every statistic.
 
     Attributes:
         states: ``(M, H_max)`` int64, padded with 0 past each trajectory's length.
         actions: ``(M, H_max)`` int64, padded likewise.
         lengths: ``(M,)`` int64 trajectory lengths.
         mask: ``(M, H_max)`` bool, true at the real (unpadded) steps.
+        units: ``(M,)`` int64 unit index of each trajectory.
     """
 
-    def __init__(self, states, actions, *, lengths=None) -> None:
+    def __init__(self, states, actions, *, lengths=None, units=None) -> None:
         self.states, self.lengths = _pack(states, "states", lengths)
         self.actions, action_lengths = _pack(actions, "actions", lengths)
         if self.states.shape[0] != self.actions.shape[0]:
@@ -66,8 +71,14 @@ class Demonstrations:
                 f"trajectory {m} has {int(self.lengths[m])} states but {int(action_lengths[m])} actions"
             )
         self.mask = torch.arange(self.states.shape[1], device=self.states.device) < self.lengths[:, None]
+        self.units = panel.checked_units(units, self.num_trajectories, self.states.device)
 
     # ------------------------------------------------------------------ basic views
+    @property
+    def num_units(self) -> int:
+        """The number of distinct units (panel units; trajectories when none were given)."""
+        return int(torch.unique(self.units).numel())
+
     @property
     def num_trajectories(self) -> int:
         """M, the number of trajectories."""
@@ -117,7 +128,9 @@ class Demonstrations:
         Returns:
             New demonstrations of the same class holding the same trajectories.
         """
-        return type(self)(self.states.to(device), self.actions.to(device), lengths=self.lengths)
+        return type(self)(
+            self.states.to(device), self.actions.to(device), lengths=self.lengths, units=self.units.to(device)
+        )
 
     def check_mdp(self, mdp: TabularMDP) -> None:
         """Check every state and action index against the MDP's range.
@@ -305,9 +318,9 @@ class Demonstrations:
                 an entry.
             DemonstrationError: It holds invalid trajectories (the file is named).
         """
-        states, actions, lengths = serialize.load_padded(path)
+        states, actions, lengths, units = serialize.load_padded(path)
         try:
-            return cls(states, actions, lengths=lengths)
+            return cls(states, actions, lengths=lengths, units=units)
         except DemonstrationError as error:
             raise DemonstrationError(f"demonstrations file {os.fspath(path)!r} holds invalid data: {error}") from error
 

@@ -8,8 +8,9 @@ they read each covariance:
 * ``covariance="observed"``: the inverse observed information ``(−∇² log L(θ̂))^{-1}``, the
   Laplace covariance at the MLE. It is the asymptotic covariance when the model is right.
 * ``covariance="robust"``: the sandwich ``H^{-1} B H^{-1}`` with ``H = −∇² log L(θ̂)`` and
-  ``B = Σ_c s_c s_cᵀ``, ``s_c`` the score of cluster ``c`` — by default each trajectory (each unit
-  of a panel), whose choices may be correlated; ``cluster=None`` scores every choice alone. It
+  ``B = Σ_c s_c s_cᵀ``, ``s_c`` the score of cluster ``c`` — by default each unit of a panel (all
+  the pieces a gap split it into; each trajectory when no units are named), whose choices may be
+  correlated; ``cluster="trajectory"`` clusters the pieces, ``cluster=None`` every choice alone. It
   stays valid when the choice model is misspecified (White 1982).
 * ``covariance="opg"``: ``B^{-1}``, the outer product of the scores (BHHH), what Rust (1987)
   reports; it equals the other two asymptotically when the model is right.
@@ -39,7 +40,7 @@ def estimate(
     result: MAPResult | None = None,
     *,
     covariance: str = "observed",
-    cluster: str | None = "trajectory",
+    cluster: str | None = "unit",
     names=None,
 ) -> EstimationResults:
     r"""θ̂ with standard errors: the MLE under a flat prior, the Laplace posterior under a prior.
@@ -52,8 +53,9 @@ def estimate(
             information), ``"robust"`` (sandwich) or ``"opg"`` (inverse outer product of the
             scores, BHHH); the last two under a flat prior only, for a likelihood with
             ``log_choice_probabilities``. Any other is one ``results.cov(kind)`` away.
-        cluster: For ``"robust"`` and ``"opg"``: ``"trajectory"`` (each trajectory or panel unit one cluster) or
-            ``None`` (each choice alone).
+        cluster: For ``"robust"`` and ``"opg"``: ``"unit"`` (each panel unit one cluster, all the
+            pieces a gap split it into together; each trajectory when the demonstrations name no
+            units), ``"trajectory"`` (each piece) or ``None`` (each choice alone).
         names (Sequence[str] | None): One name per coordinate of θ (default: the parameter names with indices).
 
     Returns:

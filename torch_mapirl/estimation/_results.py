@@ -30,8 +30,9 @@ __all__ = ["EstimationResults", "WaldTest", "COVARIANCES", "CLUSTERS"]
 COVARIANCES = ("observed", "robust", "opg")
 # R Σ Rᵀ counts as singular below this fraction of its largest eigenvalue.
 _RANK_RTOL = 1e-10
-#: The clusters of a score covariance: each trajectory (each panel unit piece), or each choice alone.
-CLUSTERS = ("trajectory", None)
+#: The clusters of a score covariance: each unit (a panel unit, all its pieces together; a
+#: trajectory when the demonstrations name no units), each trajectory, or each choice alone.
+CLUSTERS = ("unit", "trajectory", None)
 
 
 @dataclass(frozen=True)
@@ -116,10 +117,10 @@ class EstimationResults:
         likelihood: The likelihood's class name.
         certified: Whether θ̂ is a certified stationary point (always: ``laplace`` refuses others).
         kind: The covariance this view reports: ``"observed"``, ``"robust"`` or ``"opg"``.
-        cluster: Its clusters for ``"robust"`` and ``"opg"``: ``"trajectory"`` or ``None``.
+        cluster: Its clusters for ``"robust"`` and ``"opg"``: ``"unit"``, ``"trajectory"`` or ``None``.
     """
 
-    def __init__(self, fit: _Fit, kind: str = "observed", cluster: str | None = "trajectory") -> None:
+    def __init__(self, fit: _Fit, kind: str = "observed", cluster: str | None = "unit") -> None:
         self.check_view(kind, cluster)
         self._fit, self.kind, self.cluster = fit, kind, cluster
         self.names, self.theta, self.log_likelihood = fit.names, fit.gaussian.mean, fit.log_likelihood
@@ -134,17 +135,18 @@ class EstimationResults:
         if kind not in COVARIANCES:
             raise ArgumentError(f"covariance must be one of {COVARIANCES}; got {kind!r}")
         if cluster not in CLUSTERS:
-            raise ArgumentError(f"cluster must be 'trajectory' or None; got {cluster!r}")
+            raise ArgumentError(f"cluster must be 'unit', 'trajectory' or None; got {cluster!r}")
 
     # ------------------------------------------------------------------ covariances
-    def cov(self, kind: str | None = None, cluster: str | None = "trajectory") -> Tensor:
+    def cov(self, kind: str | None = None, cluster: str | None = "unit") -> Tensor:
         """``(d, d)`` covariance of θ̂ of any kind, from the one fit (zero rows for coordinates on a box).
 
         Args:
             kind: ``"observed"`` (inverse observed information; the Laplace covariance under a
                 prior), ``"robust"`` (sandwich ``H^{-1} B H^{-1}``) or ``"opg"`` (``B^{-1}``, BHHH);
                 ``None``: this view's.
-            cluster: For ``"robust"`` and ``"opg"``: ``"trajectory"`` or ``None`` (each choice alone).
+            cluster: For ``"robust"`` and ``"opg"``: ``"unit"`` (each panel unit, all its pieces
+                together), ``"trajectory"`` or ``None`` (each choice alone).
 
         Raises:
             ArgumentError: An unknown kind or cluster, or a score covariance under a prior or for
@@ -154,12 +156,12 @@ class EstimationResults:
             return self.covariance
         return self.with_covariance(kind, cluster).covariance
 
-    def with_covariance(self, kind: str, cluster: str | None = "trajectory") -> EstimationResults:
+    def with_covariance(self, kind: str, cluster: str | None = "unit") -> EstimationResults:
         """The same fit reporting another covariance (no Hessian recomputed; scores computed once).
 
         Args:
             kind: ``"observed"``, ``"robust"`` or ``"opg"``.
-            cluster: For ``"robust"`` and ``"opg"``: ``"trajectory"`` or ``None``.
+            cluster: For ``"robust"`` and ``"opg"``: ``"unit"``, ``"trajectory"`` or ``None``.
         """
         return EstimationResults(self._fit, kind, cluster)
 
@@ -169,7 +171,7 @@ class EstimationResults:
         if self.kind == "observed":
             return "observed information" if self._fit.posterior.prior is None else "Laplace posterior"
         kind = "robust (sandwich" if self.kind == "robust" else "outer product of scores (BHHH"
-        return kind + (", clustered by trajectory)" if self.cluster else ")")
+        return kind + (f", clustered by {self.cluster})" if self.cluster else ")")
 
     # ------------------------------------------------------------------ inference
     @property

@@ -30,20 +30,25 @@ class ChoiceScores:
         pair_of_choice: ``(N,)`` int64, the pair of every observed choice (in the demonstrations'
             row-major order of their valid steps).
         trajectory_of_choice: ``(N,)`` int64, the trajectory (panel unit piece) of every choice.
+        unit_of_choice: ``(N,)`` int64, the unit of every choice (its trajectory's
+            ``Demonstrations.units``: the pieces of a panel unit split at a gap share it).
     """
 
     pair_scores: Tensor
     pair_of_choice: Tensor
     trajectory_of_choice: Tensor
+    unit_of_choice: Tensor
 
     def cluster_totals(self, cluster: str | None) -> Tensor:
-        """``(clusters, d)`` sums of the choices' scores per cluster (``None``: every choice alone)."""
+        """``(clusters, d)`` sums of the choices' scores per ``"unit"``, ``"trajectory"``, or (``None``) choice."""
         per_choice = self.pair_scores[self.pair_of_choice]
         if cluster is None:
             return per_choice
-        count = int(self.trajectory_of_choice.max()) + 1 if self.trajectory_of_choice.numel() else 0
+        owner = self.unit_of_choice if cluster == "unit" else self.trajectory_of_choice
+        _, owner = torch.unique(owner, return_inverse=True)  # only the clusters that hold a choice
+        count = int(owner.max()) + 1 if owner.numel() else 0
         totals = per_choice.new_zeros(count, per_choice.shape[1])
-        return totals.index_add_(0, self.trajectory_of_choice, per_choice)
+        return totals.index_add_(0, owner, per_choice)
 
 
 def reward_at(posterior: LogPosterior, space: ParameterSpace, theta: Tensor) -> Tensor:
@@ -68,8 +73,9 @@ def choice_scores(posterior: LogPosterior, space: ParameterSpace, theta: Tensor)
     pairs = demos.states[mask] * likelihood.mdp.num_actions + demos.actions[mask]
     distinct, pair_of_choice = torch.unique(pairs, return_inverse=True)
     trajectory = torch.arange(demos.num_trajectories)[:, None].expand_as(demos.states)[mask]
+    unit = demos.units.cpu()[:, None].expand_as(demos.states)[mask]
     theta = theta.detach()
     reward, pull_back = torch.func.vjp(lambda point: reward_at(posterior, space, point), theta)
     jacobian = likelihood.choice_jacobian(reward, distinct.to(reward.device))  # (K, *reward.shape)
     (scores,) = torch.func.vmap(pull_back)(jacobian.to(reward.dtype))
-    return ChoiceScores(scores.detach(), pair_of_choice, trajectory)
+    return ChoiceScores(scores.detach(), pair_of_choice, trajectory, unit)

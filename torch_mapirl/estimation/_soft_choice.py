@@ -90,8 +90,13 @@ class SoftChoiceLikelihood(ChoiceLikelihood):
         self.rtol = SWEEP_RTOL[mdp.dtype] if rtol is None else check_tolerance(rtol, "rtol")
         self.max_iterations = check_int(max_iterations, "max_iterations")
         self.backend = backend
-        self.last_iterations = 0
+        self._last_iterations = 0  # per-evaluation state: private, so no checkpoint fingerprints it
         self._start: Tensor | None = None  # the last fixed point (of the centred reward): a warm start
+
+    @property
+    def last_iterations(self) -> int:
+        """Newton steps of the last evaluation (of its last batch element)."""
+        return self._last_iterations
 
     def data_count(self) -> int:
         """N, the number of observed choices (what ``aggregate="mean"`` averages over)."""
@@ -177,7 +182,7 @@ class SoftChoiceLikelihood(ChoiceLikelihood):
                 ConvergenceWarning,
                 stacklevel=4,
             )
-        self._start, self.last_iterations = values.detach(), iterations
+        self._start, self._last_iterations = values.detach(), iterations
         return q, values, centre / (1.0 - self.mdp.discount)
 
     def _apply(self, fn, recurse=True):

@@ -23,6 +23,7 @@ from dataclasses import dataclass
 import torch
 from torch import Tensor
 
+from torch_mapirl._arguments import check_int
 from torch_mapirl.errors import ArgumentError, DemonstrationError
 from torch_mapirl.mdp import TabularMDP
 
@@ -120,7 +121,15 @@ def estimate_transitions(
         return _counts_estimate(states, actions, following, num_states, num_actions, float(smoothing), unobserved)
     if smoothing:
         raise ArgumentError("smoothing belongs to form='counts'")
-    return _increments_estimate(states, actions, following, num_states, num_actions, dict(resets or {}), max_increment)
+    return _increments_estimate(
+        states,
+        actions,
+        following,
+        num_states,
+        num_actions,
+        _checked_resets(resets, num_states, num_actions),
+        max_increment,
+    )
 
 
 @dataclass(frozen=True)
@@ -163,10 +172,9 @@ def _counts_estimate(states, actions, following, S, A, smoothing, unobserved) ->
 
 
 def _increments_estimate(states, actions, following, S, A, resets, max_increment) -> TransitionEstimate:
-    _check_resets(resets, S, A)
     base = states.clone()
     for action, target in resets.items():
-        base[actions == int(action)] = int(target)
+        base[actions == action] = target
     increments = following - base
     if (increments < 0).any():
         k = int((increments < 0).nonzero()[0, 0])
@@ -210,24 +218,36 @@ def increment_transitions(
         raise ArgumentError(f"probabilities must be a non-empty 1-D vector of finite values >= 0; got {p.tolist()}")
     if abs(float(p.sum()) - 1.0) > 1e-12:
         raise ArgumentError(f"probabilities must sum to 1; they sum to {float(p.sum())!r}")
-    resets = dict(resets or {})
-    _check_resets(resets, num_states, num_actions)
+    resets = _checked_resets(resets, num_states, num_actions)
     S, A = num_states, num_actions
     transitions = torch.zeros(S, A, S, dtype=torch.float64)
     rows = torch.arange(S)
     for action in range(A):
-        starts = torch.full((S,), int(resets[action])) if action in resets else rows
+        starts = torch.full((S,), resets[action]) if action in resets else rows
         for j in range(p.numel()):
             # distinct rows per j, so the in-place add never collides
             transitions[rows, action, (starts + j).clamp(max=S - 1)] += p[j]
     return transitions
 
 
-def _check_resets(resets: dict, num_states: int, num_actions: int) -> None:
-    """Refuse a reset whose action or target state is out of range (before either indexes)."""
+def _checked_resets(resets, num_states: int, num_actions: int) -> dict[int, int]:
+    """``resets`` as ``{action: state}`` of Python ints, each checked, once for every use.
+
+    A key or value that is not an integer (``'1'``, ``1.5``, ``True``) is refused rather than
+    converted: the estimate and the transitions built from it must read the same resets.
+    """
+    if resets is None:
+        return {}
+    if not isinstance(resets, Mapping):
+        raise ArgumentError(f"resets must be a mapping {{action: state}}; got {type(resets).__name__}")
+    checked = {}
     for action, base in resets.items():
-        if not (0 <= int(action) < num_actions and 0 <= int(base) < num_states):
+        action_int = check_int(action, f"resets key {action!r}", minimum=0)
+        base_int = check_int(base, f"resets[{action!r}]", minimum=0)
+        if action_int >= num_actions or base_int >= num_states:
             raise ArgumentError(
-                f"resets maps action {action} to state {base}; "
+                f"resets maps action {action_int} to state {base_int}; "
                 f"both must lie in [0, {num_actions}) and [0, {num_states})"
             )
+        checked[action_int] = base_int
+    return checked

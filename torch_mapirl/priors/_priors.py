@@ -27,6 +27,16 @@ def _buffer(value, name: str) -> Tensor:
     return tensor
 
 
+def _refuse_nan(theta: Tensor) -> None:
+    """Refuse a NaN coordinate (not under ``torch.func``, whose wrapped tensors cannot be branched on)."""
+    if isinstance(theta, Tensor) and not torch._C._functorch.is_functorch_wrapped_tensor(theta):
+        bad = torch.isnan(theta.detach()).nonzero()
+        if bad.shape[0]:
+            index = list(int(i) for i in bad[0])
+            where = f"theta{index}" if theta.dim() else "theta"
+            raise ArgumentError(f"{where} is nan: a prior has no density there")
+
+
 def _check_positive(tensor: Tensor, name: str) -> None:
     bad = (tensor <= 0).nonzero()
     if bad.shape[0]:
@@ -116,11 +126,13 @@ class Prior(nn.Module, Distribution):
                 (``k = 0`` gives [`log_prob`][]).
 
         Raises:
-            ArgumentError: ``theta`` does not broadcast with a hyperparameter, or ``event_dim`` is
-                not an int from 0 to its number of dims.
+            ArgumentError: ``theta`` does not broadcast with a hyperparameter, ``event_dim`` is
+                not an int from 0 to its number of dims, or a coordinate of ``theta`` is NaN (no
+                density is defined there; ``±∞`` is a point outside every box and gets ``−∞``).
         """
         theta = as_tensor(theta)
         self._check_shape(theta)
+        _refuse_nan(theta)
         if event_dim is not None:
             return self._batched(theta, event_dim, enforce_support)
         log_density = self.log_density(theta).sum()
