@@ -25,7 +25,7 @@ from mapirl_paper.paper import TABLE2, TABLE2_COLUMNS
 from mapirl_paper.problems import ALGORITHM_LETTERS
 from mapirl_paper.train import DEFAULTS, OPTIMIZERS, train
 from torch_mapirl.qstar import CACHE_MODES
-from torch_mapirl.studies import positive_int
+from torch_mapirl.studies import int_at_least, positive_float, positive_int
 
 #: The paper's MAP-B-G cell of each Table 2 column: (‖w*−w^L‖₂, V*−V^L).
 PAPER_MAP_B_G = {
@@ -51,8 +51,10 @@ def parse(argv=None) -> argparse.Namespace:
         description=__doc__.splitlines()[0], formatter_class=argparse.ArgumentDefaultsHelpFormatter
     )
     p.add_argument("--env", choices=["gridworld", "chain"], default=DEFAULTS["env"], help="the domain")
-    p.add_argument("--size", type=int, default=DEFAULTS["size"], help="gridworld side N (N² states)")
-    p.add_argument("--block", type=int, default=DEFAULTS["block"], help="feature block side M (d = (N/M)² features)")
+    p.add_argument("--size", type=positive_int, default=DEFAULTS["size"], help="gridworld side N (N² states)")
+    p.add_argument(
+        "--block", type=positive_int, default=DEFAULTS["block"], help="feature block side M (d = (N/M)² features)"
+    )
     p.add_argument(
         "--likelihood",
         choices=sorted(ALGORITHM_LETTERS["likelihood"]),
@@ -66,18 +68,25 @@ def parse(argv=None) -> argparse.Namespace:
         default=DEFAULTS["prior"],
         help="prior over the weights: truncated gaussian (G), uniform box (U), laplace (L)",
     )
-    p.add_argument("--beta", type=float, default=DEFAULTS["beta"], help="likelihood confidence β in the expert")
+    p.add_argument(
+        "--beta", type=positive_float, default=DEFAULTS["beta"], help="likelihood confidence β in the expert"
+    )
     p.add_argument(
         "--optimizer",
         choices=sorted(OPTIMIZERS),
         default=DEFAULTS["optimizer"],
         help="lbfgs: L-BFGS with strong Wolfe line search, switching to projected gradient at the box",
     )
-    p.add_argument("--lr", type=float, default=None, help="learning rate (the optimizer's default when omitted)")
     p.add_argument(
-        "--steps", type=int, default=DEFAULTS["steps"], help="step cap (fits stop earlier on convergence, ~30–80 steps)"
+        "--lr", type=positive_float, default=None, help="learning rate (the optimizer's default when omitted)"
     )
-    p.add_argument("--seed", type=int, default=DEFAULTS["seed"], help="seed of w* and the demonstrations")
+    p.add_argument(
+        "--steps",
+        type=positive_int,
+        default=DEFAULTS["steps"],
+        help="step cap (fits stop earlier on convergence, ~30–80 steps)",
+    )
+    p.add_argument("--seed", type=int_at_least(0), default=DEFAULTS["seed"], help="seed of w* and the demonstrations")
     p.add_argument(
         "--seeds",
         type=positive_int,
@@ -100,7 +109,7 @@ def parse(argv=None) -> argparse.Namespace:
     )
     p.add_argument(
         "--threads",
-        type=int,
+        type=positive_int,
         default=1,
         help="torch intra-op threads; the sparse solves of small MDPs gain nothing from more (README: Threads)",
     )

@@ -10,7 +10,23 @@ import torch
 
 from torch_mapirl.errors import ArgumentError
 
-__all__ = ["check_int", "check_tolerance", "as_tensor", "as_generator"]
+__all__ = ["integer_like", "check_int", "check_tolerance", "as_tensor", "as_generator"]
+
+
+def integer_like(value) -> int | None:
+    """``value`` as a Python int if it is integer-like, else ``None``: the one rule for integers.
+
+    Python and NumPy integers and 0-dim integer tensors are integers; ``bool`` is not
+    (``steps=True`` is a mistake, not 1), nor is a float, even a whole one, nor a string.
+    """
+    if isinstance(value, bool) or isinstance(value, np.bool_):
+        return None
+    if isinstance(value, numbers.Integral):
+        return int(value)
+    if isinstance(value, torch.Tensor) and value.dim() == 0 and not value.is_floating_point():
+        if value.dtype not in (torch.bool,) and not value.is_complex():
+            return int(value)
+    return None
 
 
 def check_int(
@@ -41,10 +57,11 @@ def check_int(
     """
     if value is None and allow_none:
         return None
-    if isinstance(value, bool) or not isinstance(value, numbers.Integral) or value < minimum:
+    integer = integer_like(value)
+    if integer is None or integer < minimum:
         alternative = " or None" if allow_none else ""
         raise error(f"{name} must be an int >= {minimum}{alternative}; got {value!r}")
-    return int(value)
+    return integer
 
 
 def check_tolerance(value, name: str, *, positive: bool = False, allow_none: bool = False) -> float | None:
@@ -138,8 +155,11 @@ def as_generator(generator, name: str = "generator", *, error: type[Exception] =
     Raises:
         ArgumentError: ``generator`` is neither (or ``error``).
     """
-    if isinstance(generator, numbers.Integral) and not isinstance(generator, bool):
-        return torch.Generator().manual_seed(int(generator))
+    seed = integer_like(generator)
+    if seed is not None:
+        if not -(2**63) <= seed < 2**64:
+            raise error(f"{name} seed must lie in [-2**63, 2**64) (torch's 64-bit seeds); got {seed}")
+        return torch.Generator().manual_seed(seed)
     if not isinstance(generator, torch.Generator):
         raise error(f"{name} must be a torch.Generator or an int seed; got {type(generator).__name__}")
     return generator

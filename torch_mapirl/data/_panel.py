@@ -108,6 +108,11 @@ def panel_columns(table, *, state: str, action: str, unit: str | None, period: s
     """``(states, actions, units, periods)`` as NumPy arrays, each checked (see [`from_table`][])."""
     columns = _columns(table)
     names = {"state": state, "action": action, "unit": unit, "period": period}
+    given = [(role, name) for role, name in names.items() if name is not None]
+    for i, (role, name) in enumerate(given):
+        for other, other_name in given[:i]:
+            if name == other_name:
+                raise DemonstrationError(f"{other} and {role} name the same column {name!r}; each role needs its own")
     for role, name in names.items():
         if name is not None and name not in columns:
             raise DemonstrationError(
@@ -117,7 +122,7 @@ def panel_columns(table, *, state: str, action: str, unit: str | None, period: s
     states = _integer_column(columns[state], f"column {state!r}")
     actions = _integer_column(columns[action], f"column {action!r}")
     size = states.shape[0]
-    units = np.zeros(size, dtype=np.int64) if unit is None else np.asarray(columns[unit])
+    units = np.zeros(size, dtype=np.int64) if unit is None else _unit_column(columns[unit], f"column {unit!r}")
     periods = _given_order(units) if period is None else _integer_column(columns[period], f"column {period!r}")
     for name, values in ((action, actions), (unit, units), (period, periods)):
         if values.shape != (size,):
@@ -143,6 +148,31 @@ def checked_units(units, count: int, device) -> Tensor:
         m = int(negative[0, 0])
         raise DemonstrationError(f"units[{m}] = {int(tensor[m])} is negative; unit indices must be >= 0")
     return tensor.to(device=device, dtype=torch.int64)
+
+
+def _one_dimensional(values, name: str) -> np.ndarray:
+    """A column (array, sequence or tensor) as a 1-D NumPy array, or the error that names its shape."""
+    if isinstance(values, torch.Tensor):
+        values = values.detach().cpu().numpy()
+    array = np.asarray(values)
+    if array.ndim != 1:
+        raise DemonstrationError(f"{name} must be 1-D; got shape {array.shape}")
+    return array
+
+
+def _unit_column(values, name: str) -> np.ndarray:
+    """Unit ids as a 1-D array of orderable values, refusing a missing id (``None``, NaN)."""
+    array = _one_dimensional(values, name)
+    if array.dtype.kind in "fc" or array.dtype == object:
+        missing = np.array([v is None or (isinstance(v, float) and v != v) for v in array.tolist()], dtype=bool)
+        if missing.any():
+            k = int(np.argmax(missing))
+            raise DemonstrationError(f"{name}[{k}] = {array.tolist()[k]!r}: every row needs a unit id")
+    try:
+        np.argsort(array, kind="stable")
+    except TypeError as error:
+        raise DemonstrationError(f"{name} holds ids that cannot be ordered together ({error})") from error
+    return array
 
 
 def _given_order(units: np.ndarray) -> np.ndarray:
@@ -171,11 +201,7 @@ def _columns(table) -> Mapping:
 
 def _integer_column(values, name: str) -> np.ndarray:
     """``values`` as a 1-D int64 array, refusing floats with a fraction, NaN, negatives and emptiness."""
-    if isinstance(values, torch.Tensor):
-        values = values.detach().cpu().numpy()
-    array = np.asarray(values)
-    if array.ndim != 1:
-        raise DemonstrationError(f"{name} must be 1-D; got shape {array.shape}")
+    array = _one_dimensional(values, name)
     if array.size == 0:
         raise DemonstrationError(f"{name} is empty; at least one observation is needed")
     if array.dtype.kind == "f":
@@ -185,6 +211,10 @@ def _integer_column(values, name: str) -> np.ndarray:
             raise DemonstrationError(f"{name}[{k}] = {float(array[k])!r} is not an integer")
     elif array.dtype.kind not in "iub":
         raise DemonstrationError(f"{name} must hold integers; got dtype {array.dtype}")
+    too_large = array > np.iinfo(np.int64).max if array.dtype.kind in "uf" else np.zeros(array.shape, dtype=bool)
+    if too_large.any():
+        k = int(np.argmax(too_large))
+        raise DemonstrationError(f"{name}[{k}] = {array[k]!r} is too large for an index (past 2**63 - 1)")
     array = array.astype(np.int64)
     negative = array < 0
     if negative.any():

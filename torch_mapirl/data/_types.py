@@ -11,6 +11,7 @@ from __future__ import annotations
 import os
 from collections.abc import Sequence
 
+import numpy as np
 import torch
 from torch import Tensor
 
@@ -23,7 +24,9 @@ from torch_mapirl.mdp import TabularMDP
 
 __all__ = ["Demonstrations"]
 
-_INTEGER_DTYPES = (torch.int8, torch.int16, torch.int32, torch.int64, torch.uint8)
+_INTEGER_DTYPES = (
+    torch.int8, torch.int16, torch.int32, torch.int64, torch.uint8, torch.uint16, torch.uint32, torch.uint64,
+)  # fmt: skip
 
 
 class Demonstrations:
@@ -341,6 +344,8 @@ def _pack(data, name: str, lengths=None) -> tuple[Tensor, Tensor]:
 
 def _rows(data, name: str, lengths) -> list[Tensor]:
     """Split ``data`` into one tensor per trajectory (rows of a tensor, cut to ``lengths``)."""
+    if isinstance(data, np.ndarray):
+        data = torch.from_numpy(np.ascontiguousarray(data))  # a NumPy (M, H) array is a tensor of trajectories
     if isinstance(data, Tensor):
         if data.dim() != 2:
             raise DemonstrationError(
@@ -378,6 +383,14 @@ def _check_row(row: Tensor, m: int, name: str) -> None:
         raise DemonstrationError(f"{name} trajectory {m} is empty; every trajectory needs >= 1 step")
     if row.dtype not in _INTEGER_DTYPES:
         raise DemonstrationError(f"{name} must hold integer indices; trajectory {m} has dtype {row.dtype}")
+    if row.dtype in (torch.uint16, torch.uint32):
+        return  # non-negative by type, and within int64
+    if row.dtype == torch.uint64:  # past 2**63 - 1 it would wrap to a negative int64
+        large = (row.view(torch.int64) < 0).nonzero()
+        if large.shape[0]:
+            h = int(large[0, 0])
+            raise DemonstrationError(f"{name}[{m}, {h}] is too large for an index (past 2**63 - 1)")
+        return
     negative = (row < 0).nonzero()
     if negative.shape[0]:
         h = int(negative[0, 0])

@@ -33,7 +33,6 @@ coordinate).
 from __future__ import annotations
 
 import math
-import numbers
 from collections.abc import Callable
 from dataclasses import dataclass, replace
 from typing import Any, ClassVar
@@ -41,7 +40,7 @@ from typing import Any, ClassVar
 import torch
 from torch import Tensor
 
-from torch_mapirl._arguments import check_int
+from torch_mapirl._arguments import check_int, integer_like
 from torch_mapirl.errors import ArgumentError
 from torch_mapirl.inference._chains import run_steps
 from torch_mapirl.inference._kernels import ChainStatistics, ChainStepper, Kernel
@@ -344,11 +343,13 @@ def check_blocks(blocks, dimension: int) -> int | list[list[int]]:
     """
     if blocks is None:
         return default_blocks(dimension)
-    if isinstance(blocks, numbers.Integral) and not isinstance(blocks, bool):
-        if not 1 <= blocks <= dimension:
-            raise ArgumentError(f"blocks must be between 1 and d = {dimension} (coordinates); got {blocks}")
-        return int(blocks)
-    if isinstance(blocks, (str, bytes)) or not hasattr(blocks, "__iter__"):
+    count = integer_like(blocks)
+    if count is not None:
+        if not 1 <= count <= dimension:
+            raise ArgumentError(f"blocks must be between 1 and d = {dimension} (coordinates); got {count}")
+        return count
+    scalar = isinstance(blocks, Tensor) and blocks.dim() == 0  # a 0-dim float tensor has no partition
+    if isinstance(blocks, (str, bytes)) or not hasattr(blocks, "__iter__") or scalar:
         raise ArgumentError(
             f"blocks must be None, an int or a partition of the {dimension} coordinates; got {type(blocks).__name__}"
         )

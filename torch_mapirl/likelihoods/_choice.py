@@ -31,9 +31,12 @@ class ChoiceLikelihood(Likelihood):
         super().__init__(mdp, demonstrations, **kwargs)
         self.register_buffer("counts", demonstrations.counts(mdp))
 
-    def log_choice_probabilities(self, reward: Tensor) -> Tensor:  # pragma: no cover - abstract
-        """``log π(a|s)`` of the reward: ``(..., S, A)``, differentiable."""
-        raise NotImplementedError
+    def log_choice_probabilities(self, reward: Tensor) -> Tensor:
+        """``log π(a|s)`` of the reward: ``(..., S, A)``, differentiable (what a subclass states)."""
+        raise NotImplementedError(
+            f"{type(self).__name__} must implement log_choice_probabilities(reward) -> (..., S, A) log "
+            "probabilities: ChoiceLikelihood is abstract (BoltzmannLikelihood and SoftChoiceLikelihood implement it)"
+        )
 
     def choice_jacobian(self, reward: Tensor, pairs: Tensor) -> Tensor:
         """``∂ log π(a_k|s_k) / ∂reward`` for ``K`` flat pairs ``pairs[k] = s_k·A + a_k``, in one batch.

@@ -29,6 +29,11 @@ class _LocationScalePrior(Prior):
         """``loc`` real, ``scale`` positive, and the box's ``low`` and ``high`` real when there is one."""
         return {"loc": constraints.real, "scale": constraints.positive, **super().arg_constraints}
 
+    @property
+    def mean(self) -> Tensor:
+        """``loc`` without a box (a truncated prior's mean is not stated)."""
+        return self.loc.clone() if self.low is None else self._unstated("mean of a truncated prior")
+
     def extra_repr(self) -> str:
         box = "" if self.low is None else f", low={self.low.tolist()}, high={self.high.tolist()}"
         return f"loc={self.loc.tolist()}, scale={self.scale.tolist()}{box}"
@@ -78,8 +83,7 @@ class GaussianPrior(_LocationScalePrior):
             generator (torch.Generator | None): Source of randomness.
             truncation: ``"reject"`` (redraw outside the box) or ``"clip"``.
         """
-        self._check_truncation(truncation)
-        shape = self.batch_shape if shape is None else shape
+        shape, generator = self._draw_arguments(shape, generator, truncation)
         if self.low is None:
             noise = torch.randn(shape, generator=generator, dtype=self.loc.dtype, device=self.loc.device)
             return self.loc + self.scale * noise
@@ -141,8 +145,7 @@ class LaplacePrior(_LocationScalePrior):
             truncation: ``"reject"`` (redraw outside the box) or ``"clip"``.
             max_rounds: Rejection rounds before giving up.
         """
-        self._check_truncation(truncation)
-        shape = self.batch_shape if shape is None else shape
+        shape, generator = self._draw_arguments(shape, generator, truncation)
 
         def draw() -> Tensor:
             return self.loc + self.scale * _standard_laplace(shape, generator, self.loc)

@@ -8,7 +8,7 @@ import torch
 from torch import Tensor, nn
 from torch.distributions import Distribution, constraints
 
-from torch_mapirl._arguments import as_tensor
+from torch_mapirl._arguments import as_generator, as_tensor, integer_like
 from torch_mapirl.errors import ArgumentError
 from torch_mapirl.priors._truncated import TRUNCATION_MODES
 
@@ -131,6 +131,8 @@ class Prior(nn.Module, Distribution):
                 density is defined there; ``±∞`` is a point outside every box and gets ``−∞``).
         """
         theta = as_tensor(theta)
+        if isinstance(theta, (list, tuple)):  # a plain list of numbers is a θ too
+            theta = torch.tensor(theta, dtype=torch.float64)
         self._check_shape(theta)
         _refuse_nan(theta)
         if event_dim is not None:
@@ -242,9 +244,56 @@ class Prior(nn.Module, Distribution):
         """
         raise NotImplementedError
 
-    def _check_truncation(self, truncation: str) -> None:
+    def _draw_arguments(self, shape, generator, truncation: str) -> tuple[torch.Size, torch.Generator | None]:
+        """``sample``'s arguments checked alike by every prior: the shape, the generator (or an int seed)."""
         if truncation not in TRUNCATION_MODES:
             raise ArgumentError(f"truncation must be one of {TRUNCATION_MODES}; got {truncation!r}")
+        if shape is None:
+            shape = self.batch_shape
+        elif integer_like(shape) is not None:
+            shape = (integer_like(shape),)
+        if isinstance(shape, (str, bytes)) or not all(integer_like(n) is not None and n >= 0 for n in shape):
+            raise ArgumentError(f"shape must be None, an int or a sequence of ints >= 0; got {shape!r}")
+        generator = None if generator is None else as_generator(generator)
+        return torch.Size(int(n) for n in shape), generator
+
+    # The rest of torch's Distribution interface: what a prior does not state says so.
+    def _unstated(self, what: str):
+        raise NotImplementedError(
+            f"{type(self).__name__} does not implement {what}: a prior states its log density, its gradient and "
+            "curvature, and a sampler (log_prob, sample); build the torch.distributions counterpart from its "
+            "loc, scale, low and high for anything else"
+        )
+
+    @property
+    def mean(self) -> Tensor:
+        """The mean of each coordinate, where the prior states it."""
+        return self._unstated("mean")
+
+    @property
+    def variance(self) -> Tensor:
+        """The variance of each coordinate, where the prior states it."""
+        return self._unstated("variance")
+
+    def cdf(self, value: Tensor) -> Tensor:
+        """Not stated (see [`mean`][])."""
+        return self._unstated("cdf")
+
+    def icdf(self, value: Tensor) -> Tensor:
+        """Not stated (see [`mean`][])."""
+        return self._unstated("icdf")
+
+    def entropy(self) -> Tensor:
+        """Not stated (see [`mean`][])."""
+        return self._unstated("entropy")
+
+    def rsample(self, sample_shape=torch.Size()) -> Tensor:  # noqa: B008 - torch's own signature
+        """Not stated: the samplers here are not reparameterized (use [`sample`][])."""
+        return self._unstated("rsample")
+
+    def expand(self, batch_shape, _instance=None):
+        """Not stated: build the prior with hyperparameters of the shape you need."""
+        return self._unstated("expand")
 
 
 def _sum_last(tensor: Tensor, count: int, *, all_: bool = False) -> Tensor:
@@ -294,10 +343,19 @@ class UniformPrior(Prior):
             generator (torch.Generator | None): Source of randomness.
             truncation: Validated only: ``"reject"`` or ``"clip"``.
         """
-        self._check_truncation(truncation)
-        shape = self.batch_shape if shape is None else shape
+        shape, generator = self._draw_arguments(shape, generator, truncation)
         u = torch.rand(shape, generator=generator, dtype=self.low.dtype, device=self.low.device)
         return self.low + (self.high - self.low) * u
+
+    @property
+    def mean(self) -> Tensor:
+        """``(low + high) / 2``."""
+        return (self.low + self.high) / 2
+
+    @property
+    def variance(self) -> Tensor:
+        """``(high − low)² / 12``."""
+        return (self.high - self.low) ** 2 / 12
 
     def extra_repr(self) -> str:
         """The box."""

@@ -16,7 +16,14 @@ The processes backend needs ``pip install "torch_mapirl[studies]"`` (Pebble), th
 """
 
 from torch_mapirl._atomic import atomic_write_csv, atomic_write_text
-from torch_mapirl.studies._cli import add_study_arguments, describe_backend, int_at_least, positive_int, run_study
+from torch_mapirl.studies._cli import (
+    add_study_arguments,
+    describe_backend,
+    int_at_least,
+    positive_float,
+    positive_int,
+    run_study,
+)
 from torch_mapirl.studies._runner import BACKENDS, Task, read_results, run_tasks
 from torch_mapirl.studies._runs import RunDirectory
 from torch_mapirl.studies._sweep import grid_tasks, sweep_rows
@@ -33,6 +40,7 @@ __all__ = [
     "describe_backend",
     "run_study",
     "positive_int",
+    "positive_float",
     "int_at_least",
     "atomic_write_text",
     "atomic_write_csv",

@@ -13,7 +13,7 @@ from collections.abc import Callable
 
 from torch_mapirl.studies._runner import BACKENDS, Task, run_tasks
 
-__all__ = ["add_study_arguments", "describe_backend", "run_study", "positive_int", "int_at_least"]
+__all__ = ["add_study_arguments", "describe_backend", "run_study", "positive_int", "positive_float", "int_at_least"]
 
 
 def positive_int(text: str) -> int:
@@ -34,6 +34,20 @@ def positive_int(text: str) -> int:
         raise argparse.ArgumentTypeError(f"expected an int >= 1; got {text!r}") from None
     if value < 1:
         raise argparse.ArgumentTypeError(f"expected an int >= 1; got {value} (nothing would run)")
+    return value
+
+
+def positive_float(text: str) -> float:
+    """An ``argparse`` type: a finite number > 0 (a learning rate, a β), refused before anything is written.
+
+    Like [`positive_int`][], it raises ``argparse.ArgumentTypeError`` otherwise (exit status 2).
+    """
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number > 0; got {text!r}") from None
+    if not (value > 0 and value != float("inf")):
+        raise argparse.ArgumentTypeError(f"expected a finite number > 0; got {value}")
     return value
 
 

@@ -64,6 +64,11 @@ class Task:
 
 
 def _check_tasks(tasks: list[Task]) -> None:
+    if isinstance(tasks, Task):
+        raise ArgumentError("tasks must be a list of Task; got one Task (pass [task])")
+    if not isinstance(tasks, (list, tuple)) or not all(isinstance(task, Task) for task in tasks):
+        kind = type(tasks).__name__ if not isinstance(tasks, (list, tuple)) else "a list holding other objects"
+        raise ArgumentError(f"tasks must be a list of Task (e.g. from grid_tasks); got {kind}")
     paths = [task.path for task in tasks]
     if len(set(paths)) != len(paths):
         duplicate = next(p for p in paths if paths.count(p) > 1)

@@ -14,7 +14,7 @@ import itertools
 import math
 import os
 import re
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 
 from torch_mapirl.errors import ArgumentError
 from torch_mapirl.studies._runner import Task, read_results
@@ -82,9 +82,12 @@ def grid_tasks(
             value that cannot name a file, or two values of one argument that are one task twice
             (equal, like ``1`` and ``1.0``, or named alike, like ``1`` and ``'1'``).
     """
+    if not isinstance(grid, Mapping):
+        raise ArgumentError(f"grid must be a dict of argument name -> values; got {type(grid).__name__}")
     if not grid:
         raise ArgumentError("grid must name at least one argument")
     fixed = dict(fixed or {})
+    grid = {name: _grid_values(name, values) for name, values in grid.items()}
     for name, values in grid.items():
         if len(values) == 0:
             raise ArgumentError(f"grid[{name!r}] is empty; give at least one value")
@@ -99,6 +102,18 @@ def grid_tasks(
         arguments.update(fixed)
         tasks.append(Task(path, worker, arguments, 1.0 if cost is None else float(cost(arguments))))
     return tasks
+
+
+def _grid_values(name: str, values) -> tuple:
+    """One grid entry's values as a tuple: a list, tuple, range or 1-D NumPy array, not a one-pass iterator."""
+    if hasattr(values, "tolist") and getattr(values, "ndim", 1) == 1:  # NumPy array (or a 1-D tensor)
+        values = values.tolist()
+    if isinstance(values, (str, bytes)) or not isinstance(values, Sequence):
+        raise ArgumentError(
+            f"grid[{name!r}] must be a list or tuple of values; got {type(values).__name__} "
+            "(a generator or iterator would be used up by the first pass)"
+        )
+    return tuple(values)
 
 
 def sweep_rows(tasks: list[Task], grid: dict[str, Sequence]) -> list[dict]:
