@@ -166,6 +166,10 @@ def train(**options) -> dict:
         pictures=_pictures(config),
     )
     callbacks = [logger, _MetricsRecorder(run, logger), _Progress(config["steps"], config["progress"])]
+    # torch imports torch._dynamo (about 1.5 s, once per process) when the first optimizer is built:
+    # import it before the clock starts, so that the seconds printed are the fit's own
+    import torch._dynamo  # noqa: F401
+
     start = time.perf_counter()
     result = fit_map(
         posterior, OPTIMIZERS[config["optimizer"]](config["lr"]), max_steps=config["steps"], callback=callbacks

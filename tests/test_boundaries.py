@@ -92,7 +92,7 @@ def test_numpy_is_accepted_wherever_a_tensor_is_with_the_same_result(problem):
         (
             lambda p: envs.GridWorldEnv(size=4, block=2, weights=torch.tensor([float("nan"), 0.0, 0.0, 0.0])),
             mi.errors.ArgumentError,
-            r"reward\[0, 0\] = nan is not finite",
+            r"weights\[0\] = nan is not finite",
         ),
         (
             lambda p: mi.LinearReward(mi.TabularMDP(torch.full((3, 2, 3), 1 / 3, dtype=torch.float64), 0.9)),

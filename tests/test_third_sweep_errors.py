@@ -124,3 +124,32 @@ def test_train_refuses_a_bad_flag_before_it_writes_anything(tmp_path):
     )
     assert out.returncode == 2 and "argument --lr: expected a finite number > 0; got nan" in out.stderr
     assert not (tmp_path / "runs").exists()
+
+
+def test_a_reward_model_whose_forward_needs_inputs_is_refused_at_construction():
+    mdp = random_mdp(4, 2, num_features=2)
+    likelihood = mi.BoltzmannLikelihood(mdp, mi.Demonstrations([[0, 1]], [[0, 1]]))
+    with pytest.raises(mi.errors.ArgumentError, match=r"forward\(\) takes no arguments .* Sequential.forward needs"):
+        mi.LogPosterior(torch.nn.Sequential(torch.nn.Linear(2, 1)), None, likelihood)
+
+
+def test_result_files_and_paths_name_the_rule(tmp_path):
+    with pytest.raises(mi.errors.ArgumentError, match="task path must name a result file"):
+        studies.run_tasks([studies.Task("", "tests.studies._workers:square", {"x": 1})])
+    path = tmp_path / "a.json"
+    path.write_text("[1, 2]")
+    with pytest.raises(mi.errors.FileFormatError, match="holds a JSON list; a result is a JSON object"):
+        studies.read_results([str(path)])
+    path.write_text('{"y": 4}')
+    task = studies.Task(str(path), "tests.studies._workers:square", {"x": 2})
+    assert studies.read_results([task]) == {str(path): {"y": 4}}  # a Task stands for its path
+
+
+def test_gridworld_env_weights_must_be_numbers():
+    import gymnasium as gym
+
+    from torch_mapirl import envs
+
+    env_id = next(i for i in sorted(envs.ENV_IDS) if "GridWorld" in i)
+    with pytest.raises(mi.errors.ArgumentError, match="weights must be .* numbers, one per block feature"):
+        gym.make(env_id, weights="abc")

@@ -5,6 +5,8 @@ The MAP objective is in docs/math.md, Algorithm 1: the region cache.
 
 from __future__ import annotations
 
+import inspect
+
 import torch
 from torch import Tensor, nn
 
@@ -21,6 +23,27 @@ def flat_parameters(module: nn.Module) -> Tensor:
     if not parameters:
         raise ArgumentError("the reward model has no trainable parameters")
     return parameters[0] if len(parameters) == 1 else torch.cat(parameters)
+
+
+def _check_no_inputs(reward_model: nn.Module) -> None:
+    """Refuse a reward model whose ``forward`` needs arguments (an ``nn.Sequential`` over features, say)."""
+    try:
+        signature = inspect.signature(reward_model.forward)
+    except (TypeError, ValueError):  # a builtin without a signature: let its first call speak
+        return
+    required = [
+        name
+        for name, parameter in signature.parameters.items()
+        if parameter.default is inspect.Parameter.empty
+        and parameter.kind not in (inspect.Parameter.VAR_POSITIONAL, inspect.Parameter.VAR_KEYWORD)
+    ]
+    if required:
+        raise ArgumentError(
+            f"reward_model must be an nn.Module whose forward() takes no arguments and returns the reward (S,) "
+            f"or (S, A); {type(reward_model).__name__}.forward needs {', '.join(map(repr, required))}. Wrap a "
+            "network over features in a module that holds the features and applies it (as "
+            "examples/neural_reward_loop.py does), or use LinearReward / TabularReward"
+        )
 
 
 class LogPosterior(nn.Module):
@@ -64,6 +87,7 @@ class LogPosterior(nn.Module):
             )
         if not isinstance(reward_model, nn.Module):
             raise ArgumentError(f"reward_model must be an nn.Module; got {type(reward_model).__name__}")
+        _check_no_inputs(reward_model)
         if prior is not None and not isinstance(prior, Prior):
             raise ArgumentError(f"prior must be a Prior or None; got {type(prior).__name__}")
         if not isinstance(likelihood, Likelihood):

@@ -44,6 +44,7 @@ def test_every_covariance_comes_from_one_fit_and_one_batch_of_scores(fitted, mon
         assert view.covariance_type == fresh.covariance_type and view.num_clusters == fresh.num_clusters
     torch.testing.assert_close(alone, mi.estimate(posterior, result, covariance="robust", cluster=None).covariance)
     assert results.cov() is results.covariance and results.kind == "observed"
+    assert results.params is results.theta and torch.equal(results.bse, results.standard_errors)  # statsmodels' names
 
 
 def test_batched_soft_choice_scores_equal_one_backward_pass_per_choice(fitted):

@@ -142,7 +142,22 @@ class GridWorldEnv(TabularEnv):
         mdp = gridworld_mdp(size, block, slip, discount)
         if weights is None:
             weights = sample_gridworld_weights(mdp.num_features, torch.Generator().manual_seed(weight_seed))
-        self.weights = torch.as_tensor(weights, dtype=torch.float64)
+        try:
+            self.weights = torch.as_tensor(weights, dtype=torch.float64)
+        except (TypeError, ValueError, RuntimeError) as error:
+            raise ArgumentError(
+                f"weights must be {mdp.num_features} numbers, one per block feature (or None to draw them); "
+                f"got {weights!r}"
+            ) from error
+        if tuple(self.weights.shape) != (mdp.num_features,):
+            raise ArgumentError(
+                f"weights must be {mdp.num_features} numbers, one per block feature; got shape "
+                f"{tuple(self.weights.shape)}"
+            )
+        bad = (~torch.isfinite(self.weights)).nonzero()
+        if bad.shape[0]:
+            k = int(bad[0, 0])
+            raise ArgumentError(f"weights[{k}] = {float(self.weights[k])} is not finite")
         self.size, self.block = size, block
         super().__init__(mdp, mdp.linear_reward(self.weights), render_mode)
 

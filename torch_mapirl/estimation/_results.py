@@ -175,6 +175,16 @@ class EstimationResults:
 
     # ------------------------------------------------------------------ inference
     @property
+    def params(self) -> Tensor:
+        """The statsmodels name of ``theta``: the same ``(d,)`` tensor."""
+        return self.theta
+
+    @property
+    def bse(self) -> Tensor:
+        """The statsmodels name of [`standard_errors`][]."""
+        return self.standard_errors
+
+    @property
     def standard_errors(self) -> Tensor:
         """``(d,)`` square roots of the covariance's diagonal."""
         return self.covariance.diagonal().clamp_min(0).sqrt()

@@ -163,7 +163,8 @@ def _counts_estimate(states, actions, following, S, A, smoothing, unobserved) ->
             s, a = (int(i) for i in never.nonzero()[0])
             raise DemonstrationError(
                 f"state {s} under action {a} is never left in the data ({int(never.sum())} such pairs), so its "
-                "transitions have no estimate; pass smoothing > 0, unobserved='stay', or form='increments'"
+                "transitions have no estimate; pass smoothing > 0, unobserved='stay' (right for an absorbing "
+                "terminal state, which episodic logs never leave), or form='increments'"
             )
         transitions[never] = torch.eye(S, dtype=torch.float64)[never.nonzero()[:, 0]]
     observed = counts > 0

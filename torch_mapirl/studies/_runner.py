@@ -69,6 +69,10 @@ def _check_tasks(tasks: list[Task]) -> None:
     if not isinstance(tasks, (list, tuple)) or not all(isinstance(task, Task) for task in tasks):
         kind = type(tasks).__name__ if not isinstance(tasks, (list, tuple)) else "a list holding other objects"
         raise ArgumentError(f"tasks must be a list of Task (e.g. from grid_tasks); got {kind}")
+    for task in tasks:
+        path = task.path
+        if not isinstance(path, (str, os.PathLike)) or not os.fspath(path) or os.fspath(path).endswith(os.sep):
+            raise ArgumentError(f"task path must name a result file (a non-empty path, not a folder); got {path!r}")
     paths = [task.path for task in tasks]
     if len(set(paths)) != len(paths):
         duplicate = next(p for p in paths if paths.count(p) > 1)
@@ -244,14 +248,23 @@ class _Driver:
 
 
 def read_results(paths: list[str]) -> dict[str, dict]:
-    """The results that exist among ``paths`` (path → parsed JSON)."""
+    """The results that exist among ``paths`` (path → parsed JSON object); ``Task``s stand for their paths."""
     found = {}
     for path in paths:
+        path = path.path if isinstance(path, Task) else path
+        if not isinstance(path, (str, os.PathLike)):
+            raise ArgumentError(f"read_results takes result paths (or Tasks); got {type(path).__name__}")
         if os.path.exists(path):
             try:
-                found[path] = read_json_file(path, "study result")
+                result = read_json_file(path, "study result")
+                if not isinstance(result, dict):
+                    raise FileFormatError(
+                        f"study result file {os.fspath(path)!r} holds a JSON {type(result).__name__}; a result "
+                        "is a JSON object (the dict the worker returned)"
+                    )
             except FileFormatError as error:
                 raise FileFormatError(
                     f"{error}; delete it to have it computed again (run_tasks moves a damaged result aside itself)"
                 ) from error
+            found[path] = result
     return found
