@@ -153,3 +153,13 @@ def test_gridworld_env_weights_must_be_numbers():
     env_id = next(i for i in sorted(envs.ENV_IDS) if "GridWorld" in i)
     with pytest.raises(mi.errors.ArgumentError, match="weights must be .* numbers, one per block feature"):
         gym.make(env_id, weights="abc")
+
+
+def test_a_bad_table_entry_is_named_by_its_table_row():
+    table = {"id": np.array([2, 1, 1]), "period": np.array([0, 0, 1]), "state": np.array([0, 1, 9]), "action": [0] * 3}
+    demos = mi.Demonstrations.from_table(table)
+    assert demos.table_rows.tolist() == [[1, 2], [0, -1]]  # sorted by unit: unit 1 (rows 1, 2), then unit 2
+    mdp = random_mdp(5, 2)
+    with pytest.raises(mi.errors.DemonstrationError, match=r"states\[0, 1\] \(table row 2\) = 9 is outside \[0, 5\)"):
+        mi.BoltzmannLikelihood(mdp, demos)
+    assert torch.equal(demos.to("cpu").table_rows, demos.table_rows)

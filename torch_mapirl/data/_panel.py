@@ -97,11 +97,16 @@ def from_table(
     starts = np.concatenate([[0], np.nonzero(breaks)[0] + 1, [len(states)]])
     runs = list(zip(starts[:-1], starts[1:], strict=True))
     _, unit_index = np.unique(units, return_inverse=True)  # the pieces of a unit split at a gap share it
-    return cls(
+    demonstrations = cls(
         [torch.from_numpy(states[a:b]) for a, b in runs],
         [torch.from_numpy(actions[a:b]) for a, b in runs],
         units=torch.from_numpy(unit_index.reshape(-1)[starts[:-1]].astype(np.int64)),
     )
+    rows = torch.full(tuple(demonstrations.states.shape), -1, dtype=torch.int64)
+    for m, (a, b) in enumerate(runs):  # each step's row in the table as given, for messages
+        rows[m, : b - a] = torch.from_numpy(order[a:b].astype(np.int64))
+    demonstrations.table_rows = rows
+    return demonstrations
 
 
 def panel_columns(table, *, state: str, action: str, unit: str | None, period: str | None):

@@ -9,12 +9,11 @@ names here only delegate to them.
 from __future__ import annotations
 
 import os
-from collections.abc import Sequence
 
-import numpy as np
 import torch
 from torch import Tensor
 
+from torch_mapirl.data import _packing as packing
 from torch_mapirl.data import _panel as panel
 from torch_mapirl.data import _rollout as rollout
 from torch_mapirl.data import _serialize as serialize
@@ -23,10 +22,6 @@ from torch_mapirl.errors import DemonstrationError
 from torch_mapirl.mdp import TabularMDP
 
 __all__ = ["Demonstrations"]
-
-_INTEGER_DTYPES = (
-    torch.int8, torch.int16, torch.int32, torch.int64, torch.uint8, torch.uint16, torch.uint32, torch.uint64,
-)  # fmt: skip
 
 
 class Demonstrations:
@@ -57,11 +52,14 @@ class Demonstrations:
         lengths: ``(M,)`` int64 trajectory lengths.
         mask: ``(M, H_max)`` bool, true at the real (unpadded) steps.
         units: ``(M,)`` int64 unit index of each trajectory.
+        table_rows: ``(M, H_max)`` int64 row of the source table of each step (−1 past a
+            trajectory's end) for demonstrations made by ``from_table``, else ``None``; errors
+            about an entry name its row.
     """
 
     def __init__(self, states, actions, *, lengths=None, units=None) -> None:
-        self.states, self.lengths = _pack(states, "states", lengths)
-        self.actions, action_lengths = _pack(actions, "actions", lengths)
+        self.states, self.lengths = packing.pack(states, "states", lengths)
+        self.actions, action_lengths = packing.pack(actions, "actions", lengths)
         if self.states.shape[0] != self.actions.shape[0]:
             raise DemonstrationError(
                 f"states and actions must hold the same number of trajectories; "
@@ -75,6 +73,7 @@ class Demonstrations:
             )
         self.mask = torch.arange(self.states.shape[1], device=self.states.device) < self.lengths[:, None]
         self.units = panel.checked_units(units, self.num_trajectories, self.states.device)
+        self.table_rows: Tensor | None = None
 
     # ------------------------------------------------------------------ basic views
     @property
@@ -131,9 +130,11 @@ class Demonstrations:
         Returns:
             New demonstrations of the same class holding the same trajectories.
         """
-        return type(self)(
+        moved = type(self)(
             self.states.to(device), self.actions.to(device), lengths=self.lengths, units=self.units.to(device)
         )
+        moved.table_rows = None if self.table_rows is None else self.table_rows.to(device)
+        return moved
 
     def check_mdp(self, mdp: TabularMDP) -> None:
         """Check every state and action index against the MDP's range.
@@ -151,7 +152,10 @@ class Demonstrations:
             bad = ((data >= limit) & self.mask).nonzero()
             if bad.shape[0]:
                 m, h = (int(i) for i in bad[0])
-                raise DemonstrationError(f"{name}[{m}, {h}] = {int(data[m, h])} is outside [0, {limit}) for this MDP")
+                row = "" if self.table_rows is None else f" (table row {int(self.table_rows[m, h])})"
+                raise DemonstrationError(
+                    f"{name}[{m}, {h}]{row} = {int(data[m, h])} is outside [0, {limit}) for this MDP"
+                )
 
     # ------------------------------------------------------------------ sampling
     @classmethod
@@ -326,72 +330,3 @@ class Demonstrations:
             return cls(states, actions, lengths=lengths, units=units)
         except DemonstrationError as error:
             raise DemonstrationError(f"demonstrations file {os.fspath(path)!r} holds invalid data: {error}") from error
-
-
-def _pack(data, name: str, lengths=None) -> tuple[Tensor, Tensor]:
-    """Validate trajectories and pad them into ``(M, H_max)`` int64 plus lengths."""
-    rows = _rows(data, name, lengths)
-    if not rows:
-        raise DemonstrationError(f"{name} must hold at least one trajectory; got none")
-    for m, row in enumerate(rows):
-        _check_row(row, m, name)
-    sizes = torch.tensor([row.numel() for row in rows], dtype=torch.int64)
-    padded = torch.zeros(len(rows), int(sizes.max()), dtype=torch.int64, device=rows[0].device)
-    for m, row in enumerate(rows):
-        padded[m, : row.numel()] = row.to(torch.int64)
-    return padded, sizes.to(padded.device)
-
-
-def _rows(data, name: str, lengths) -> list[Tensor]:
-    """Split ``data`` into one tensor per trajectory (rows of a tensor, cut to ``lengths``)."""
-    if isinstance(data, np.ndarray):
-        data = torch.from_numpy(np.ascontiguousarray(data))  # a NumPy (M, H) array is a tensor of trajectories
-    if isinstance(data, Tensor):
-        if data.dim() != 2:
-            raise DemonstrationError(
-                f"{name} must be a 2-D (M, H) tensor or a list of 1-D trajectories; got shape {tuple(data.shape)}"
-            )
-        return list(data) if lengths is None else _cut(data, name, lengths)
-    if lengths is not None:
-        raise DemonstrationError(f"lengths needs {name} as a padded 2-D tensor; got {type(data).__name__}")
-    if isinstance(data, Sequence) and not isinstance(data, (str, bytes)):
-        return [torch.as_tensor(row) for row in data]
-    raise DemonstrationError(f"{name} must be a tensor or a sequence of trajectories; got {type(data).__name__}")
-
-
-def _cut(data: Tensor, name: str, lengths) -> list[Tensor]:
-    """Rows of a padded ``(M, H)`` tensor, row ``m`` cut to its first ``lengths[m]`` entries."""
-    lengths = torch.as_tensor(lengths)
-    num, width = data.shape
-    if lengths.shape != (num,) or lengths.dtype not in _INTEGER_DTYPES:
-        raise DemonstrationError(
-            f"lengths must be {num} integers, one per {name} trajectory; "
-            f"got shape {tuple(lengths.shape)} and dtype {lengths.dtype}"
-        )
-    sizes = lengths.tolist()
-    for m, size in enumerate(sizes):
-        if not 1 <= size <= width:
-            raise DemonstrationError(f"lengths[{m}] = {size} is outside [1, {width}], the width of {name}")
-    return [data[m, :size] for m, size in enumerate(sizes)]
-
-
-def _check_row(row: Tensor, m: int, name: str) -> None:
-    """Raise unless trajectory ``m`` is a non-empty 1-D tensor of non-negative integers."""
-    if row.dim() != 1:
-        raise DemonstrationError(f"{name} trajectory {m} must be 1-D; got shape {tuple(row.shape)}")
-    if row.numel() == 0:
-        raise DemonstrationError(f"{name} trajectory {m} is empty; every trajectory needs >= 1 step")
-    if row.dtype not in _INTEGER_DTYPES:
-        raise DemonstrationError(f"{name} must hold integer indices; trajectory {m} has dtype {row.dtype}")
-    if row.dtype in (torch.uint16, torch.uint32):
-        return  # non-negative by type, and within int64
-    if row.dtype == torch.uint64:  # past 2**63 - 1 it would wrap to a negative int64
-        large = (row.view(torch.int64) < 0).nonzero()
-        if large.shape[0]:
-            h = int(large[0, 0])
-            raise DemonstrationError(f"{name}[{m}, {h}] is too large for an index (past 2**63 - 1)")
-        return
-    negative = (row < 0).nonzero()
-    if negative.shape[0]:
-        h = int(negative[0, 0])
-        raise DemonstrationError(f"{name}[{m}, {h}] = {int(row[h])} is negative")
