@@ -237,6 +237,21 @@ class PosteriorEvaluation:
             hessian = self._curvature(theta).matrix(self.reward.jacobian()) + self.prior.hessian(theta)
         return (hessian + hessian.t()) / 2
 
+    def precision_factors(self, theta: Tensor) -> tuple[Tensor, Tensor] | None:
+        """``(D, F)`` with ``−∇² log P(θ | X) = diag(D) + F Fᵀ``, where the pieces state it, else ``None``.
+
+        The prior's curvature is diagonal (``D = −`` its per-coordinate curvature) and a likelihood
+        whose curvature states a ``factor`` gives ``F`` ``(d, m)``, ``m`` its reward entries (the
+        Boltzmann likelihood's ``S·A``). What a Laplace approximation over many features keeps.
+        """
+        theta = theta.detach()
+        if not self.second_order:
+            return None
+        curvature = self._curvature(theta)
+        if not hasattr(curvature, "factor"):
+            return None
+        return -self.prior.curvature_diagonal(theta), curvature.factor(self.reward.jacobian())
+
     def hessian_vector_product(self, theta: Tensor, vector: Tensor) -> Tensor:
         """``∇² log P(θ | X) · v``: one plain and one transposed solve with θ's region where [`second_order`][].
 

@@ -121,6 +121,9 @@ class _FlatPrior:
     def hessian(self, theta: Tensor) -> Tensor:
         return theta.new_zeros(theta.numel(), theta.numel())
 
+    def curvature_diagonal(self, theta: Tensor) -> Tensor:
+        return torch.zeros_like(theta)
+
     def hessian_vector_product(self, theta: Tensor, vector: Tensor) -> Tensor:
         return torch.zeros_like(vector)
 
@@ -143,6 +146,9 @@ class _ClosedPrior:
 
     def hessian(self, theta: Tensor) -> Tensor:
         return torch.diag(self.prior.log_density_curvature(theta))
+
+    def curvature_diagonal(self, theta: Tensor) -> Tensor:
+        return self.prior.log_density_curvature(theta)
 
     def hessian_vector_product(self, theta: Tensor, vector: Tensor) -> Tensor:
         return self.prior.log_density_curvature(theta) * vector

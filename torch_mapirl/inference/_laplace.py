@@ -20,11 +20,14 @@ from torch_mapirl._posterior import LogPosterior
 from torch_mapirl.errors import ArgumentError, MapIRLError, NotPositiveDefiniteError
 from torch_mapirl.fitting import MAPResult, MAPStatus, fit_map
 from torch_mapirl.inference._potential import ParameterSpace, log_posterior_function, parameter_space
+from torch_mapirl.inference._precision_forms import DensePrecision, LowRankPrecision
 
 __all__ = ["LaplacePosterior", "laplace"]
 
 # A coordinate within this fraction of the box's width of a bound counts as sitting on it.
 _BOUND_RTOL = 1e-9
+# The precision is kept low-rank when it has at least this many times more coordinates than rank.
+_LOW_RANK_RATIO = 2
 # A precision whose smallest eigenvalue is below this fraction of its largest is singular.
 _SINGULAR_RTOL = 1e-10
 # The result's log posterior and this posterior's at its θ may differ by rounding only (a tie
@@ -32,7 +35,7 @@ _SINGULAR_RTOL = 1e-10
 _SAME_POSTERIOR_RTOL = 1e-9
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class LaplacePosterior:
     r"""A Gaussian approximation ``N(θ_MAP, Σ)`` of the posterior, truncated to the prior's box.
 
@@ -40,21 +43,40 @@ class LaplacePosterior:
     the Gaussian is that of the free coordinates, ``Σ_free = (−∇²_free log P)^{-1}``, and the
     held coordinates have zero variance.
 
+    The precision is kept in one of two forms (``form``): a dense matrix, or — for a Boltzmann
+    likelihood under a Gaussian prior with many more free coordinates than reward entries — the
+    prior's diagonal plus the likelihood's low-rank term, whose draws, marginals and intervals
+    cost memory linear in ``f`` (the dense ``precision``, ``covariance`` and ``scale_tril`` are
+    then made only when asked for).
+
     Attributes:
         mean: ``(d,)`` the MAP θ.
-        precision: ``(f, f)`` ``−∇² log P`` over the ``f`` free coordinates.
         free: ``(d,)`` bool, the coordinates not on the box.
-        scale_tril: ``(f, f)`` lower Cholesky factor of ``Σ_free``.
         low: ``(d,)`` lower bounds of the box, or ``None``.
         high: ``(d,)`` upper bounds, or ``None``.
+        form: The precision: a ``DensePrecision`` or a ``LowRankPrecision``.
     """
 
     mean: Tensor
-    precision: Tensor
     free: Tensor
-    scale_tril: Tensor
     low: Tensor | None
     high: Tensor | None
+    form: DensePrecision | LowRankPrecision
+
+    @property
+    def precision(self) -> Tensor:
+        """``(f, f)`` ``−∇² log P`` over the ``f`` free coordinates."""
+        return self.form.precision
+
+    @property
+    def scale_tril(self) -> Tensor:
+        """``(f, f)`` lower Cholesky factor of ``Σ_free``."""
+        return self.form.scale_tril
+
+    @property
+    def low_rank(self) -> bool:
+        """Whether the precision is kept as ``diag(D) + F Fᵀ``."""
+        return isinstance(self.form, LowRankPrecision)
 
     @property
     def covariance(self) -> Tensor:
@@ -62,7 +84,7 @@ class LaplacePosterior:
         d = self.mean.numel()
         out = torch.zeros(d, d, dtype=self.mean.dtype, device=self.mean.device)
         index = self.free.nonzero().squeeze(-1)
-        out[index[:, None], index[None, :]] = self.scale_tril @ self.scale_tril.T
+        out[index[:, None], index[None, :]] = self.form.covariance()
         return out
 
     @property
@@ -82,7 +104,7 @@ class LaplacePosterior:
     def marginal_std(self) -> Tensor:
         """``(d,)`` standard deviation of each coordinate's Gaussian marginal (0 where held)."""
         out = torch.zeros_like(self.mean)
-        out[self.free] = self.scale_tril.pow(2).sum(-1).sqrt()
+        out[self.free] = self.form.variances().clamp_min(0).sqrt()
         return out
 
     def credible_interval(self, level: float = 0.95) -> tuple[Tensor, Tensor]:
@@ -131,9 +153,8 @@ class LaplacePosterior:
         generator = None if generator is None else as_generator(generator)
         kept, count = [], 0
         for _ in range(max_rounds):
-            z = torch.randn(num_samples, self.scale_tril.shape[0], generator=generator, dtype=self.mean.dtype)
             draws = self.mean.expand(num_samples, -1).clone()
-            draws[:, self.free] += z @ self.scale_tril.T
+            draws[:, self.free] += self.form.draw(num_samples, generator)
             inside = torch.ones(num_samples, dtype=torch.bool)
             if self.low is not None:
                 inside = ((draws >= self.low) & (draws <= self.high)).all(-1)
@@ -184,10 +205,28 @@ def laplace(posterior: LogPosterior, result: MAPResult | None = None) -> Laplace
         raise ArgumentError(f"result has {theta.numel()} parameters; the posterior has {space.dimension}")
     _check_mode(posterior, result, theta, space)
     free = _free_coordinates(theta, space)
-    hessian = PosteriorEvaluation(posterior).hessian(theta)  # closed where the pieces state their curvature
-    precision = -hessian[free][:, free]
-    scale_tril = _covariance_factor(precision)
-    return LaplacePosterior(theta, precision, free, scale_tril, space.low, space.high)
+    evaluation = PosteriorEvaluation(posterior)
+    form = _low_rank_form(evaluation, theta, free)
+    if form is None:
+        hessian = evaluation.hessian(theta)  # closed where the pieces state their curvature
+        precision = -hessian[free][:, free]
+        form = DensePrecision(precision, _covariance_factor(precision))
+    return LaplacePosterior(theta, free, space.low, space.high, form)
+
+
+def _low_rank_form(evaluation: PosteriorEvaluation, theta: Tensor, free: Tensor) -> LowRankPrecision | None:
+    """``diag(D) + F Fᵀ`` over the free coordinates where it is smaller than the matrix and well posed."""
+    factors = evaluation.precision_factors(theta)
+    if factors is None:
+        return None
+    diagonal, factor = factors[0][free], factors[1][free]
+    if factor.shape[1] * _LOW_RANK_RATIO > factor.shape[0] or not bool((diagonal > 0).all()):
+        return None  # few coordinates (the matrix is as cheap), or a flat prior direction
+    # P's eigenvalues lie in [min D, max D + ‖F‖²]: conditioning within the rule, or the dense check decides
+    largest = float(diagonal.max()) + float(torch.linalg.eigvalsh(factor.T @ factor)[-1])
+    if float(diagonal.min()) <= _SINGULAR_RTOL * largest:
+        return None
+    return LowRankPrecision(diagonal, factor)
 
 
 def _check_mode(posterior: LogPosterior, result: MAPResult, theta: Tensor, space: ParameterSpace) -> None:

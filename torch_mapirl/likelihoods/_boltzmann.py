@@ -111,6 +111,13 @@ class BoltzmannCurvature:
         With ``G = J D`` and its per-state mean ``m_s = Σ_a π(a|s) G_sa``, this is
         ``−Σ_{s,a} w_sa (G_sa − m_s)(G_sa − m_s)ᵀ``. Memory: ``d·S·A`` numbers.
         """
-        g, _ = self.linearization.tangent(directions)
-        centred = self._centred(g).reshape(g.shape[0], -1)
+        centred = self._centred_tangent(directions)
         return -(centred * self.weights.reshape(-1)) @ centred.t()
+
+    def factor(self, directions: Tensor) -> Tensor:
+        """``F`` ``(d, S·A)`` with ``Dᵀ ∇²_R L D = −F Fᵀ`` (up to rounding): the centred ``G`` scaled by ``√w``."""
+        return self._centred_tangent(directions) * self.weights.reshape(-1).sqrt()
+
+    def _centred_tangent(self, directions: Tensor) -> Tensor:
+        g, _ = self.linearization.tangent(directions)
+        return self._centred(g).reshape(g.shape[0], -1)
