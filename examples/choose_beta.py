@@ -16,6 +16,7 @@ import torch
 
 import torch_mapirl as mi
 from torch_mapirl import envs
+from torch_mapirl.studies import int_at_least, positive_float, positive_int
 
 
 def main(argv=None) -> float:
@@ -23,10 +24,10 @@ def main(argv=None) -> float:
     parser = argparse.ArgumentParser(
         description=__doc__.splitlines()[0], formatter_class=argparse.ArgumentDefaultsHelpFormatter
     )
-    parser.add_argument("--size", type=int, default=16, help="gridworld side")
-    parser.add_argument("--betas", type=float, nargs="+", default=[0.3, 1.0, 3.0, 10.0, 30.0], help="β grid")
-    parser.add_argument("--expert-beta", type=float, default=3.0, help="the noisy expert's own Boltzmann β")
-    parser.add_argument("--seed", type=int, default=0, help="seed of w* and the data")
+    parser.add_argument("--size", type=positive_int, default=16, help="gridworld side")
+    parser.add_argument("--betas", type=positive_float, nargs="+", default=[0.3, 1.0, 3.0, 10.0, 30.0], help="β grid")
+    parser.add_argument("--expert-beta", type=positive_float, default=3.0, help="the noisy expert's own Boltzmann β")
+    parser.add_argument("--seed", type=int_at_least(0), default=0, help="seed of w* and the data")
     args = parser.parse_args(argv)
     generator = torch.Generator().manual_seed(args.seed)
     mdp = envs.gridworld_mdp(args.size, 4)

@@ -16,7 +16,7 @@ import torch
 
 import torch_mapirl as mi
 from torch_mapirl import envs
-from torch_mapirl.studies import positive_int
+from torch_mapirl.studies import int_at_least, positive_int
 
 
 class FeatureMLP(torch.nn.Module):
@@ -44,7 +44,7 @@ def main(argv=None) -> float:
     parser.add_argument("--size", type=positive_int, default=16, help="gridworld side")
     parser.add_argument("--block", type=positive_int, default=4, help="feature block side (divides --size)")
     parser.add_argument("--steps", type=positive_int, default=200, help="Adam steps")
-    parser.add_argument("--seed", type=int, default=0, help="seed of w*, the data and the network")
+    parser.add_argument("--seed", type=int_at_least(0), default=0, help="seed of w*, the data and the network")
     args = parser.parse_args(argv)
     if args.size % args.block:
         parser.error(f"--block {args.block} must divide --size {args.size} (the features are square blocks)")

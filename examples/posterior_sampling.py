@@ -20,6 +20,7 @@ import torch
 
 import torch_mapirl as mi
 from torch_mapirl import envs
+from torch_mapirl.studies import int_at_least, positive_int
 
 
 def main(argv=None) -> dict:
@@ -27,11 +28,11 @@ def main(argv=None) -> dict:
     parser = argparse.ArgumentParser(
         description=__doc__.splitlines()[0], formatter_class=argparse.ArgumentDefaultsHelpFormatter
     )
-    parser.add_argument("--size", type=int, default=8, help="gridworld side")
-    parser.add_argument("--chains", type=int, default=2, help="NUTS chains")
-    parser.add_argument("--warmup", type=int, default=100, help="warm-up iterations per chain")
-    parser.add_argument("--draws", type=int, default=100, help="draws per chain after warm-up")
-    parser.add_argument("--seed", type=int, default=0, help="seed of the data and the chains")
+    parser.add_argument("--size", type=positive_int, default=8, help="gridworld side")
+    parser.add_argument("--chains", type=positive_int, default=2, help="NUTS chains")
+    parser.add_argument("--warmup", type=positive_int, default=100, help="warm-up iterations per chain")
+    parser.add_argument("--draws", type=positive_int, default=100, help="draws per chain after warm-up")
+    parser.add_argument("--seed", type=int_at_least(0), default=0, help="seed of the data and the chains")
     args = parser.parse_args(argv)
     generator = torch.Generator().manual_seed(args.seed)
     mdp = envs.gridworld_mdp(args.size, 2)

@@ -56,14 +56,30 @@ def fit_one(beta: float, prior: str, seed: int, size: int = 8, block: int = 2) -
 
 def main(argv=None) -> list[dict]:
     """Run the sweep; returns its rows (one per combination)."""
-    from torch_mapirl.studies import add_study_arguments, describe_backend, grid_tasks, run_study, sweep_rows
+    from torch_mapirl.studies import (
+        add_study_arguments,
+        describe_backend,
+        grid_tasks,
+        positive_float,
+        positive_int,
+        run_study,
+        sweep_rows,
+    )
 
     parser = argparse.ArgumentParser(
         description=__doc__.splitlines()[0], formatter_class=argparse.ArgumentDefaultsHelpFormatter
     )
-    parser.add_argument("--betas", type=float, nargs="+", default=[1.0, 10.0, 100.0], help="Boltzmann β values")
-    parser.add_argument("--priors", nargs="+", default=["gaussian", "laplace", "uniform"], help="priors")
-    parser.add_argument("--seeds", type=int, default=3, help="training sets per combination")
+    parser.add_argument(
+        "--betas", type=positive_float, nargs="+", default=[1.0, 10.0, 100.0], help="Boltzmann β values"
+    )
+    parser.add_argument(
+        "--priors",
+        nargs="+",
+        choices=("gaussian", "laplace", "uniform"),
+        default=["gaussian", "laplace", "uniform"],
+        help="priors",
+    )
+    parser.add_argument("--seeds", type=positive_int, default=3, help="training sets per combination")
     parser.add_argument("--out", default=os.path.join("results", "sweep"), help="result folder")
     add_study_arguments(parser, 2, "worker processes (CPUs of the private local Ray with --backend ray)")
     args = parser.parse_args(argv)

@@ -23,6 +23,7 @@ import torch
 
 import torch_mapirl as mi
 from torch_mapirl import envs
+from torch_mapirl.studies import positive_float, positive_int
 
 
 def main(argv=None) -> dict:
@@ -30,11 +31,11 @@ def main(argv=None) -> dict:
     parser = argparse.ArgumentParser(
         description=__doc__.splitlines()[0], formatter_class=argparse.ArgumentDefaultsHelpFormatter
     )
-    parser.add_argument("--beta", type=float, default=10.0, help="Boltzmann inverse temperature")
-    parser.add_argument("--chains", type=int, default=4, help="chains")
-    parser.add_argument("--warmup", type=int, default=1000, help="burn-in iterations per chain")
-    parser.add_argument("--draws", type=int, default=1000, help="draws kept per chain")
-    parser.add_argument("--thinning", type=int, default=2, help="iterations per kept draw")
+    parser.add_argument("--beta", type=positive_float, default=10.0, help="Boltzmann inverse temperature")
+    parser.add_argument("--chains", type=positive_int, default=4, help="chains")
+    parser.add_argument("--warmup", type=positive_int, default=1000, help="burn-in iterations per chain")
+    parser.add_argument("--draws", type=positive_int, default=1000, help="draws kept per chain")
+    parser.add_argument("--thinning", type=positive_int, default=2, help="iterations per kept draw")
     parser.add_argument(
         "--blocks", type=int, default=None, help="blocks each iteration sweeps (the library's round(√d) if omitted)"
     )

@@ -21,7 +21,7 @@ import torch
 
 import torch_mapirl as mi
 from torch_mapirl import envs
-from torch_mapirl.studies import positive_int
+from torch_mapirl.studies import int_at_least, positive_float, positive_int
 
 
 def main(argv=None) -> float:
@@ -33,8 +33,8 @@ def main(argv=None) -> float:
     parser.add_argument("--map-name", default=None, choices=("4x4", "8x8"), help="FrozenLake map")
     parser.add_argument("--trajectories", type=positive_int, default=100, help="expert trajectories")
     parser.add_argument("--horizon", type=positive_int, default=100, help="steps per trajectory at most")
-    parser.add_argument("--beta", type=float, default=10.0, help="BIRL confidence β in the expert")
-    parser.add_argument("--seed", type=int, default=0, help="seed of the demonstrations")
+    parser.add_argument("--beta", type=positive_float, default=10.0, help="BIRL confidence β in the expert")
+    parser.add_argument("--seed", type=int_at_least(0), default=0, help="seed of the demonstrations")
     args = parser.parse_args(argv)
     kwargs = {"map_name": args.map_name} if args.map_name else {}
     model = envs.to_tabular_mdp(gym.make(args.env, **kwargs))

@@ -163,3 +163,16 @@ def test_a_bad_table_entry_is_named_by_its_table_row():
     with pytest.raises(mi.errors.DemonstrationError, match=r"states\[0, 1\] \(table row 2\) = 9 is outside \[0, 5\)"):
         mi.BoltzmannLikelihood(mdp, demos)
     assert torch.equal(demos.to("cpu").table_rows, demos.table_rows)
+
+
+@pytest.mark.parametrize("example", sorted(p.name for p in (ROOT / "examples").glob("*.py")))
+def test_every_example_refuses_a_bad_number_in_its_parser(example, capsys):
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location(f"example_{example[:-3]}", ROOT / "examples" / example)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    flag = {"ray_sweep.py": "--seeds", "sharp_posterior.py": "--chains"}.get(example, "--seed")
+    with pytest.raises(SystemExit) as exit_info:
+        module.main([flag, "-1"])
+    assert exit_info.value.code == 2 and f"argument {flag}: expected an int >=" in capsys.readouterr().err
