@@ -127,7 +127,10 @@ class EstimationResults:
         likelihood = fit.posterior.likelihood
         self.num_observations = likelihood.demonstrations.total_steps
         self.likelihood, self.certified = type(likelihood).__name__, True
-        self.covariance, self.num_clusters = fit.covariance(kind, cluster)  # computed now: a refusal shows at once
+        if kind == "observed":  # the Laplace covariance: made only when asked for (d² numbers)
+            self.num_clusters = None
+        else:  # computed now: a refusal (a prior, no per-choice terms) shows at once
+            self.num_clusters = fit.covariance(kind, cluster)[1]
 
     @staticmethod
     def check_view(kind, cluster) -> None:
@@ -166,6 +169,11 @@ class EstimationResults:
         return EstimationResults(self._fit, kind, cluster)
 
     @property
+    def covariance(self) -> Tensor:
+        """``(d, d)`` the covariance this view reports (zero rows for coordinates on a box)."""
+        return self._fit.covariance(self.kind, self.cluster)[0]
+
+    @property
     def covariance_type(self) -> str:
         """How the covariance of this view was computed, in words."""
         if self.kind == "observed":
@@ -184,9 +192,11 @@ class EstimationResults:
         """The statsmodels name of [`standard_errors`][]."""
         return self.standard_errors
 
-    @property
+    @functools.cached_property
     def standard_errors(self) -> Tensor:
-        """``(d,)`` square roots of the covariance's diagonal."""
+        """``(d,)`` square roots of the covariance's diagonal (the observed kind's without the matrix)."""
+        if self.kind == "observed":
+            return self._fit.gaussian.marginal_std()  # linear in d for a low-rank Laplace precision
         return self.covariance.diagonal().clamp_min(0).sqrt()
 
     @property
@@ -284,9 +294,9 @@ class EstimationResults:
         lines = [(title or "Estimates").center(size), rule]
         lines += [f"{a:<14}{b:<{left}}{c:<16}{d:>{right}}" for a, b, c, d in facts]
         lines += [f"{'Covariance:':<14}{self.covariance_type}", rule, head, "-" * size]
+        columns = (self.theta, self.standard_errors, self.z_values, self.p_values, lower, upper)
         for i, name in enumerate(self.names):
-            values = (self.theta[i], self.standard_errors[i], self.z_values[i], self.p_values[i], lower[i], upper[i])
-            e, s, z, p, lo, hi = (float(v) for v in values)
+            e, s, z, p, lo, hi = (float(column[i]) for column in columns)
             lines.append(f"{name:<{width}}{e:>12.4f}{s:>11.3f}{z:>9.3f}{p:>9.3f}{lo:>12.3f}{hi:>11.3f}")
         lines.append(rule)
         return "\n".join(lines)
