@@ -1,9 +1,10 @@
 """The files a reward parameter passes through on fit_map's default route (issue 35's measure).
 
-One objective call of ``fit_map`` (value and gradient, the closed-form evaluation) on a region
-miss, MAP-B-G on a 12×12 gridworld with 16 block features: every Python call into a file of the
-library is traced (``sys.setprofile``), and the script prints the distinct files and the
-sequence of files with consecutive repeats collapsed::
+One evaluation of the log posterior and its gradient as ``fit_map``'s objective makes it
+(``mi.inference.PosteriorEvaluation``, the closed forms) on a region miss, MAP-B-G on a 12×12
+gridworld with 16 block features: every Python call into a file of the library is traced
+(``sys.setprofile``), and the script prints the distinct files and the sequence of files with
+consecutive repeats collapsed::
 
     python benchmarks/route.py
 """
@@ -14,7 +15,6 @@ import torch
 
 import torch_mapirl as mi
 from torch_mapirl import envs
-from torch_mapirl.fitting._objective import Objective
 
 mdp = envs.gridworld_mdp(12, 3, slip=0.3, discount=0.9)
 g = torch.Generator().manual_seed(0)
@@ -23,8 +23,8 @@ pol = mi.policy_iteration(mdp, mdp.linear_reward(w)).policy
 demos = mi.Demonstrations.sample(mdp, pol, 10, 20, g)
 model = mi.LinearReward(mdp)
 post = mi.LogPosterior(model, mi.GaussianPrior(0.0, 1.0, -1.0, 1.0), mi.BoltzmannLikelihood(mdp, demos, beta=2.0))
-objective = Objective(post, list(model.parameters()))
-objective()  # warm: imports, first region
+evaluation = mi.inference.PosteriorEvaluation(post)
+evaluation(model.weight.detach())  # warm: imports, first region
 with torch.no_grad():
     model.weight.copy_(torch.randn(mdp.num_features, dtype=torch.float64, generator=g))  # a miss
 trail = []
@@ -42,8 +42,7 @@ def tracer(frame, event, arg):
 
 
 sys.setprofile(tracer)
-loss = objective()
-loss.backward() if loss.requires_grad else None
+evaluation(model.weight.detach())
 sys.setprofile(None)
 files = list(dict.fromkeys(trail))
 print(len(files), "files,", len(trail) - 1, "changes")
