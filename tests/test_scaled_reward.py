@@ -89,5 +89,5 @@ def test_bad_scaled_rewards_name_the_rule():
     with pytest.raises(mi.errors.ArgumentError, match="base is a ScaledReward already"):
         mi.ScaledReward(mi.ScaledReward(mi.LinearReward(mdp)))
     for beta in (0.0, -1.0, float("nan"), float("inf"), True, "2"):
-        with pytest.raises(mi.errors.ArgumentError, match="beta must be a finite number > 0"):
+        with pytest.raises(mi.errors.ArgumentError, match="beta must be a (finite|real) number"):
             mi.ScaledReward(mi.LinearReward(mdp), beta=beta)

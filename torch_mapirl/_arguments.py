@@ -13,19 +13,23 @@ from torch_mapirl.errors import ArgumentError
 __all__ = ["integer_like", "check_int", "check_tolerance", "as_tensor", "as_generator"]
 
 
+_INTEGER_TENSOR_DTYPES = (
+    torch.int8, torch.int16, torch.int32, torch.int64, torch.uint8, torch.uint16, torch.uint32, torch.uint64,
+)  # fmt: skip
+
+
 def integer_like(value) -> int | None:
     """``value`` as a Python int if it is integer-like, else ``None``: the one rule for integers.
 
     Python and NumPy integers and 0-dim integer tensors are integers; ``bool`` is not
     (``steps=True`` is a mistake, not 1), nor is a float, even a whole one, nor a string.
     """
-    if isinstance(value, bool) or isinstance(value, np.bool_):
+    if isinstance(value, (bool, np.bool_)):
         return None
     if isinstance(value, numbers.Integral):
         return int(value)
-    if isinstance(value, torch.Tensor) and value.dim() == 0 and not value.is_floating_point():
-        if value.dtype not in (torch.bool,) and not value.is_complex():
-            return int(value)
+    if isinstance(value, torch.Tensor) and value.dim() == 0 and value.dtype in _INTEGER_TENSOR_DTYPES:
+        return int(value)
     return None
 
 

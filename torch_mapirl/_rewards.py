@@ -14,7 +14,7 @@ import math
 import torch
 from torch import Tensor, nn
 
-from torch_mapirl._arguments import check_int
+from torch_mapirl._arguments import check_int, check_positive
 from torch_mapirl.errors import ArgumentError
 from torch_mapirl.mdp import TabularMDP, csr
 
@@ -218,8 +218,7 @@ class ScaledReward(nn.Module):
             raise ArgumentError(f"base must be a reward model (an nn.Module); got {type(base).__name__}")
         if isinstance(base, ScaledReward):
             raise ArgumentError("base is a ScaledReward already: one β per reward (β₁β₂ is not identified)")
-        if isinstance(beta, bool) or not isinstance(beta, (int, float)) or not math.isfinite(beta) or beta <= 0:
-            raise ArgumentError(f"beta must be a finite number > 0; got {beta!r}")
+        beta = check_positive(beta, "beta")
         reference = next(base.parameters(), None)
         dtype = torch.float64 if reference is None else reference.dtype
         device = None if reference is None else reference.device

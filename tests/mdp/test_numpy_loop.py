@@ -111,4 +111,4 @@ def test_a_non_finite_solve_in_the_loop_is_the_solvers_error(generator):
     reward = torch.zeros(mdp.num_states, dtype=torch.float64)
     reward[3] = float("nan")
     with pytest.raises(mi.errors.SolverError, match="sparse LU solve produced non-finite values"):
-        loop.evaluate(reward.numpy(), policy, loop.factorize(policy))
+        loop.evaluate(reward.numpy(), policy, loop.ordering.factorize(policy))

@@ -14,7 +14,7 @@ from torch_mapirl.errors import ArgumentError, MDPTypeError, NonFiniteError
 from torch_mapirl.mdp import TabularMDP, check_reward
 from torch_mapirl.qstar import DEFAULT_CACHE_BYTES, CacheInfo, OptimalQ
 
-__all__ = ["mass_difference", "through_action_values", "AGGREGATES"]
+__all__ = ["value_and_gradient_of_q", "mass_difference", "through_action_values", "AGGREGATES"]
 
 #: How a likelihood aggregates its data: ``"sum"`` over the demonstrations (the log likelihood
 #: of all of them, which grows with the data) or ``"mean"`` per trajectory.
@@ -224,6 +224,19 @@ def mass_difference(data_mass: float, model_mass: float) -> float:
     difference = data_mass - model_mass
     resolution = 64 * sys.float_info.epsilon * max(abs(data_mass), abs(model_mass))
     return 0.0 if abs(difference) <= resolution else difference
+
+
+def value_and_gradient_of_q(
+    self: Likelihood, reward: Tensor, *, gradient: bool = True, check: bool = True
+) -> tuple[Tensor, Tensor | None]:
+    """``L`` and ``∂L/∂R = Jᵀ c``, ``c = ∂L/∂Q*`` from the likelihood's own ``_of_q`` formula, in one pass.
+
+    One solve, the formula, one transposed solve ([`through_action_values`][]). A likelihood of
+    ``Q*`` alone states it as ``value_and_gradient = value_and_gradient_of_q`` in its own class
+    body (where the evaluation dispatcher looks); see
+    [`Likelihood.value_and_gradient`][torch_mapirl.likelihoods.Likelihood.value_and_gradient] for the arguments.
+    """
+    return through_action_values(self, reward, gradient, check, self._of_q)
 
 
 def through_action_values(likelihood: Likelihood, reward: Tensor, gradient: bool, check: bool, of_q) -> tuple:

@@ -13,7 +13,7 @@ from dataclasses import dataclass
 import torch
 from torch import Tensor
 
-from torch_mapirl.likelihoods._base import through_action_values
+from torch_mapirl.likelihoods._base import value_and_gradient_of_q
 from torch_mapirl.likelihoods._choice import ChoiceLikelihood
 from torch_mapirl.mdp import without_offset
 from torch_mapirl.qstar import Linearization
@@ -51,16 +51,10 @@ class BoltzmannLikelihood(ChoiceLikelihood):
         """``log softmax_a(β Q)`` of given action values (max-shifted: stable for large ``β·Q``)."""
         return torch.log_softmax(self.beta * q, dim=-1)
 
-    def value_and_gradient(
-        self, reward: Tensor, *, gradient: bool = True, check: bool = True
-    ) -> tuple[Tensor, Tensor | None]:
-        """``L`` and ``∂L/∂R = Jᵀ c`` with ``c = ∂L/∂Q* = β(n − N_s p_β)``, from one solve and one transposed solve.
-
-        See [`Likelihood.value_and_gradient`][torch_mapirl.likelihoods.Likelihood.value_and_gradient] for the arguments.
-        """
-        return through_action_values(self, reward, gradient, check, self._of_q)
+    value_and_gradient = value_and_gradient_of_q  # the closed form, stated on this class
 
     def _of_q(self, q: Tensor, gradient: bool) -> tuple[Tensor, Tensor | None]:
+        """``L`` and ``∂L/∂R = Jᵀ c`` with ``c = ∂L/∂Q* = β(n − N_s p_β)``, from one solve and one transposed solve."""
         log_policy = self.log_policy(q)
         if not gradient:
             return self.choice_total(log_policy), None

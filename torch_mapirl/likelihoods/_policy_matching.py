@@ -10,7 +10,7 @@ import torch
 from torch import Tensor
 
 from torch_mapirl._arguments import check_positive
-from torch_mapirl.likelihoods._base import Likelihood, through_action_values
+from torch_mapirl.likelihoods._base import Likelihood, value_and_gradient_of_q
 from torch_mapirl.mdp import without_offset
 
 __all__ = ["PolicyMatchingLikelihood"]
@@ -66,16 +66,10 @@ class PolicyMatchingLikelihood(Likelihood):
         """
         return self.matching(self.boltzmann_policy(reward))
 
-    def value_and_gradient(
-        self, reward: Tensor, *, gradient: bool = True, check: bool = True
-    ) -> tuple[Tensor, Tensor | None]:
-        """``L`` and ``∂L/∂R = Jᵀ c``: ``c = β_J J ⊙ (g − (J·g)_s)`` with ``g = ∂L/∂J = −2βμ̂(J − π̂)``.
-
-        See [`Likelihood.value_and_gradient`][torch_mapirl.likelihoods.Likelihood.value_and_gradient] for the arguments.
-        """
-        return through_action_values(self, reward, gradient, check, self._of_q)
+    value_and_gradient = value_and_gradient_of_q  # the closed form, stated on this class
 
     def _of_q(self, q: Tensor, gradient: bool) -> tuple[Tensor, Tensor | None]:
+        """``L`` and ``∂L/∂R = Jᵀ c``: ``c = β_J J ⊙ (g − (J·g)_s)`` with ``g = ∂L/∂J = −2βμ̂(J − π̂)``."""
         policy = self.policy_of(q)
         if not gradient:
             return self.matching(policy), None

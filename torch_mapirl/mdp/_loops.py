@@ -78,10 +78,6 @@ class NumpyLoop:
             loop = mdp._numpy_loop = cls(mdp, ordering)
         return loop
 
-    def factorize(self, policy: np.ndarray) -> PermutedFactorization:
-        """SuperLU of ``I − γT^π`` in the shared order (``SharedOrdering.factorize``)."""
-        return self.ordering.factorize(policy)
-
     # ------------------------------------------------------------------ evaluation
     def evaluate(self, reward: np.ndarray, policy: np.ndarray, factorization) -> tuple[np.ndarray, np.ndarray]:
         """``(Q^π, V^π)`` of ``policy`` under ``reward`` (``(S,)`` or ``(S, A)``) with its factorization."""
@@ -112,7 +108,7 @@ class NumpyLoop:
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray, PermutedFactorization, int, bool]:
         """Howard's loop from ``policy``: ``(q, values, policy, factorization, iterations, converged)``."""
         for iteration in range(1, max_iterations + 1):
-            factorization = self.factorize(policy)
+            factorization = self.ordering.factorize(policy)
             q, values = self.evaluate(reward, policy, factorization)
             improved = self.greedy(q, policy)
             if np.array_equal(improved, policy):

@@ -248,10 +248,11 @@ class Prior(nn.Module, Distribution):
         """``sample``'s arguments checked alike by every prior: the shape, the generator (or an int seed)."""
         if truncation not in TRUNCATION_MODES:
             raise ArgumentError(f"truncation must be one of {TRUNCATION_MODES}; got {truncation!r}")
+        count = integer_like(shape)
         if shape is None:
             shape = self.batch_shape
-        elif integer_like(shape) is not None:
-            shape = (integer_like(shape),)
+        elif count is not None:
+            shape = (count,)
         if isinstance(shape, (str, bytes)) or not all(integer_like(n) is not None and n >= 0 for n in shape):
             raise ArgumentError(f"shape must be None, an int or a sequence of ints >= 0; got {shape!r}")
         generator = None if generator is None else as_generator(generator)
